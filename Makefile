@@ -1,0 +1,36 @@
+# The few commands a person types. Every target depends on `setup` (idempotent, fast when done).
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+SETUP_STAMP := $(VENV)/.hvlm-setup-stamp
+LCM_JAR := build/lcm/hvlm_types.jar
+export MUJOCO_GL ?= egl
+export HF_HUB_OFFLINE := 1
+export TRANSFORMERS_OFFLINE := 1
+
+.PHONY: setup test demo eval bench spy spy-check hil-sim lint typecheck clean help
+help:
+	@echo "make setup | test | demo | eval | bench | spy | hil-sim | lint | typecheck | clean"
+
+setup:
+	@bash scripts/setup.sh
+
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+# lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
+# when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.
+spy: setup
+	$(PY) -m lcm_types.spy
+
+spy-check: setup
+	$(PY) -m lcm_types.spy --check
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+typecheck: setup
+	$(VENV)/bin/mypy lcm_types launcher g1_description
+
+clean:
+	rm -rf build lcm_types/hvlm .pytest_cache results/.tmp

@@ -1,0 +1,77 @@
+"""Encode and decode messages with the channel's contract enforced.
+
+LCM's generated ``decode`` raises a bare ``ValueError("Decode error")`` when the 8-byte type
+fingerprint does not match. :func:`decode` checks the fingerprint first and says which type the
+bytes really are, so a node can log the mistake and keep running.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from lcm_types import channels
+from lcm_types import hvlm as _generated
+from lcm_types.errors import ContractError
+
+__all__ = ["decode", "encode", "fingerprint", "type_for_fingerprint"]
+
+_ALL_TYPES: tuple[type, ...] = tuple(
+    getattr(_generated, name) for name in dir(_generated) if name.endswith("_t") and isinstance(getattr(_generated, name), type)
+)
+
+
+def fingerprint(msg_type: type) -> bytes:
+    """The 8-byte packed fingerprint that starts every encoded message of ``msg_type``."""
+    return msg_type._get_packed_fingerprint()  # type: ignore[attr-defined,no-any-return]
+
+
+_BY_FINGERPRINT: dict[bytes, type] = {fingerprint(t): t for t in _ALL_TYPES}
+
+
+def type_for_fingerprint(data: bytes) -> type | None:
+    """The contract type whose fingerprint starts ``data``, or ``None`` if it is none of ours."""
+    return _BY_FINGERPRINT.get(bytes(data[:8]))
+
+
+def _expected(channel: str) -> type:
+    try:
+        return channels.CHANNEL_TYPES[channel]
+    except KeyError:
+        raise ContractError(f"unknown channel {channel!r}; known: {sorted(channels.CHANNEL_TYPES)}") from None
+
+
+def decode(channel: str, data: bytes) -> Any:
+    """Decode ``data`` received on ``channel`` into that channel's message type.
+
+    Raises:
+        ContractError: the channel is unknown, the bytes are another type (fingerprint mismatch),
+            or they are truncated/corrupt. The message names what was expected and what arrived.
+    """
+    expected = _expected(channel)
+    if len(data) < 8:
+        raise ContractError(f"{channel}: {len(data)}-byte message is too short for an LCM message of {expected.__name__}")
+    if bytes(data[:8]) != fingerprint(expected):
+        actual = type_for_fingerprint(data)
+        what = f"a {actual.__name__}" if actual is not None else f"an unknown type (fingerprint {bytes(data[:8]).hex()})"
+        raise ContractError(f"{channel}: fingerprint mismatch: expected {expected.__name__}, got {what}")
+    try:
+        return expected.decode(data)  # type: ignore[attr-defined]
+    except Exception as exc:  # the generated decoder raises struct.error/ValueError/UnicodeDecodeError
+        raise ContractError(f"{channel}: corrupt {expected.__name__} ({len(data)} bytes): {exc!r}") from exc
+
+
+def encode(channel: str, msg: Any) -> bytes:
+    """Encode ``msg`` after checking it is the type ``channel`` carries.
+
+    Raises:
+        ContractError: wrong type for the channel, or a field that does not fit its LCM type
+            (wrong array length, value out of range).
+    """
+    expected = _expected(channel)
+    if not isinstance(msg, expected):
+        raise ContractError(f"{channel} carries {expected.__name__}, not {type(msg).__name__}")
+    generated: Any = msg  # a generated LCM class: encode() -> bytes
+    try:
+        return bytes(generated.encode())
+    except Exception as exc:
+        raise ContractError(f"{channel}: cannot encode {expected.__name__}: {exc!r}") from exc
