@@ -32,6 +32,7 @@ __all__ = [
     "GRIPPER_EFFORT_MAX",
     "GRIPPER_KD",
     "GRIPPER_KP",
+    "GRIPPER_MAX_SPEED",
     "GRIPPER_Q_MAX",
     "JAW_HALF_HEIGHT",
     "JAW_LENGTH",
@@ -51,14 +52,16 @@ JAW_PIVOT_IN_WRIST: Final = np.array([0.02, 0.0, 0.0])
 # [rad] The fixed jaw points this far off the hand x axis, away from the moving jaw, so that the
 # bisector of a typical grasp (4-7 cm objects) lies close to the hand axis and the TCP.
 FIXED_JAW_TILT: Final = 0.35
-JAW_LENGTH: Final = 0.12  # [m] pivot to jaw tip
+JAW_LENGTH: Final = 0.10  # [m] pivot to jaw tip (2 cm past the TCP: short tips clear the table)
 JAW_THICKNESS: Final = 0.008  # [m]
 JAW_HALF_HEIGHT: Final = 0.015  # [m] half extent along the wrist z axis
 # [m] Distance pivot -> TCP (lcm/g1_description TCP_OFFSET_IN_WRIST x = 0.10).
 JAW_TCP_RADIUS: Final = 0.08
 
-# Gripper servo emulated by the simulator every physics step:
-#   tau = clip(GRIPPER_KP (q_des - q) - GRIPPER_KD dq, +-min(effort_max_cmd, GRIPPER_EFFORT_MAX)).
+# Gripper servo emulated by the simulator every physics step: the set point q_sp slews toward the
+# commanded q_des at GRIPPER_MAX_SPEED (full stroke in 0.8 s, like a small electric gripper), then
+#   tau = clip(GRIPPER_KP (q_sp - q) - GRIPPER_KD dq, +-min(effort_max_cmd, GRIPPER_EFFORT_MAX)).
+GRIPPER_MAX_SPEED: Final = 1.5  # [rad/s]
 GRIPPER_KP: Final = 20.0  # [N m/rad]
 GRIPPER_KD: Final = 0.3  # [N m s/rad]
 # [N m] Actuator torque limit: about 25 N squeeze at the TCP radius, like a small electric gripper.

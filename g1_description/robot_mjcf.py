@@ -88,6 +88,8 @@ def _add_gripper(spec: mujoco.MjSpec, arm: Arm) -> None:
                        armature=0.001, damping=0.02, frictionloss=0.0)
     jaw_body.add_geom(name=f"{side}_moving_jaw_geom", pos=[grip.JAW_LENGTH / 2.0, s * grip.JAW_THICKNESS / 2.0, 0.0],
                       mass=0.04, **jaw_kw)
+    # The moving jaw's pivot sits inside the wrist; its grandparent link is not filtered by default.
+    spec.add_exclude(bodyname1=f"{side}_wrist_pitch_link", bodyname2=f"{side}_moving_jaw")
     wrist.add_site(name=TCP_SITE[arm], pos=TCP_OFFSET_IN_WRIST[arm], size=[0.008, 0.008, 0.008],
                    rgba=[1.0, 0.2, 0.2, 1.0], group=5)
 

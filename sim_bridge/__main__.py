@@ -1,0 +1,74 @@
+"""CLI: ``python -m sim_bridge --scene NAME --seed N [--lockstep] [--viewer]``, ``list``, ``snapshot``."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from lcm_types.errors import LcmBusError
+from sim_bridge.errors import SimBridgeError
+from sim_bridge.scenes import SCENES, scene_names
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m sim_bridge", description="MuJoCo G1 bridge speaking the HumanoidVLM LCM contract")
+    p.add_argument("command", nargs="?", default="run", choices=["run", "list", "snapshot"],
+                   help="run (default): the bridge node; list: scene names; snapshot: head-camera PNGs")
+    p.add_argument("--scene", default="grasp_rigid", help="scene name (see `list`)")
+    p.add_argument("--seed", type=int, default=0, help="variation seed")
+    p.add_argument("--seeds", type=int, default=1, help="snapshot: number of consecutive seeds from --seed")
+    p.add_argument("--lockstep", action="store_true", help="one control period per received joint command (deterministic)")
+    p.add_argument("--viewer", action="store_true", help="passive MuJoCo viewer (needs a display)")
+    p.add_argument("--camera-hz", type=float, default=2.0, help="[Hz] head-camera rate in sim time; 0 = off")
+    p.add_argument("--width", type=int, default=640, help="[px] camera image width")
+    p.add_argument("--height", type=int, default=480, help="[px] camera image height")
+    p.add_argument("--duration", type=float, default=0.0, help="[s] sim time to run; 0 = forever")
+    p.add_argument("--lcm-url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
+    p.add_argument("--out", type=Path, default=Path("docs/images"), help="snapshot: output folder")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit status."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    try:
+        if args.command == "list":
+            for name in scene_names():
+                print(f"{name:18s} {SCENES[name].task.format(target=SCENES[name].target.replace('_', ' '))}")
+            return 0
+        if args.command == "snapshot":
+            from sim_bridge.snapshot import save_snapshot
+
+            for seed in range(args.seed, args.seed + args.seeds):
+                print(save_snapshot(args.scene, seed, args.out, width=args.width, height=args.height))
+            return 0
+        from sim_bridge.node import BridgeConfig, SimBridgeNode
+
+        cfg = BridgeConfig(scene=args.scene, seed=args.seed, lockstep=args.lockstep, camera_hz=args.camera_hz,
+                           camera_width=args.width, camera_height=args.height, duration_s=args.duration,
+                           viewer=args.viewer, lcm_url=args.lcm_url)
+        node = SimBridgeNode(cfg)
+        logging.getLogger("sim_bridge").info("scene %s seed %d, %s", args.scene, args.seed,
+                                             "lockstep" if args.lockstep else "real time")
+        with contextlib.suppress(KeyboardInterrupt):
+            node.run()
+        c = node.counters
+        logging.getLogger("sim_bridge").info("states %d commands %d rejected %d overruns %d frames %d",
+                                             c.states, c.commands, c.rejected, c.overruns, c.frames)
+        return 0
+    except (SimBridgeError, LcmBusError) as exc:
+        print(f"sim_bridge: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""The LCM node: joint commands in, robot state + ground truth + camera images out.
+
+Loop shape (both clock modes): read the latest command -> advance one control period of physics
+-> publish ``robot_state_t`` (and ``sim_ground_truth_t`` with the same ``state_seq``; a camera
+frame every ``1 / camera_hz`` s of sim time).
+
+* **lockstep**: the state with seq 0 is published at start; after that, exactly one control
+  period is simulated per received ``joint_command_t`` and one state is published. Until the first
+  command arrives the seq-0 state is re-sent every ``keepalive_s`` of wall time (same seq) so a
+  late-starting controller can join; nothing advances without commands. Deterministic.
+* **real time**: control periods run on absolute wall-clock deadlines (50 Hz) with whatever
+  command is latest; overruns are counted, not caught up.
+
+Malformed commands (wrong type on the channel, NaN, negative gains) are counted and ignored.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import lcm
+
+from lcm_types import channels, codec
+from lcm_types.bus import open_lcm
+from lcm_types.errors import ContractError
+from sim_bridge.camera import HeadCamera
+from sim_bridge.command import MotorCommand
+from sim_bridge.errors import SimBridgeError
+from sim_bridge.sim import CONTROL_PERIOD_S, G1Sim
+
+__all__ = ["BridgeConfig", "SimBridgeNode"]
+
+log = logging.getLogger("sim_bridge")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BridgeConfig:
+    """Options of the node (``python -m sim_bridge --help`` mirrors them)."""
+
+    scene: str
+    seed: int = 0
+    lockstep: bool = False
+    camera_hz: float = 2.0  # [Hz] of sim time; 0 = no camera
+    camera_width: int = 640  # [px]
+    camera_height: int = 480  # [px]
+    duration_s: float = 0.0  # [s] of sim time to run; 0 = forever
+    keepalive_s: float = 0.5  # [s] wall time between re-sends of the initial state in lockstep
+    viewer: bool = False
+    lcm_url: str | None = None
+    ground_truth: bool = True
+
+    def __post_init__(self) -> None:
+        if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0:
+            raise SimBridgeError(f"bad BridgeConfig: {self}")
+
+
+@dataclass
+class _Counters:
+    commands: int = 0
+    rejected: int = 0
+    overruns: int = 0
+    states: int = 0
+    frames: int = 0
+    last_error: str = field(default="")
+
+
+class SimBridgeNode:
+    """Runs a :class:`G1Sim` behind the LCM contract."""
+
+    def __init__(self, config: BridgeConfig, lc: lcm.LCM | None = None) -> None:
+        self.config = config
+        self.sim = G1Sim(config.scene, config.seed)
+        self.lc = lc or open_lcm(config.lcm_url)
+        self.counters = _Counters()
+        self._pending: list[MotorCommand] = []
+        self._sub: lcm.LCMSubscription | None = self.lc.subscribe(channels.JOINT_COMMAND, self._on_command)
+        self._state_seq = 0
+        self._camera = HeadCamera(self.sim.model, config.camera_width, config.camera_height) if config.camera_hz > 0 else None
+        self._next_frame_t = 0.0
+        self._viewer = None
+        if config.viewer:
+            from sim_bridge.viewer import open_viewer
+
+            self._viewer = open_viewer(self.sim.model, self.sim.data)
+
+    def _on_command(self, channel: str, data: bytes) -> None:
+        try:
+            cmd = MotorCommand.from_lcm(codec.decode(channel, data))
+        except (ContractError, SimBridgeError) as exc:
+            self.counters.rejected += 1
+            self.counters.last_error = str(exc)
+            log.warning("ignored joint command: %s", exc)
+            return
+        self.counters.commands += 1
+        self._pending.append(cmd)
+
+    def publish_state(self) -> None:
+        """Publish the current state (and ground truth, and a camera frame when one is due)."""
+        state = self.sim.read_state()
+        state.seq = self._state_seq
+        self.lc.publish(channels.ROBOT_STATE, codec.encode(channels.ROBOT_STATE, state))
+        if self.config.ground_truth:
+            gt = self.sim.ground_truth()
+            gt.state_seq = self._state_seq
+            self.lc.publish(channels.SIM_GROUND_TRUTH, codec.encode(channels.SIM_GROUND_TRUTH, gt))
+        if self._camera is not None and self.sim.data.time + 1e-9 >= self._next_frame_t:
+            img = self._camera.message(self.sim.data, self.config.scene, self.config.seed)
+            self.lc.publish(channels.CAMERA_IMAGE, codec.encode(channels.CAMERA_IMAGE, img))
+            self.counters.frames += 1
+            self._next_frame_t += 1.0 / self.config.camera_hz
+        if self._viewer is not None:
+            self._viewer.sync()
+        self.counters.states += 1
+
+    def _done(self) -> bool:
+        d = self.config.duration_s
+        running = self._viewer is None or self._viewer.is_running()
+        return not running or (d > 0 and self.sim.data.time >= d - 1e-9)
+
+    def step_once(self, command: MotorCommand | None) -> None:
+        """Apply ``command`` (if any), advance one control period, publish the next state."""
+        if command is not None:
+            self.sim.write_command(command)
+        self.sim.advance()
+        self._state_seq += 1
+        self.publish_state()
+
+    def run_lockstep(self) -> None:
+        """Lockstep loop (see the module docstring)."""
+        self.publish_state()
+        last_send = time.monotonic()
+        while not self._done():
+            self.lc.handle_timeout(50)
+            while self._pending and not self._done():
+                self.step_once(self._pending.pop(0))
+                last_send = time.monotonic()
+            if self._state_seq == 0 and time.monotonic() - last_send > self.config.keepalive_s:
+                self.publish_state()  # same seq 0: nothing has advanced
+                last_send = time.monotonic()
+
+    def run_realtime(self) -> None:
+        """Wall-clock paced loop on absolute deadlines (see the module docstring)."""
+        self.publish_state()
+        t0 = time.monotonic()
+        tick = 0
+        while not self._done():
+            tick += 1
+            deadline = t0 + tick * CONTROL_PERIOD_S
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self.lc.handle_timeout(max(1, int(remaining * 1000)))
+            latest = self._pending[-1] if self._pending else None
+            self._pending.clear()
+            self.step_once(latest)
+            if time.monotonic() > deadline + CONTROL_PERIOD_S:
+                self.counters.overruns += 1
+
+    def run(self) -> None:
+        """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
+        try:
+            (self.run_lockstep if self.config.lockstep else self.run_realtime)()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Unsubscribe and free the renderer and viewer."""
+        if self._sub is not None:
+            self.lc.unsubscribe(self._sub)
+            self._sub = None
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None

@@ -1,0 +1,237 @@
+"""Scene templates (one per task id of the databases) and their seeded variations, as pure data.
+
+:func:`sample_variation` turns ``(scene, seed)`` into a :class:`SceneVariation`: object placements,
+distractors, arm start pose, camera jitter and what each hand starts holding. It is a pure
+function of its arguments (``numpy`` ``SeedSequence([seed, crc32(scene)])``), so the same pair
+always gives the same scene, on any machine.
+
+Frames: world = the simulator's world (pelvis at ``PELVIS_POS_WORLD``, x forward, z up).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+
+from lcm_types.joints import Arm
+from sim_bridge.errors import SimBridgeError
+from sim_bridge.objects import CATALOGUE, DISTRACTORS
+
+__all__ = [
+    "LIFT_HEIGHT_M",
+    "NOMINAL_ARM_Q",
+    "SCENES",
+    "TABLE_CENTER_XY",
+    "TABLE_HALF_SIZE",
+    "TABLE_TOP_Z",
+    "PlacedObject",
+    "SceneTemplate",
+    "SceneVariation",
+    "TableSlot",
+    "sample_variation",
+    "scene_names",
+]
+
+TABLE_TOP_Z: Final = 0.72  # [m] world z of the table top (pelvis at 0.793)
+TABLE_CENTER_XY: Final = (0.52, 0.0)  # [m]
+TABLE_HALF_SIZE: Final = (0.32, 0.55)  # [m] half extents of the top in x, y
+LIFT_HEIGHT_M: Final = 0.05  # [m] target object counts as lifted this far above its start height
+
+# [rad] Arm start pose per side (ArmJoint order, 7 joints): TCPs ~15 cm above the table at about
+# (0.42, +-0.17, 0.87) m, hands pointing forward and 0.3 rad down. Shoulder roll is mirrored.
+NOMINAL_ARM_Q: Final = {
+    Arm.LEFT: np.array([-0.8, 0.2, 0.0, 1.1, 0.0, 0.0, 0.0]),
+    Arm.RIGHT: np.array([-0.8, -0.2, 0.0, 1.1, 0.0, 0.0, 0.0]),
+}
+_ARM_Q_JITTER: Final = np.array([0.04, 0.04, 0.05, 0.04, 0.05, 0.05, 0.05])  # [rad] uniform +-
+_CAMERA_POS_JITTER: Final = 0.01  # [m] uniform +- per axis
+_CAMERA_ANGLE_JITTER: Final = 0.05  # [rad] uniform +- on pitch and yaw
+
+
+@dataclass(frozen=True)
+class TableSlot:
+    """Where a task object goes: nominal xy [m] (world), uniform jitter [m], yaw jitter [rad].
+
+    ``alternatives``: other catalogue kinds the seed may put in this slot instead of ``obj``
+    (e.g. a rigid-grasp scene shows a cup or a sauce bottle), for more distinct images per task.
+    """
+
+    obj: str
+    xy: tuple[float, float]
+    jitter: float = 0.03
+    yaw_jitter: float = 0.3
+    instance: str = ""  # body name when one scene holds two of the same object ("" = the kind)
+    alternatives: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class SceneTemplate:
+    """A task scene: what is on the table, what each hand holds at start, which object is the target.
+
+    ``task`` and ``description`` may contain ``{target}``: the target's kind, in words.
+    ``target`` names the slot kind (or held kind) whose object is the task's target.
+    """
+
+    name: str
+    task: str
+    description: str
+    table: tuple[TableSlot, ...]
+    held: tuple[tuple[Arm, str], ...] = ()
+    target: str = ""
+    max_distractors: int = 2
+
+
+_GRASP_XY: Final = (0.29, -0.14)  # [m] in front of the right shoulder, reachable with a level, forward hand
+
+SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
+    SceneTemplate("follow_surface", "follow an irregular curved surface with the right hand",
+                  "a curved dome on the table in front of the right hand",
+                  (TableSlot("curved_surface", (0.34, -0.14), 0.02, 0.2),), target="curved_surface"),
+    SceneTemplate("apply_pressure", "press the massage ball held in the right hand onto the cushion",
+                  "right hand holds a massage ball above a cushion",
+                  (TableSlot("cushion", (0.30, -0.15), 0.015, 0.3),), held=((Arm.RIGHT, "massage_ball"),), target="cushion"),
+    SceneTemplate("dual_placement", "place the sauce bottle (left hand) and the egg (right hand) on the plates",
+                  "left hand holds a sauce bottle, right hand holds an egg, two plates on the table",
+                  (TableSlot("plate", (0.31, 0.18), 0.015, 0.0, "left_plate"),
+                   TableSlot("plate", (0.31, -0.18), 0.015, 0.0, "right_plate")),
+                  held=((Arm.LEFT, "sauce_bottle"), (Arm.RIGHT, "egg")), target="egg", max_distractors=1),
+    SceneTemplate("tool_poke", "poke the tomato with the fork held in the right hand",
+                  "right hand holds a fork above a tomato",
+                  (TableSlot("tomato", (0.36, -0.15), 0.015, 0.5),), held=((Arm.RIGHT, "fork"),), target="tomato"),
+    SceneTemplate("grasp_rigid", "grasp the {target} from the table and lift it", "a rigid {target} on the table",
+                  (TableSlot("cup", _GRASP_XY, 0.015, 3.1, alternatives=("sauce_bottle",)),), target="cup"),
+    SceneTemplate("grasp_soft", "grasp the {target} from the table and lift it without crushing it",
+                  "a soft {target} on the table",
+                  (TableSlot("tomato", _GRASP_XY, 0.015, 0.5, alternatives=("banana",)),), target="tomato"),
+    SceneTemplate("grasp_deformable", "grasp the {target} from the table and lift it", "a squeezable {target} on the table",
+                  (TableSlot("sponge", _GRASP_XY, 0.015, 0.3, alternatives=("massage_ball",)),), target="sponge"),
+    SceneTemplate("grasp_fragile", "grasp the egg from the table gently and lift it", "an egg on the table",
+                  (TableSlot("egg", _GRASP_XY, 0.015, 0.3),), target="egg"),
+    SceneTemplate("place_single", "place the tennis ball held in the right hand on the plate",
+                  "right hand holds a tennis ball, a plate on the table",
+                  (TableSlot("plate", (0.30, -0.13), 0.015, 0.0),), held=((Arm.RIGHT, "tennis_ball"),), target="tennis_ball"),
+)}
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """One object instance of a variation.
+
+    Attributes:
+        name: body name (unique in the scene), e.g. ``"egg"``, ``"left_plate"``, ``"block_0"``.
+        kind: catalogue key (``CATALOGUE`` or ``DISTRACTORS``).
+        pos: [m] world position of the body origin (for held objects: filled at reset from FK; here NaN).
+        yaw: [rad] rotation about world z.
+        held_by: the arm whose gripper starts holding it, or None.
+        rgba: colour override for distractors, else None.
+    """
+
+    name: str
+    kind: str
+    pos: tuple[float, float, float]
+    yaw: float
+    held_by: Arm | None = None
+    rgba: tuple[float, float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SceneVariation:
+    """A fully specified scene instance (pure data, deterministic per ``(scene, seed)``).
+
+    Attributes:
+        scene, seed: what it was sampled from.
+        objects: every object instance, task objects first.
+        arm_q_start: [rad] shape (14,), ArmJoint order.
+        camera_pos_offset: [m] added to the head camera position (torso frame).
+        camera_pitch_offset, camera_yaw_offset: [rad] added to its pitch (down positive) and yaw.
+        target: name of the task's target object in this variation (e.g. "cup" or "sauce_bottle").
+        task, description: the template's texts with the target filled in.
+    """
+
+    scene: str
+    seed: int
+    objects: tuple[PlacedObject, ...]
+    arm_q_start: np.ndarray
+    camera_pos_offset: tuple[float, float, float]
+    camera_pitch_offset: float
+    camera_yaw_offset: float
+    target: str
+    task: str
+    description: str
+
+    @property
+    def template(self) -> SceneTemplate:
+        """The scene's template."""
+        return SCENES[self.scene]
+
+    def held_by(self, arm: Arm) -> PlacedObject | None:
+        """The object ``arm`` starts holding, or None."""
+        return next((o for o in self.objects if o.held_by == arm), None)
+
+
+def scene_names() -> list[str]:
+    """All scene names, in definition order."""
+    return list(SCENES)
+
+
+def _footprint(kind: str) -> float:
+    spec = CATALOGUE.get(kind) or DISTRACTORS[kind]
+    if kind == "curved_surface":
+        return 0.2
+    return max(0.04, spec.nominal_width_m / 2 + 0.02)
+
+
+def sample_variation(scene: str, seed: int) -> SceneVariation:
+    """The seeded variation ``seed`` of ``scene`` (see the module docstring).
+
+    Raises:
+        SimBridgeError: unknown scene.
+    """
+    try:
+        tpl = SCENES[scene]
+    except KeyError:
+        raise SimBridgeError(f"unknown scene {scene!r}; known: {', '.join(SCENES)}") from None
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(scene.encode())]))
+    objects: list[PlacedObject] = []
+    taken: list[tuple[float, float, float]] = []  # (x, y, radius)
+    for arm, kind in tpl.held:
+        objects.append(PlacedObject(kind, kind, (math.nan,) * 3, 0.0, held_by=arm))
+    target = tpl.target
+    for slot in tpl.table:
+        choices = (slot.obj, *slot.alternatives)
+        kind = choices[int(rng.integers(len(choices)))] if slot.alternatives else slot.obj
+        if slot.obj == tpl.target:
+            target = kind
+        spec = CATALOGUE[kind]
+        x = slot.xy[0] + rng.uniform(-slot.jitter, slot.jitter)
+        y = slot.xy[1] + rng.uniform(-slot.jitter, slot.jitter)
+        yaw = rng.uniform(-slot.yaw_jitter, slot.yaw_jitter)
+        objects.append(PlacedObject(slot.instance or kind, kind, (x, y, TABLE_TOP_Z + spec.rest_height_m), yaw))
+        taken.append((x, y, _footprint(kind)))
+    n_distractors = int(rng.integers(0, tpl.max_distractors + 1))
+    stems = sorted(DISTRACTORS)
+    for i in range(n_distractors):
+        kind = stems[int(rng.integers(len(stems)))]
+        r = _footprint(kind)
+        for _ in range(50):  # rejection sampling; bounded so it always terminates
+            x, y = rng.uniform(0.27, 0.50), rng.uniform(-0.35, 0.35)
+            if all(math.hypot(x - tx, y - ty) > r + tr for tx, ty, tr in taken):
+                break
+        else:
+            continue
+        taken.append((x, y, r))
+        rgba = (*rng.uniform(0.15, 0.9, size=3).tolist(), 1.0)
+        objects.append(PlacedObject(f"{kind}_{i}", kind, (x, y, TABLE_TOP_Z + DISTRACTORS[kind].rest_height_m),
+                                    rng.uniform(-math.pi, math.pi), rgba=rgba))
+    arm_q = np.concatenate([NOMINAL_ARM_Q[Arm.LEFT], NOMINAL_ARM_Q[Arm.RIGHT]])
+    arm_q = arm_q + rng.uniform(-1.0, 1.0, size=14) * np.concatenate([_ARM_Q_JITTER, _ARM_Q_JITTER])
+    cam = tuple(rng.uniform(-_CAMERA_POS_JITTER, _CAMERA_POS_JITTER, size=3).tolist())
+    pitch, yaw = rng.uniform(-_CAMERA_ANGLE_JITTER, _CAMERA_ANGLE_JITTER, size=2).tolist()
+    arm_q.setflags(write=False)
+    words = target.replace("_", " ")
+    return SceneVariation(scene, int(seed), tuple(objects), arm_q, cam, pitch, yaw,  # type: ignore[arg-type]
+                          target, tpl.task.format(target=words), tpl.description.format(target=words))

@@ -1,0 +1,321 @@
+"""The simulated G1: one scene variation in MuJoCo, driven by the G1 motor law every physics step.
+
+:class:`G1Sim` implements :class:`sim_bridge.robot_side.RobotSide` and has no I/O: the LCM node
+(:mod:`sim_bridge.node`) and the tests drive it through ``write_command`` / ``advance`` /
+``read_state`` / ``ground_truth``. Everything is deterministic given (scene, seed, commands).
+
+Behaviour before the first command: the arms hold the start pose (PD at the default hold gains
+toward it, with the static gravity torque of that pose as feed-forward) and each gripper holds
+its start angle (open, or just closed on the object it starts holding) at full effort.
+
+Start-held objects (massage ball, fork, sauce bottle + egg) hang in the jaws *and* are attached
+to the wrist by a weld constraint, so a tool cannot slip out while it is used. The weld is
+released for good once that gripper opens 0.1 rad wider than the object: then physics alone
+decides (placing the bottle and the egg works by opening the gripper).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Final
+
+import mujoco
+import numpy as np
+
+from g1_description import GRIPPER_JOINT, TCP_SITE, WRIST_BODY
+from g1_description import gripper as grip
+from lcm_types import contact_t, object_pose_t, robot_state_t, sim_ground_truth_t
+from lcm_types.joints import ARM_JOINT_NAMES, NUM_ARM_JOINTS, Arm
+from sim_bridge.command import MotorCommand
+from sim_bridge.contacts import ContactRecord, aggregate_contacts, max_normal_force_on
+from sim_bridge.motor_law import gripper_torque, motor_torque, slew
+from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
+from sim_bridge.scene_model import build_scene_model, held_pose_in_wrist, weld_name
+from sim_bridge.scenes import LIFT_HEIGHT_M, SceneVariation, sample_variation
+
+__all__ = ["CONTROL_PERIOD_S", "RELEASE_MARGIN_RAD", "G1Sim"]
+
+CONTROL_PERIOD_S: Final = 0.02  # [s] one joint command per 20 ms (50 Hz)
+RELEASE_MARGIN_RAD: Final = 0.1  # [rad] a held object's weld goes once the gripper opens this much past it
+
+
+class G1Sim:
+    """One scene variation of the G1 in MuJoCo.
+
+    Args:
+        scene: scene name (:func:`sim_bridge.scenes.scene_names`).
+        seed: variation seed.
+    """
+
+    def __init__(self, scene: str, seed: int) -> None:
+        self.variation: SceneVariation = sample_variation(scene, seed)
+        self.model = build_scene_model(self.variation)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.n_substeps = round(CONTROL_PERIOD_S / m.opt.timestep)
+        arm_joints = [m.joint(n) for n in ARM_JOINT_NAMES]
+        self._arm_qadr = np.array([j.qposadr[0] for j in arm_joints])
+        self._arm_dadr = np.array([j.dofadr[0] for j in arm_joints])
+        self._arm_act = np.array([m.actuator(n).id for n in ARM_JOINT_NAMES])
+        self._tau_limit = np.array([m.actuator(n).ctrlrange[1] for n in ARM_JOINT_NAMES])
+        grip_joints = [m.joint(GRIPPER_JOINT[a]) for a in Arm]
+        self._grip_qadr = np.array([j.qposadr[0] for j in grip_joints])
+        self._grip_dadr = np.array([j.dofadr[0] for j in grip_joints])
+        self._grip_act = np.array([m.actuator(GRIPPER_JOINT[a]).id for a in Arm])
+        self._tcp_site = [m.site(TCP_SITE[a]).id for a in Arm]
+        self._entity_of_body = self._entities()
+        self._object_bodies = {o.name: m.body(o.name).id for o in self.variation.objects}
+        egg = self._object_bodies.get("egg")
+        self._egg_body: int | None = egg
+        self._egg_geoms = set(np.flatnonzero(m.geom_bodyid == egg).tolist()) if egg is not None else set()
+        self.reset()
+
+    # ----------------------------------------------------------------- set-up
+    def _entities(self) -> list[str]:
+        m = self.model
+        names = []
+        hand_root = {m.body(WRIST_BODY[a]).id: ("left_hand" if a == Arm.LEFT else "right_hand") for a in Arm}
+        object_names = {o.name for o in self.variation.objects}
+        for b in range(m.nbody):
+            name = m.body(b).name
+            entity = "world" if b == 0 else "robot"
+            walk = b
+            while walk > 0:
+                if walk in hand_root:
+                    entity = hand_root[walk]
+                    break
+                if m.body(walk).name in object_names:
+                    entity = m.body(walk).name
+                    break
+                if m.body(walk).name == "table":
+                    entity = "table"
+                walk = m.body_parentid[walk]
+            if b == 0:
+                entity = "floor"
+            names.append(entity if name != "table" else "table")
+        return names
+
+    def reset(self) -> None:
+        """Back to the variation's start: arms at the start pose, held objects in the jaws, no command."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self._arm_qadr] = self.variation.arm_q_start
+        grip_q = np.zeros(2)
+        for arm in Arm:
+            obj = self.variation.held_by(arm)
+            if obj is not None:
+                grip_q[arm] = held_pose_in_wrist(arm, obj.kind).gripper_q
+        d.qpos[self._grip_qadr] = grip_q
+        mujoco.mj_kinematics(m, d)
+        self._welds: dict[Arm, int] = {}
+        for arm in Arm:
+            obj = self.variation.held_by(arm)
+            if obj is None:
+                continue
+            held = held_pose_in_wrist(arm, obj.kind)
+            wrist = m.body(WRIST_BODY[arm]).id
+            pos = d.xpos[wrist] + d.xmat[wrist].reshape(3, 3) @ held.pos
+            quat = np.zeros(4)
+            mujoco.mju_mulQuat(quat, d.xquat[wrist], held.quat)
+            jnt = m.joint(f"{obj.name}_free")
+            d.qpos[jnt.qposadr[0]:jnt.qposadr[0] + 7] = [*pos, *quat]
+            self._welds[arm] = m.equality(weld_name(arm)).id
+        mujoco.mj_forward(m, d)
+        # Static gravity torque of the start pose (qvel = 0): the feed-forward of the start hold.
+        tau_g = d.qfrc_bias[self._arm_dadr].copy()
+        squeeze = np.array([0.03 if self.variation.held_by(a) is not None else 0.0 for a in Arm])
+        self._command = MotorCommand.hold(self.variation.arm_q_start, tau_g, grip_q + squeeze,
+                                          np.full(2, grip.GRIPPER_EFFORT_MAX))
+        self._grip_setpoint = grip_q + squeeze
+        self._start_z = {n: float(d.xpos[b][2]) for n, b in self._object_bodies.items()}
+        self.egg_broken = False
+        self.egg_peak_force = 0.0
+        self.last_arm_tau = np.zeros(NUM_ARM_JOINTS)
+
+    # ---------------------------------------------------------- RobotSide API
+    def write_command(self, command: MotorCommand) -> MotorCommand:
+        """Latch ``command``; it is applied on every physics step until the next one."""
+        self._command = command
+        return command
+
+    @property
+    def command(self) -> MotorCommand:
+        """The command in force (the start-pose hold, seq -1, before the first one)."""
+        return self._command
+
+    def physics_step(self) -> None:
+        """One physics step (2 ms): motor law from the latest command, gripper servo, ``mj_step``."""
+        m, d, c = self.model, self.data, self._command
+        q, dq = d.qpos[self._arm_qadr], d.qvel[self._arm_dadr]
+        tau = motor_torque(q, dq, c.q_des, c.dq_des, c.kp, c.kd, c.tau_ff, self._tau_limit)
+        gq, gdq = d.qpos[self._grip_qadr], d.qvel[self._grip_dadr]
+        self._grip_setpoint = slew(self._grip_setpoint, np.clip(c.gripper_q_des, 0.0, grip.GRIPPER_Q_MAX),
+                                   grip.GRIPPER_MAX_SPEED * m.opt.timestep)
+        tau_g = gripper_torque(gq, gdq, self._grip_setpoint, c.gripper_effort_max, grip.GRIPPER_KP, grip.GRIPPER_KD,
+                               grip.GRIPPER_EFFORT_MAX)
+        d.ctrl[self._arm_act] = tau
+        d.ctrl[self._grip_act] = tau_g
+        self.last_arm_tau = tau
+        mujoco.mj_step(m, d)
+        if self._egg_body is not None and not self.egg_broken:
+            self._check_egg()
+
+    def advance(self) -> None:
+        """One control period (CONTROL_PERIOD_S of physics), then the held-object release rule."""
+        for _ in range(self.n_substeps):
+            self.physics_step()
+        for arm, eq in list(self._welds.items()):
+            obj = self.variation.held_by(arm)
+            assert obj is not None
+            open_limit = held_pose_in_wrist(arm, obj.kind).gripper_q - RELEASE_MARGIN_RAD
+            if self.data.qpos[self._grip_qadr[arm]] < open_limit:
+                self.data.eq_active[eq] = 0
+                del self._welds[arm]
+
+    def read_state(self) -> robot_state_t:
+        """Measured state (``seq`` is left 0 for the caller to number)."""
+        d = self.data
+        msg = robot_state_t()
+        msg.utime = round(d.time * 1e6)
+        msg.seq = 0
+        msg.command_seq = self._command.seq
+        msg.q = d.qpos[self._arm_qadr].tolist()
+        msg.dq = d.qvel[self._arm_dadr].tolist()
+        msg.tau_est = d.actuator_force[self._arm_act].tolist()
+        msg.gripper_q = d.qpos[self._grip_qadr].tolist()
+        msg.gripper_dq = d.qvel[self._grip_dadr].tolist()
+        msg.gripper_effort = d.actuator_force[self._grip_act].tolist()
+        msg.source = robot_state_t.SOURCE_SIM
+        msg.fault = False
+        msg.fault_reason = ""
+        return msg
+
+    # ---------------------------------------------------------- ground truth
+    def contact_records(self, only_geoms: set[int] | None = None) -> list[ContactRecord]:
+        """Every active contact resolved to entities (optionally only those touching ``only_geoms``)."""
+        m, d = self.model, self.data
+        out = []
+        f6 = np.zeros(6)
+        for i in range(d.ncon):
+            con = d.contact[i]
+            g1, g2 = int(con.geom1), int(con.geom2)
+            if only_geoms is not None and g1 not in only_geoms and g2 not in only_geoms:
+                continue
+            if con.efc_address < 0:
+                continue
+            mujoco.mj_contactForce(m, d, i, f6)
+            frame = con.frame.reshape(3, 3)
+            # mj_contactForce gives the force of geom1 on geom2 in the contact frame (normal along
+            # frame row 0, pointing from geom1 to geom2); side a = geom2 here.
+            f_world = frame.T @ f6[:3]
+            b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
+            out.append(ContactRecord(self._entity_of_body[b2], self._entity_of_body[b1], b2, b1, f_world,
+                                     float(f6[0]), con.pos.copy()))
+        return out
+
+    def _check_egg(self) -> None:
+        assert self._egg_body is not None
+        force = max_normal_force_on(self.contact_records(self._egg_geoms), self._egg_body)
+        self.egg_peak_force = max(self.egg_peak_force, force)
+        if force > EGG_BREAK_FORCE_N:
+            self.egg_broken = True
+
+    def tcp_position(self, arm: Arm) -> np.ndarray:
+        """[m] World position of the TCP site of ``arm``."""
+        return self.data.site_xpos[self._tcp_site[arm]].copy()
+
+    def object_position(self, name: str) -> np.ndarray:
+        """[m] World position of object ``name``."""
+        return self.data.xpos[self._object_bodies[name]].copy()
+
+    def object_lifted(self) -> bool:
+        """The scene's target object is LIFT_HEIGHT_M above its start height (False for fixtures / none)."""
+        target = self.variation.target
+        if target not in self._object_bodies or not CATALOGUE[target].free:
+            return False
+        return bool(self.data.xpos[self._object_bodies[target]][2] - self._start_z[target] >= LIFT_HEIGHT_M)
+
+    def holding(self) -> dict[Arm, str]:
+        """What each hand holds: the welded object, else any free object that both jaws touch and is off the table."""
+        held: dict[Arm, str] = {arm: self.variation.held_by(arm).name for arm in self._welds}  # type: ignore[union-attr]
+        records = self.contact_records()
+        for arm in Arm:
+            if arm in held:
+                continue
+            hand = "left_hand" if arm == Arm.LEFT else "right_hand"
+            for name in self._object_bodies:
+                touching = {r.body_b if r.entity_a == name else r.body_a for r in records
+                            if {r.entity_a, r.entity_b} == {name, hand}}
+                on_table = any({r.entity_a, r.entity_b} == {name, "table"} for r in records)
+                if len(touching) >= 2 and not on_table:
+                    held[arm] = name
+        return held
+
+    def scene_description(self) -> dict[str, object]:
+        """The JSON-able scene description the scene-oracle perception backend reads."""
+        tpl = self.variation.template
+        held = self.holding()
+        objects = []
+        for o in self.variation.objects:
+            p = self.object_position(o.name)
+            spec = CATALOGUE.get(o.kind)
+            objects.append({"name": o.name, "kind": o.kind, "category": spec.category if spec else "distractor",
+                            "position": [round(float(v), 4) for v in p],
+                            "held_by": next((_side(a) for a, n in held.items() if n == o.name), None)})
+        var = self.variation
+        return {"scene": tpl.name, "seed": var.seed, "task": var.task, "description": var.description,
+                "target": var.target, "objects": objects,
+                "hands": {_side(a): held.get(a) for a in Arm},
+                "egg_broken": self.egg_broken}
+
+    def ground_truth(self) -> sim_ground_truth_t:
+        """The ``sim_ground_truth_t`` of the current state (``state_seq`` left 0 for the caller)."""
+        d = self.data
+        records = self.contact_records()
+        agg = aggregate_contacts(records)
+        msg = sim_ground_truth_t()
+        msg.utime = round(d.time * 1e6)
+        msg.state_seq = 0
+        msg.scene = self.variation.scene
+        msg.seed = self.variation.seed
+        hand_force = []
+        for arm in Arm:
+            hand = "left_hand" if arm == Arm.LEFT else "right_hand"
+            mine = {hand}
+            if arm in self._welds:
+                mine.add(self.variation.held_by(arm).name)  # type: ignore[union-attr]
+            total = np.zeros(3)
+            for r in records:
+                if r.entity_a in mine and r.entity_b not in mine:
+                    total += r.force_on_a
+                elif r.entity_b in mine and r.entity_a not in mine:
+                    total -= r.force_on_a
+            hand_force.append(float(np.linalg.norm(total)))
+        msg.hand_contact_force = hand_force
+        msg.contacts = []
+        for c in agg:
+            ct = contact_t()
+            ct.body_a, ct.body_b = c.body_a, c.body_b
+            ct.force = c.force.tolist()
+            ct.normal_force = c.normal_force
+            ct.position = c.position.tolist()
+            msg.contacts.append(ct)
+        msg.num_contacts = len(msg.contacts)
+        msg.objects = []
+        for name, b in self._object_bodies.items():
+            op = object_pose_t()
+            op.name = name
+            op.position = d.xpos[b].tolist()
+            op.quaternion = d.xquat[b].tolist()
+            msg.objects.append(op)
+        msg.num_objects = len(msg.objects)
+        msg.egg_broken = self.egg_broken
+        msg.egg_peak_force = float(self.egg_peak_force)
+        msg.egg_break_force = float(EGG_BREAK_FORCE_N)
+        msg.object_lifted = self.object_lifted()
+        msg.scene_description = json.dumps(self.scene_description(), sort_keys=True)
+        return msg
+
+
+def _side(arm: Arm) -> str:
+    return "left" if arm == Arm.LEFT else "right"

@@ -1,0 +1,86 @@
+"""Lockstep determinism: the same command stream gives a bit-identical state stream (in process and over LCM)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lcm_types import channels, codec, joint_command_t
+from lcm_types.bus import open_lcm
+from sim_bridge.command import MotorCommand
+from sim_bridge.sim import G1Sim
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _commands(n: int, q0: np.ndarray) -> list[joint_command_t]:
+    out = []
+    for k in range(n):
+        c = joint_command_t()
+        c.utime, c.seq, c.state_seq = k * 20000, k, k
+        c.q_des = (q0 + 0.2 * np.sin(0.1 * k + np.arange(14))).tolist()
+        c.dq_des = [0.0] * 14
+        c.kp = [60.0] * 14
+        c.kd = [1.5] * 14
+        c.tau_ff = [0.0] * 14
+        c.gripper_q_des = [0.3, 1.2 * (k > n // 2)]
+        c.gripper_effort_max = [1.0, 2.0]
+        c.mode = c.MODE_TRACK
+        out.append(c)
+    return out
+
+
+def _run_in_process(n: int) -> list[bytes]:
+    sim = G1Sim("dual_placement", 3)
+    stream = []
+    for cmd in _commands(n, np.array(sim.variation.arm_q_start)):
+        sim.write_command(MotorCommand.from_lcm(cmd))
+        sim.advance()
+        stream.append(sim.read_state().encode() + sim.ground_truth().encode())
+    return stream
+
+
+def test_lockstep_in_process_bit_identical() -> None:
+    a, b = _run_in_process(40), _run_in_process(40)
+    assert a == b
+    assert len(set(a)) == len(a)  # the state really moves
+
+
+@pytest.mark.slow
+@pytest.mark.lcm_bus
+def test_lockstep_over_lcm_subprocess_bit_identical(lcm_url: str) -> None:
+    def run() -> list[bytes]:
+        lc = open_lcm(lcm_url)
+        states: list[bytes] = []
+        lc.subscribe(channels.ROBOT_STATE, lambda _ch, data: states.append(bytes(data)))
+        env = dict(os.environ, LCM_DEFAULT_URL=lcm_url, PYTHONPATH=str(ROOT))
+        proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--scene", "grasp_rigid", "--seed", "4", "--lockstep",
+                                 "--camera-hz", "0", "--duration", "0.4"], cwd=ROOT, env=env)
+        try:
+            deadline = time.monotonic() + 60
+            while not states and time.monotonic() < deadline:
+                lc.handle_timeout(100)
+            q0 = np.array(codec.decode(channels.ROBOT_STATE, states[0]).q)
+            states[:] = states[:1]
+            for cmd in _commands(20, q0):
+                n = len(states)
+                lc.publish(channels.JOINT_COMMAND, codec.encode(channels.JOINT_COMMAND, cmd))
+                while len(states) == n and time.monotonic() < deadline:
+                    lc.handle_timeout(100)
+            assert proc.wait(timeout=30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        return states
+
+    a, b = run(), run()
+    assert len(a) == 21
+    seqs = [codec.decode(channels.ROBOT_STATE, s).seq for s in a]
+    assert seqs == list(range(21))
+    assert a == b

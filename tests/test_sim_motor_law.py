@@ -1,0 +1,48 @@
+"""The motor law as a pure function, and the torques the simulator really applies every physics step."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lcm_types.joints import ArmJoint
+from sim_bridge.command import MotorCommand
+from sim_bridge.motor_law import gripper_torque, motor_torque
+from sim_bridge.sim import G1Sim
+
+
+def test_motor_law_formula_and_clipping() -> None:
+    q, dq = np.array([0.1, -0.2]), np.array([0.5, 0.0])
+    tau = motor_torque(q, dq, np.array([0.3, 0.0]), np.zeros(2), np.array([10.0, 100.0]), np.array([2.0, 0.0]),
+                       np.array([0.5, 0.0]), np.array([25.0, 5.0]))
+    np.testing.assert_allclose(tau, [0.5 + 10 * 0.2 + 2 * -0.5, 5.0])
+    tau_g = gripper_torque(np.zeros(2), np.zeros(2), np.array([1.0, -1.0]), np.array([0.5, 9.0]), 20.0, 0.3, 2.0)
+    assert tau_g.tolist() == [0.5, -2.0]
+
+
+def test_sim_applies_the_motor_law_every_physics_step() -> None:
+    sim = G1Sim("grasp_rigid", 1)
+    rng = np.random.default_rng(0)
+    cmd = MotorCommand(q_des=np.array(sim.variation.arm_q_start) + rng.uniform(-0.3, 0.3, 14), dq_des=rng.uniform(-1, 1, 14),
+                       kp=rng.uniform(20, 200, 14), kd=rng.uniform(0.5, 3, 14), tau_ff=rng.uniform(-2, 2, 14),
+                       gripper_q_des=np.array([0.5, 0.2]), gripper_effort_max=np.array([1.0, 1.0]), seq=7)
+    sim.write_command(cmd)
+    limit = np.array([sim.model.actuator(j.name).ctrlrange[1] for j in ArmJoint])
+    clipped = 0
+    for _ in range(25):
+        q = sim.data.qpos[sim._arm_qadr].copy()
+        dq = sim.data.qvel[sim._arm_dadr].copy()
+        expected = motor_torque(q, dq, cmd.q_des, cmd.dq_des, cmd.kp, cmd.kd, cmd.tau_ff, limit)
+        sim.physics_step()
+        np.testing.assert_array_equal(sim.data.qfrc_actuator[sim._arm_dadr], expected)
+        clipped += int(np.any(np.abs(expected) == limit))
+    assert clipped > 0, "the test command must exercise the clipping"
+    assert sim.read_state().command_seq == 7
+
+
+def test_before_first_command_holds_start_pose() -> None:
+    sim = G1Sim("follow_surface", 2)
+    assert sim.read_state().command_seq == -1
+    for _ in range(50):
+        sim.advance()
+    q = np.array(sim.read_state().q)
+    assert np.abs(q - sim.variation.arm_q_start).max() < 0.03

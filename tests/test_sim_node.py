@@ -1,0 +1,53 @@
+"""The LCM node in real-time mode (subprocess), and the CLI's viewer/scene errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from lcm_types import channels, codec
+from lcm_types.bus import open_lcm
+from sim_bridge.__main__ import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_viewer_without_display_fails_clearly(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["--scene", "grasp_rigid", "--viewer", "--camera-hz", "0", "--duration", "0.1"]) == 2
+    assert "needs a display" in capsys.readouterr().err
+
+
+def test_unknown_scene_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["snapshot", "--scene", "nope"]) == 2
+    assert "unknown scene" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.lcm_bus
+def test_realtime_mode_publishes_state_ground_truth_and_images(lcm_url: str) -> None:
+    lc = open_lcm(lcm_url)
+    got: dict[str, list[bytes]] = {channels.ROBOT_STATE: [], channels.SIM_GROUND_TRUTH: [], channels.CAMERA_IMAGE: []}
+    for ch, box in got.items():
+        lc.subscribe(ch, lambda _c, d, box=box: box.append(bytes(d)))
+    env = dict(os.environ, LCM_DEFAULT_URL=lcm_url, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--scene", "tool_poke", "--seed", "1", "--camera-hz", "5",
+                             "--width", "160", "--height", "120", "--duration", "0.5"], cwd=ROOT, env=env)
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline:
+        lc.handle_timeout(50)
+    lc.handle_timeout(50)
+    assert proc.wait(timeout=10) == 0
+    states = [codec.decode(channels.ROBOT_STATE, d) for d in got[channels.ROBOT_STATE]]
+    assert len(states) >= 20 and [s.seq for s in states] == list(range(states[0].seq, states[0].seq + len(states)))
+    assert all(s.command_seq == -1 for s in states)  # nobody commanded: start-pose hold
+    gts = [codec.decode(channels.SIM_GROUND_TRUTH, d) for d in got[channels.SIM_GROUND_TRUTH]]
+    assert gts and gts[-1].scene == "tool_poke" and '"right": "fork"' in gts[-1].scene_description
+    imgs = [codec.decode(channels.CAMERA_IMAGE, d) for d in got[channels.CAMERA_IMAGE]]
+    assert len(imgs) >= 2 and imgs[0].width == 160 and imgs[0].size == 160 * 120 * 3
