@@ -1,0 +1,288 @@
+"""Load and strictly validate the impedance and gripper JSON databases.
+
+Every problem raises :class:`~retrieval.errors.DatabaseError` naming the file, the entry (id and
+index) and the field (a dotted path such as ``arms.right.K[2]``): unknown or missing fields, wrong
+types, wrong lengths, non-finite or negative gains, unknown arms / trajectories / categories /
+provenances, gripper angles outside the simulator's convention, empty texts and duplicate ids.
+A database that raises is never used: the process refuses to start rather than publish from it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from retrieval.errors import DatabaseError
+from retrieval.gripper_geometry import Q_TOUCH_RAD
+from retrieval.schema import (
+    ARM_NAMES,
+    CATEGORIES,
+    GRIPPER_MODES,
+    GRIPPER_SCHEMA,
+    IMPEDANCE_SCHEMA,
+    PROVENANCES,
+    SCHEMA_VERSION,
+    TRAJECTORIES,
+    ArmGainSpec,
+    GripperDatabase,
+    GripperEntry,
+    ImpedanceDatabase,
+    ImpedanceEntry,
+)
+
+__all__ = [
+    "DEFAULT_GRIPPER_DB",
+    "DEFAULT_IMPEDANCE_DB",
+    "load_gripper_db",
+    "load_impedance_db",
+    "parse_gripper_db",
+    "parse_impedance_db",
+]
+
+_DATA = Path(str(resources.files("retrieval") / "data"))
+DEFAULT_IMPEDANCE_DB = _DATA / "impedance_db.json"
+DEFAULT_GRIPPER_DB = _DATA / "gripper_db.json"
+
+_TOP_KEYS = {"schema", "schema_version", "entries"}
+_TOP_OPTIONAL = {"comment"}
+_IMP_KEYS = {"id", "scenario_id", "scenario", "descriptions", "trajectory", "arms", "notes"}
+_ARM_KEYS = {"K", "D", "provenance", "gripper", "gripper_context"}
+_PROV_KEYS = {"K", "D"}
+_GRIP_KEYS = {
+    "id",
+    "name",
+    "category",
+    "descriptions",
+    "nominal_width_m",
+    "open_rad",
+    "close_rad",
+    "provenance",
+    "notes",
+}
+
+
+class _Ctx:
+    """Where we are in a file, to build error messages."""
+
+    def __init__(self, file: str, entry: str | None = None) -> None:
+        self.file = file
+        self.entry = entry
+
+    def error(self, field: str | None, problem: str) -> DatabaseError:
+        return DatabaseError(self.file, self.entry, field, problem)
+
+    def keys(self, obj: Any, field: str | None, required: set[str], optional: frozenset[str] | set[str] = frozenset()) -> None:
+        if not isinstance(obj, Mapping):
+            raise self.error(field, f"expected a JSON object, got {type(obj).__name__}")
+        prefix = f"{field}." if field else ""
+        for key in sorted(required - obj.keys()):
+            raise self.error(prefix + key, "missing field")
+        for key in sorted(obj.keys() - required - set(optional)):
+            raise self.error(prefix + str(key), "unknown field")
+
+    def string(self, obj: Mapping[str, Any], key: str, field: str, *, allow_empty: bool = False) -> str:
+        value = obj[key]
+        if not isinstance(value, str):
+            raise self.error(field, f"expected a string, got {type(value).__name__} {value!r}")
+        if not allow_empty and not value.strip():
+            raise self.error(field, "must not be empty")
+        return value
+
+    def number(self, value: Any, field: str, *, nonnegative: bool = True) -> float:
+        # bool is an int in Python; a gain of `true` is a typo, not 1.0.
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(field, f"expected a number, got {type(value).__name__} {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.error(field, f"{value!r} is not finite")
+        if nonnegative and x < 0.0:
+            raise self.error(field, f"{x} is negative")
+        return x
+
+    def choice(self, value: Any, field: str, allowed: frozenset[str]) -> str:
+        if not isinstance(value, str) or value not in allowed:
+            raise self.error(field, f"{value!r} is not one of {sorted(allowed)}")
+        return value
+
+    def texts(self, obj: Mapping[str, Any], key: str) -> tuple[str, ...]:
+        value = obj[key]
+        if not isinstance(value, list) or not value:
+            raise self.error(key, "expected a non-empty list of strings")
+        out = []
+        for i, text in enumerate(value):
+            if not isinstance(text, str) or not text.strip():
+                raise self.error(f"{key}[{i}]", f"expected a non-empty string, got {text!r}")
+            out.append(text)
+        return tuple(out)
+
+    def vector3(self, value: Any, field: str) -> tuple[float, float, float]:
+        if not isinstance(value, list) or len(value) != 3:
+            n = len(value) if isinstance(value, list) else type(value).__name__
+            raise self.error(field, f"expected a list of 3 numbers (x, y, z), got {n}")
+        x, y, z = (self.number(v, f"{field}[{i}]") for i, v in enumerate(value))
+        return (x, y, z)
+
+    def provenance3(self, value: Any, field: str) -> tuple[str, str, str]:
+        if not isinstance(value, list) or len(value) != 3:
+            raise self.error(field, "expected a list of 3 provenances (x, y, z)")
+        a, b, c = (self.choice(v, f"{field}[{i}]", PROVENANCES) for i, v in enumerate(value))
+        return (a, b, c)
+
+
+def _sha256(doc: Any) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _read(path: Path) -> Any:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DatabaseError(str(path), None, None, f"cannot read: {exc}") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DatabaseError(str(path), None, None, f"invalid JSON: {exc}") from exc
+
+
+def _header(ctx: _Ctx, doc: Any, schema: str) -> list[Any]:
+    ctx.keys(doc, None, _TOP_KEYS, _TOP_OPTIONAL)
+    if doc["schema"] != schema:
+        raise ctx.error("schema", f"expected {schema!r}, got {doc['schema']!r}")
+    if doc["schema_version"] != SCHEMA_VERSION or isinstance(doc["schema_version"], bool):
+        raise ctx.error("schema_version", f"expected {SCHEMA_VERSION}, got {doc['schema_version']!r}")
+    entries = doc["entries"]
+    if not isinstance(entries, list) or not entries:
+        raise ctx.error("entries", "expected a non-empty list")
+    return entries
+
+
+def _entry_ctx(file: str, raw: Any, index: int, seen: dict[str, int]) -> tuple[_Ctx, str]:
+    ctx = _Ctx(file, f"#{index}")
+    if not isinstance(raw, Mapping):
+        raise ctx.error(None, f"expected a JSON object, got {type(raw).__name__}")
+    entry_id = raw.get("id")
+    if not isinstance(entry_id, str) or not entry_id.strip():
+        raise ctx.error("id", f"expected a non-empty string, got {entry_id!r}")
+    ctx.entry = f"{entry_id!r} (index {index})"
+    if entry_id in seen:
+        raise ctx.error("id", f"duplicate id (first at index {seen[entry_id]})")
+    seen[entry_id] = index
+    return ctx, entry_id
+
+
+def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
+    field = f"arms.{name}"
+    ctx.keys(raw, field, _ARM_KEYS)
+    prov = raw["provenance"]
+    ctx.keys(prov, f"{field}.provenance", _PROV_KEYS)
+    context = raw["gripper_context"]
+    if context is not None and (not isinstance(context, str) or not context.strip()):
+        raise ctx.error(f"{field}.gripper_context", f"expected null or a non-empty string, got {context!r}")
+    return ArmGainSpec(
+        arm=ARM_NAMES[name],
+        K=ctx.vector3(raw["K"], f"{field}.K"),
+        D=ctx.vector3(raw["D"], f"{field}.D"),
+        provenance_K=ctx.provenance3(prov["K"], f"{field}.provenance.K"),
+        provenance_D=ctx.provenance3(prov["D"], f"{field}.provenance.D"),
+        gripper=ctx.choice(raw["gripper"], f"{field}.gripper", GRIPPER_MODES),
+        gripper_context=context,
+    )
+
+
+def parse_impedance_db(doc: Any, source: str = "<impedance db>") -> ImpedanceDatabase:
+    """Validate a parsed impedance-database JSON document.
+
+    Args:
+        doc: the ``json.load`` result.
+        source: file name used in error messages.
+
+    Returns:
+        The typed database.
+
+    Raises:
+        DatabaseError: the document breaks the schema (names file, entry and field).
+    """
+    entries_raw = _header(_Ctx(source), doc, IMPEDANCE_SCHEMA)
+    seen: dict[str, int] = {}
+    entries = []
+    for index, raw in enumerate(entries_raw):
+        ctx, entry_id = _entry_ctx(source, raw, index, seen)
+        ctx.keys(raw, None, _IMP_KEYS)
+        arms_raw = raw["arms"]
+        if not isinstance(arms_raw, Mapping) or not arms_raw:
+            raise ctx.error("arms", "expected a non-empty object keyed by arm name")
+        for name in arms_raw:
+            if name not in ARM_NAMES:
+                raise ctx.error(f"arms.{name}", f"unknown arm; known: {sorted(ARM_NAMES)}")
+        arms = tuple(_arm(ctx, name, arms_raw[name]) for name in sorted(arms_raw, key=lambda n: ARM_NAMES[n]))
+        entries.append(
+            ImpedanceEntry(
+                id=entry_id,
+                scenario_id=ctx.string(raw, "scenario_id", "scenario_id"),
+                scenario=ctx.string(raw, "scenario", "scenario"),
+                descriptions=ctx.texts(raw, "descriptions"),
+                trajectory=ctx.choice(raw["trajectory"], "trajectory", TRAJECTORIES),
+                arms=arms,
+                notes=ctx.string(raw, "notes", "notes", allow_empty=True),
+            )
+        )
+    return ImpedanceDatabase(entries=tuple(entries), content_sha256=_sha256(doc), source=source)
+
+
+def parse_gripper_db(doc: Any, source: str = "<gripper db>") -> GripperDatabase:
+    """Validate a parsed gripper-database JSON document.
+
+    Args:
+        doc: the ``json.load`` result.
+        source: file name used in error messages.
+
+    Returns:
+        The typed database.
+
+    Raises:
+        DatabaseError: the document breaks the schema (names file, entry and field).
+    """
+    entries_raw = _header(_Ctx(source), doc, GRIPPER_SCHEMA)
+    seen: dict[str, int] = {}
+    entries = []
+    for index, raw in enumerate(entries_raw):
+        ctx, entry_id = _entry_ctx(source, raw, index, seen)
+        ctx.keys(raw, None, _GRIP_KEYS)
+        width = ctx.number(raw["nominal_width_m"], "nominal_width_m")
+        if width <= 0.0:
+            raise ctx.error("nominal_width_m", f"{width} m must be > 0")
+        open_rad = ctx.number(raw["open_rad"], "open_rad")
+        close_rad = ctx.number(raw["close_rad"], "close_rad")
+        if close_rad >= Q_TOUCH_RAD:
+            raise ctx.error("close_rad", f"{close_rad} rad must be < {Q_TOUCH_RAD} rad (fingers touching)")
+        if open_rad >= close_rad:
+            raise ctx.error("open_rad", f"{open_rad} rad must be < close_rad {close_rad} rad (0 = fully open)")
+        entries.append(
+            GripperEntry(
+                id=entry_id,
+                name=ctx.string(raw, "name", "name"),
+                category=ctx.choice(raw["category"], "category", CATEGORIES),
+                descriptions=ctx.texts(raw, "descriptions"),
+                nominal_width_m=width,
+                open_rad=open_rad,
+                close_rad=close_rad,
+                provenance=ctx.choice(raw["provenance"], "provenance", PROVENANCES),
+                notes=ctx.string(raw, "notes", "notes", allow_empty=True),
+            )
+        )
+    return GripperDatabase(entries=tuple(entries), content_sha256=_sha256(doc), source=source)
+
+
+def load_impedance_db(path: str | Path = DEFAULT_IMPEDANCE_DB) -> ImpedanceDatabase:
+    """Read and validate an impedance database file (see :func:`parse_impedance_db`)."""
+    return parse_impedance_db(_read(Path(path)), source=Path(path).name)
+
+
+def load_gripper_db(path: str | Path = DEFAULT_GRIPPER_DB) -> GripperDatabase:
+    """Read and validate a gripper database file (see :func:`parse_gripper_db`)."""
+    return parse_gripper_db(_read(Path(path)), source=Path(path).name)

@@ -1,0 +1,45 @@
+"""The conservative default gain set and the out-of-distribution similarity floor.
+
+**Rule for the controller (rt_controller).** A gain set with ``out_of_distribution`` or
+``is_default`` true is *not* a task: the controller must not start (or continue into) a task on it.
+It may accept it only as a hold set: stay where it is (or finish retreating) with these soft,
+well-damped gains and the grippers open, until a matched gain set (``is_default`` false) arrives
+and an operator/orchestrator starts a task with it. ``task_id`` and ``trajectory`` are empty in it,
+so there is nothing to run.
+
+**The default.** K = 1 virtual N/m on every axis (half the softest database entry, 2 virtual N/m),
+D = 2 virtual N s/m (critically damped for a virtual mass of 1, over-damped below it; more damped
+than any database entry relative to its stiffness), both arms, grippers open (open = close = 0 rad,
+so a "close" action cannot squeeze anything).
+
+**The floor** (:data:`OOD_FLOOR`). The best stage-1 cosine similarity must be at least this for a
+task to be chosen. Calibrated with ``python -m retrieval calibrate retrieval/data/calibration.jsonl``
+(a case file kept separate from the evaluation set ``paraphrases.jsonl``): with all-MiniLM-L6-v2
+and schema-1 databases, in-distribution phrasings scored >= 0.63 and unrelated scenes <= 0.46; the
+floor is the midpoint of that gap, rounded to 0.01. Erring high is the safe side: a false OOD only
+makes the robot hold, a false match runs a task. Re-run the calibration after any change to the
+model or to the descriptions, and update this constant.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+from lcm_types.joints import Arm
+from retrieval.gripper_geometry import Q_OPEN_RAD
+from retrieval.result import ArmResult, GripperMatch
+
+__all__ = ["DEFAULT_ARMS", "DEFAULT_D", "DEFAULT_K", "OOD_FLOOR", "default_arms"]
+
+OOD_FLOOR: Final = 0.54  # [cosine] see module doc for the calibration
+DEFAULT_K: Final = (1.0, 1.0, 1.0)  # [virtual N/m]
+DEFAULT_D: Final = (2.0, 2.0, 2.0)  # [virtual N s/m]
+DEFAULT_ARMS: Final = (Arm.LEFT, Arm.RIGHT)
+
+
+def default_arms() -> tuple[ArmResult, ...]:
+    """The default gains for both arms, grippers open and holding nothing."""
+    open_gripper = GripperMatch(
+        gripper_id=None, score=None, open_rad=Q_OPEN_RAD, close_rad=Q_OPEN_RAD, category=None, query="", runner_up=None
+    )
+    return tuple(ArmResult(arm=arm, K=DEFAULT_K, D=DEFAULT_D, gripper=open_gripper) for arm in DEFAULT_ARMS)

@@ -1,0 +1,208 @@
+"""Evaluation and floor calibration over a JSON-lines case file.
+
+Case file: one JSON object per line (blank lines and lines starting with ``#`` are skipped)::
+
+    {"text": "pick up the egg", "task_id": "grasp_fragile", "gripper": {"right": "egg"}}
+    {"text": "a dog on a couch", "task_id": null}
+
+``task_id`` null means the text is out of distribution and must be flagged. ``gripper`` is optional:
+expected gripper id per arm (``null`` = that arm holds nothing). Metrics (:func:`evaluate`):
+
+* ``stage1_accuracy``: in-distribution cases whose task is right and not flagged OOD;
+* ``stage2_accuracy``: cases with ``gripper`` whose every listed arm got the expected entry;
+* ``both_accuracy``: cases with ``gripper`` right in both stages;
+* ``ood_detected`` / ``ood_total``: OOD cases flagged; ``false_ood``: in-distribution cases flagged.
+
+The issue's acceptance thresholds are :data:`THRESHOLDS`; ``passed`` says whether they hold.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+from retrieval.errors import DatabaseError
+from retrieval.result import RetrievalResult, arm_name
+from retrieval.retriever import Retriever
+from retrieval.schema import ARM_NAMES
+
+__all__ = ["THRESHOLDS", "Case", "calibrate", "evaluate", "load_cases"]
+
+THRESHOLDS: Final = {"stage1_accuracy": 0.95, "stage2_accuracy": 0.90, "ood_recall": 1.0}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One evaluation case.
+
+    Attributes:
+        text: the label text.
+        task_id: expected task, ``None`` for out of distribution.
+        gripper: expected gripper id per arm name (``None`` value = holds nothing); ``None`` = not checked.
+        line: line number in the file.
+    """
+
+    text: str
+    task_id: str | None
+    gripper: dict[str, str | None] | None
+    line: int
+
+
+def load_cases(path: str | Path, known_tasks: set[str] | None = None, known_grippers: set[str] | None = None) -> list[Case]:
+    """Read and validate a case file.
+
+    Raises:
+        DatabaseError: bad JSON, missing/unknown fields, or ids the databases do not have.
+    """
+    file = Path(path).name
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise DatabaseError(file, None, None, f"cannot read: {exc}") from exc
+    cases = []
+    for n, line in enumerate(lines, start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        where = f"line {n}"
+        try:
+            raw = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise DatabaseError(file, where, None, f"invalid JSON: {exc}") from exc
+        if not isinstance(raw, dict):
+            raise DatabaseError(file, where, None, "expected a JSON object")
+        for key in sorted({"text", "task_id"} - raw.keys()):
+            raise DatabaseError(file, where, key, "missing field")
+        for key in sorted(raw.keys() - {"text", "task_id", "gripper"}):
+            raise DatabaseError(file, where, key, "unknown field")
+        text, task_id, gripper = raw["text"], raw["task_id"], raw.get("gripper")
+        if not isinstance(text, str) or not text.strip():
+            raise DatabaseError(file, where, "text", "expected a non-empty string")
+        if task_id is not None and (not isinstance(task_id, str) or (known_tasks and task_id not in known_tasks)):
+            raise DatabaseError(file, where, "task_id", f"{task_id!r} is not a task of the impedance database")
+        if gripper is not None:
+            if not isinstance(gripper, dict) or not gripper or task_id is None:
+                raise DatabaseError(file, where, "gripper", "expected an object {arm: id or null} on an in-distribution case")
+            for arm, gid in gripper.items():
+                if arm not in ARM_NAMES:
+                    raise DatabaseError(file, where, f"gripper.{arm}", f"unknown arm; known: {sorted(ARM_NAMES)}")
+                if gid is not None and (not isinstance(gid, str) or (known_grippers and gid not in known_grippers)):
+                    raise DatabaseError(file, where, f"gripper.{arm}", f"{gid!r} is not an entry of the gripper database")
+        cases.append(Case(text=text, task_id=task_id, gripper=gripper, line=n))
+    if not cases:
+        raise DatabaseError(file, None, None, "no cases")
+    return cases
+
+
+def _got_grippers(result: RetrievalResult) -> dict[str, str | None]:
+    return {arm_name(a.arm): a.gripper.gripper_id for a in result.arms}
+
+
+def evaluate(retriever: Retriever, cases: list[Case]) -> dict[str, Any]:
+    """Run every case and compute the metrics (module doc); JSON-serializable."""
+    rows = []
+    task_conf: Counter[tuple[str, str]] = Counter()
+    grip_conf: Counter[tuple[str, str]] = Counter()
+    n_in = s1 = n_grip = s2 = both = ood_total = ood_detected = false_ood = 0
+    for case in cases:
+        r = retriever.query(case.text)
+        got_grip = _got_grippers(r)
+        ok1 = ok2 = None
+        if case.task_id is None:
+            ood_total += 1
+            ood_detected += r.out_of_distribution
+            ok = r.out_of_distribution
+            if not ok:
+                task_conf[("<ood>", str(r.task_id))] += 1
+        else:
+            n_in += 1
+            false_ood += r.out_of_distribution
+            ok1 = (not r.out_of_distribution) and r.task_id == case.task_id
+            s1 += ok1
+            if not ok1:
+                task_conf[(case.task_id, "<ood>" if r.out_of_distribution else str(r.task_id))] += 1
+            ok = ok1
+            if case.gripper is not None:
+                n_grip += 1
+                ok2 = all(got_grip.get(arm) == gid for arm, gid in case.gripper.items())
+                s2 += ok2
+                both += ok1 and ok2
+                for arm, gid in case.gripper.items():
+                    if got_grip.get(arm) != gid:
+                        grip_conf[(f"{arm}:{gid}", f"{arm}:{got_grip.get(arm)}")] += 1
+                ok = ok1 and ok2
+        rows.append(
+            {
+                "line": case.line,
+                "text": case.text,
+                "expected": {"task_id": case.task_id, "gripper": case.gripper},
+                "got": {"task_id": r.task_id, "gripper": got_grip, "out_of_distribution": r.out_of_distribution},
+                "scores": {
+                    "task": r.task_score,
+                    "candidates": [{"task_id": t, "score": s} for t, s in r.candidates],
+                    "gripper": {arm_name(a.arm): a.gripper.score for a in r.arms},
+                },
+                "stage1_ok": ok1,
+                "stage2_ok": ok2,
+                "ok": bool(ok),
+            }
+        )
+
+    def ratio(a: int, b: int) -> float | None:
+        return a / b if b else None
+
+    report: dict[str, Any] = {
+        "n": len(cases),
+        "n_in_distribution": n_in,
+        "stage1_correct": s1,
+        "stage1_accuracy": ratio(s1, n_in),
+        "n_gripper_cases": n_grip,
+        "stage2_correct": s2,
+        "stage2_accuracy": ratio(s2, n_grip),
+        "both_accuracy": ratio(both, n_grip),
+        "ood_total": ood_total,
+        "ood_detected": ood_detected,
+        "false_ood": false_ood,
+        "ood_floor": retriever.ood_floor,
+        "confusions": {
+            "task": [{"expected": e, "got": g, "count": c} for (e, g), c in sorted(task_conf.items())],
+            "gripper": [{"expected": e, "got": g, "count": c} for (e, g), c in sorted(grip_conf.items())],
+        },
+        "thresholds": dict(THRESHOLDS),
+        "cases": rows,
+    }
+    report["passed"] = (
+        (report["stage1_accuracy"] or 0.0) >= THRESHOLDS["stage1_accuracy"]
+        and (n_grip == 0 or (report["stage2_accuracy"] or 0.0) >= THRESHOLDS["stage2_accuracy"])
+        and ood_detected == ood_total
+    )
+    return report
+
+
+def calibrate(retriever: Retriever, cases: list[Case]) -> dict[str, Any]:
+    """Stage-1 best-score distributions of in-distribution vs OOD cases, and a suggested floor.
+
+    The suggestion is the midpoint between the highest OOD score and the lowest in-distribution
+    score, rounded to 0.01 (``separable`` false when the two overlap: then no floor separates them
+    and the descriptions or the case file need work).
+    """
+    unbounded = Retriever(retriever.embedder, retriever.kb, ood_floor=-2.0)
+    ind = sorted(unbounded.query(c.text).task_score for c in cases if c.task_id is not None)
+    ood = sorted(unbounded.query(c.text).task_score for c in cases if c.task_id is None)
+    if not ind or not ood:
+        raise DatabaseError("calibration cases", None, None, "need both in-distribution and out-of-distribution cases")
+    lo, hi = ood[-1], ind[0]
+    return {
+        "n_in_distribution": len(ind),
+        "n_ood": len(ood),
+        "in_distribution_min": hi,
+        "in_distribution_median": ind[len(ind) // 2],
+        "ood_max": lo,
+        "ood_median": ood[len(ood) // 2],
+        "separable": hi > lo,
+        "suggested_floor": round((lo + hi) / 2.0, 2),
+        "in_distribution_scores": ind,
+        "ood_scores": ood,
+    }

@@ -1,0 +1,124 @@
+"""Vector index over database descriptions: FAISS, inner product on unit vectors (= cosine).
+
+Each database entry contributes one row per description; an entry's score for a query is the
+**maximum** over its rows (the best-matching phrasing wins, so adding descriptions never dilutes
+an entry). Rows are searched with FAISS and folded into per-entry scores by
+:func:`best_per_entry`, a pure function.
+
+Index type per size (figures from ``benchmarks/bench_retrieval.py`` on the project's 2-core
+machines, FAISS on one thread; see the retrieval README section):
+
+* up to :data:`EXACT_MAX_ROWS` (200 000) rows: ``IndexFlatIP``, **exact**. ~40 us at 9 entries,
+  ~0.13 ms at 1 000, ~13 ms at 100 000 (idle machine): at 100 000 the same order as embedding the
+  label (~9 ms), for a query that arrives at most about once per task. Exactness is worth more than
+  those milliseconds: a wrong nearest entry means wrong gains on the robot. At 100 000 the
+  alternative, ``IndexHNSWFlat`` (M 32, efSearch 128), searched in ~0.3 ms but took 43-127 s to
+  build and, on the benchmark's synthetic data, missed the exact best entry for ~9 % of real labels.
+* above it: ``IndexHNSWFlat`` (M = 32, efConstruction 80, efSearch 128, inner product),
+  approximate; a flat scan would cost tens of milliseconds per query there. Re-check its
+  agreement with the exact index (the benchmark reports it) when a database gets that large.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Final
+
+import faiss
+import numpy as np
+import numpy.typing as npt
+
+from retrieval.errors import RetrievalError
+
+__all__ = ["EXACT_MAX_ROWS", "EntryIndex", "best_per_entry", "make_faiss_index"]
+
+EXACT_MAX_ROWS: Final = 200_000
+HNSW_M: Final = 32
+HNSW_EF_SEARCH: Final = 128
+HNSW_EF_CONSTRUCTION: Final = 80
+SEARCH_ROWS: Final = 64  # rows fetched per query before folding into entries (>= rows of any one entry)
+
+
+def make_faiss_index(n_rows: int, dim: int, *, kind: str = "auto") -> faiss.Index:
+    """An empty FAISS inner-product index suited to ``n_rows`` vectors of ``dim``.
+
+    Args:
+        n_rows: number of vectors that will be added.
+        dim: vector dimension.
+        kind: ``"auto"`` (by size, see module doc), ``"flat"`` or ``"hnsw"``.
+
+    Returns:
+        The index (nothing added yet).
+    """
+    if kind == "auto":
+        kind = "flat" if n_rows <= EXACT_MAX_ROWS else "hnsw"
+    if kind == "flat":
+        return faiss.IndexFlatIP(dim)
+    if kind == "hnsw":
+        index = faiss.IndexHNSWFlat(dim, HNSW_M, faiss.METRIC_INNER_PRODUCT)
+        index.hnsw.efConstruction = HNSW_EF_CONSTRUCTION
+        index.hnsw.efSearch = HNSW_EF_SEARCH
+        return index
+    raise RetrievalError(f"unknown index kind {kind!r} (auto, flat, hnsw)")
+
+
+def best_per_entry(scores: Sequence[float], rows: Sequence[int], row_entry: npt.NDArray[np.int64]) -> list[tuple[int, float]]:
+    """Fold row hits into entry hits: each entry's best row score, best entry first.
+
+    Args:
+        scores: similarity of each hit row.
+        rows: row number of each hit (``-1`` = no hit, ignored).
+        row_entry: entry index of every row, shape (n_rows,).
+
+    Returns:
+        ``[(entry_index, score), ...]`` sorted by score descending, ties by entry index.
+    """
+    best: dict[int, float] = {}
+    for score, row in zip(scores, rows, strict=True):
+        if row < 0:
+            continue
+        entry = int(row_entry[row])
+        if entry not in best or score > best[entry]:
+            best[entry] = float(score)
+    return sorted(best.items(), key=lambda kv: (-kv[1], kv[0]))
+
+
+@dataclass
+class EntryIndex:
+    """A FAISS index whose rows belong to database entries.
+
+    Attributes:
+        faiss_index: the FAISS index (inner product).
+        row_entry: entry index of every row, shape (n_rows,).
+        n_entries: number of entries.
+    """
+
+    faiss_index: faiss.Index
+    row_entry: npt.NDArray[np.int64]
+    n_entries: int
+
+    @classmethod
+    def build(cls, vectors: npt.NDArray[np.float32], row_entry: Sequence[int], *, kind: str = "auto") -> EntryIndex:
+        """Index unit-norm ``vectors`` (shape (n_rows, dim)), row ``i`` belonging to entry ``row_entry[i]``."""
+        owners = np.asarray(row_entry, dtype=np.int64)
+        if vectors.ndim != 2 or vectors.shape[0] != owners.shape[0] or owners.shape[0] == 0:
+            raise RetrievalError(f"index build: {vectors.shape} vectors for {owners.shape[0]} row owners")
+        index = make_faiss_index(vectors.shape[0], vectors.shape[1], kind=kind)
+        index.add(np.ascontiguousarray(vectors, dtype=np.float32))
+        return cls(faiss_index=index, row_entry=owners, n_entries=int(owners.max()) + 1)
+
+    @property
+    def dim(self) -> int:
+        """Vector dimension."""
+        return int(self.faiss_index.d)
+
+    def search(self, query: npt.NDArray[np.float32], k_entries: int = 2) -> list[tuple[int, float]]:
+        """The best ``k_entries`` entries for one unit-norm query vector of shape (dim,).
+
+        Returns:
+            ``[(entry_index, cosine), ...]``, best first (fewer if the index has fewer entries).
+        """
+        k_rows = min(self.faiss_index.ntotal, max(SEARCH_ROWS, k_entries))
+        scores, rows = self.faiss_index.search(np.ascontiguousarray(query.reshape(1, -1), dtype=np.float32), k_rows)
+        return best_per_entry(scores[0].tolist(), rows[0].tolist(), self.row_entry)[:k_entries]

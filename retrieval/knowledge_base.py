@@ -1,0 +1,93 @@
+"""The two databases together with their embedded FAISS indices: what retrieval searches."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+from retrieval.embedder import Embedder
+from retrieval.index import EntryIndex
+from retrieval.schema import SCHEMA_VERSION, GripperDatabase, ImpedanceDatabase
+
+__all__ = ["KnowledgeBase", "build_knowledge_base", "database_version", "index_key"]
+
+
+def database_version(impedance: ImpedanceDatabase, gripper: GripperDatabase) -> str:
+    """Schema version and content hashes of both databases, as published in ``gain_set_t``.
+
+    Example: ``"v1 impedance:3f9a0c1d2e4b gripper:77ab01c3d9e2"``.
+    """
+    return f"v{SCHEMA_VERSION} impedance:{impedance.content_sha256[:12]} gripper:{gripper.content_sha256[:12]}"
+
+
+def index_key(impedance: ImpedanceDatabase, gripper: GripperDatabase, embedder_identity: str) -> str:
+    """SHA-256 (hex) over both database contents and the embedding model's identity.
+
+    A persisted index is valid only for exactly this key: any edit of a database (a description, a
+    gain) or another model/weights changes it, and the index is rebuilt.
+    """
+    h = hashlib.sha256()
+    for part in (f"schema:{SCHEMA_VERSION}", impedance.content_sha256, gripper.content_sha256, embedder_identity):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class KnowledgeBase:
+    """Databases plus indices.
+
+    Attributes:
+        impedance: the validated impedance database.
+        gripper: the validated gripper database.
+        task_index: stage-1 index, rows = impedance entry descriptions.
+        gripper_index: stage-2 index, rows = gripper entry descriptions.
+        embedder_identity: identity of the model that embedded the rows (queries must use it too).
+        key: :func:`index_key` of all of the above.
+    """
+
+    impedance: ImpedanceDatabase
+    gripper: GripperDatabase
+    task_index: EntryIndex
+    gripper_index: EntryIndex
+    embedder_identity: str
+    key: str
+
+    @property
+    def version(self) -> str:
+        """:func:`database_version` of the databases."""
+        return database_version(self.impedance, self.gripper)
+
+
+def _rows(entries: tuple) -> tuple[list[str], list[int]]:  # type: ignore[type-arg]
+    texts: list[str] = []
+    owners: list[int] = []
+    for i, entry in enumerate(entries):
+        texts.extend(entry.descriptions)
+        owners.extend([i] * len(entry.descriptions))
+    return texts, owners
+
+
+def build_knowledge_base(impedance: ImpedanceDatabase, gripper: GripperDatabase, embedder: Embedder) -> KnowledgeBase:
+    """Embed every description of both databases and index them (exact ``IndexFlatIP`` at this size).
+
+    Args:
+        impedance: validated impedance database.
+        gripper: validated gripper database.
+        embedder: the model; queries must later be embedded with the same one.
+
+    Returns:
+        The knowledge base.
+    """
+    task_texts, task_owners = _rows(impedance.entries)
+    grip_texts, grip_owners = _rows(gripper.entries)
+    vectors = embedder.embed(task_texts + grip_texts)
+    n = len(task_texts)
+    return KnowledgeBase(
+        impedance=impedance,
+        gripper=gripper,
+        task_index=EntryIndex.build(vectors[:n], task_owners),
+        gripper_index=EntryIndex.build(vectors[n:], grip_owners),
+        embedder_identity=embedder.identity,
+        key=index_key(impedance, gripper, embedder.identity),
+    )

@@ -1,0 +1,94 @@
+"""Load databases, model and index in one call (what the CLI and the process do at start)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import faiss
+
+from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB, load_gripper_db, load_impedance_db
+from retrieval.defaults import OOD_FLOOR
+from retrieval.embedder import Embedder
+from retrieval.retriever import Retriever
+from retrieval.store import DEFAULT_INDEX_DIR, load_or_build
+
+__all__ = ["LoadReport", "RetrieverConfig", "load_retriever"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RetrieverConfig:
+    """Where everything comes from.
+
+    Attributes:
+        impedance_db: impedance database file.
+        gripper_db: gripper database file.
+        model_path: sentence-transformers model folder; ``None`` = offline all-MiniLM-L6-v2.
+        index_dir: persisted index folder.
+        ood_floor: stage-1 similarity floor [cosine].
+        force_rebuild: rebuild the index even if it is current.
+        threads: CPU threads for torch (embedding) and FAISS (search), process-wide; ``None`` keeps
+            the libraries' defaults. 1 by default: single queries gain little from more, and a
+            shared machine makes multi-threaded tails long (see ``SentenceTransformerEmbedder``).
+    """
+
+    impedance_db: Path = DEFAULT_IMPEDANCE_DB
+    gripper_db: Path = DEFAULT_GRIPPER_DB
+    model_path: Path | None = None
+    index_dir: Path = DEFAULT_INDEX_DIR
+    ood_floor: float = OOD_FLOOR
+    force_rebuild: bool = False
+    threads: int | None = 1
+
+
+@dataclass(frozen=True)
+class LoadReport:
+    """What loading did.
+
+    Attributes:
+        rebuilt: the index was (re)built rather than loaded.
+        model_s: [s] time to import and load the model.
+        index_s: [s] time to validate databases and load/build the index.
+    """
+
+    rebuilt: bool
+    model_s: float
+    index_s: float
+
+
+def load_retriever(config: RetrieverConfig, embedder: Embedder | None = None) -> tuple[Retriever, LoadReport]:
+    """Validate the databases, load the model (unless ``embedder`` is given) and the index.
+
+    The databases are validated before the slow model load, so a bad database fails in
+    milliseconds.
+
+    Raises:
+        DatabaseError: a database is invalid.
+        EmbedderError: the model cannot be loaded.
+        IndexStoreError: a rebuilt index cannot be written.
+    """
+    t0 = time.perf_counter()
+    impedance = load_impedance_db(config.impedance_db)
+    gripper = load_gripper_db(config.gripper_db)
+    t1 = time.perf_counter()
+    if config.threads is not None:
+        faiss.omp_set_num_threads(config.threads)
+    if embedder is None:
+        from retrieval.st_embedder import SentenceTransformerEmbedder  # slow import, on use
+
+        embedder = SentenceTransformerEmbedder(config.model_path, num_threads=config.threads)
+    t2 = time.perf_counter()
+    kb, rebuilt = load_or_build(impedance, gripper, embedder, config.index_dir, force=config.force_rebuild)
+    t3 = time.perf_counter()
+    log.info(
+        "knowledge base %s (%s index at %s), model %s",
+        kb.version,
+        "rebuilt" if rebuilt else "loaded",
+        config.index_dir,
+        embedder.identity,
+    )
+    return Retriever(embedder, kb, ood_floor=config.ood_floor), LoadReport(rebuilt, t2 - t1, (t1 - t0) + (t3 - t2))

@@ -1,0 +1,124 @@
+"""Immutable results of one label -> gain-set retrieval, and their JSON form (``query --json``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from lcm_types.joints import Arm
+
+__all__ = ["ArmResult", "GripperMatch", "RetrievalResult", "arm_name"]
+
+
+def arm_name(arm: Arm) -> str:
+    """``"left"`` / ``"right"``: the key used in the databases and in JSON output."""
+    return arm.name.lower()
+
+
+@dataclass(frozen=True, slots=True)
+class GripperMatch:
+    """Stage-2 outcome for one arm.
+
+    Attributes:
+        gripper_id: gripper database id; ``None`` when the arm holds nothing (or on the default).
+        score: cosine similarity of the match, [-1, 1]; ``None`` when not retrieved.
+        open_rad: open target [rad].
+        close_rad: close target [rad] (equal to ``open_rad`` when nothing is held: stay open).
+        category: object category; ``None`` when nothing is held.
+        query: the stage-2 query text (scenario context + label); ``""`` when not retrieved.
+        runner_up: ``(gripper_id, score)`` of the second-best entry, or ``None``.
+    """
+
+    gripper_id: str | None
+    score: float | None
+    open_rad: float
+    close_rad: float
+    category: str | None
+    query: str
+    runner_up: tuple[str, float] | None
+
+
+@dataclass(frozen=True, slots=True)
+class ArmResult:
+    """Gains and gripper of one arm.
+
+    Attributes:
+        arm: which arm.
+        K: stiffness (x, y, z) [virtual N/m].
+        D: damping (x, y, z) [virtual N s/m].
+        gripper: the stage-2 result.
+    """
+
+    arm: Arm
+    K: tuple[float, float, float]
+    D: tuple[float, float, float]
+    gripper: GripperMatch
+
+
+@dataclass(frozen=True, slots=True)
+class RetrievalResult:
+    """What one label retrieves.
+
+    Attributes:
+        query: the normalized label (stage-1 query).
+        task_id: impedance entry id; ``None`` when out of distribution or the label is unknown.
+        scenario_id: scenario id of that entry; ``""`` when none.
+        trajectory: trajectory the task runs; ``""`` when none.
+        task_score: cosine similarity of the best stage-1 entry, [-1, 1]; -1 when nothing was searched.
+        candidates: the best stage-1 entries ``(task_id, score)``, best first (also when OOD).
+        out_of_distribution: no task matched at or above ``ood_floor`` (or the label is "unknown").
+        is_default: the gains are the conservative default (:mod:`retrieval.defaults`).
+        reason: ``"matched"``, ``"below_floor"`` or ``"label_unknown"``.
+        ood_floor: the similarity floor used.
+        arms: per-arm gains, arm order (left before right).
+        database_version: version + content hashes of the databases.
+    """
+
+    query: str
+    task_id: str | None
+    scenario_id: str
+    trajectory: str
+    task_score: float
+    candidates: tuple[tuple[str, float], ...]
+    out_of_distribution: bool
+    is_default: bool
+    reason: str
+    ood_floor: float
+    arms: tuple[ArmResult, ...]
+    database_version: str
+
+    def arm(self, arm: Arm) -> ArmResult | None:
+        """The result of ``arm``, or ``None`` if this task does not use it."""
+        return next((a for a in self.arms if a.arm == arm), None)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``query --json`` object: ``task_id``, ``task_score``, ``gripper`` (per arm: ``id``,
+        ``score``, ``open_rad``, ``close_rad``, ``category``), ``out_of_distribution``, per-arm ``K``
+        and ``D``, plus ``is_default``, ``reason``, ``ood_floor``, ``scenario_id``, ``trajectory``,
+        ``candidates``, ``database_version`` and ``query``.
+        """
+        return {
+            "query": self.query,
+            "task_id": self.task_id,
+            "task_score": self.task_score,
+            "out_of_distribution": self.out_of_distribution,
+            "is_default": self.is_default,
+            "reason": self.reason,
+            "ood_floor": self.ood_floor,
+            "scenario_id": self.scenario_id,
+            "trajectory": self.trajectory,
+            "candidates": [{"task_id": t, "score": s} for t, s in self.candidates],
+            "gripper": {
+                arm_name(a.arm): {
+                    "id": a.gripper.gripper_id,
+                    "score": a.gripper.score,
+                    "open_rad": a.gripper.open_rad,
+                    "close_rad": a.gripper.close_rad,
+                    "category": a.gripper.category,
+                }
+                for a in self.arms
+            },
+            "K": {arm_name(a.arm): list(a.K) for a in self.arms},
+            "D": {arm_name(a.arm): list(a.D) for a in self.arms},
+            "database_version": self.database_version,
+        }

@@ -1,0 +1,158 @@
+"""Typed, immutable records of the two retrieval databases (schema version 1).
+
+The JSON files are parsed into these once, by :mod:`retrieval.database`, which rejects anything
+that does not fit; nothing downstream re-checks. The full field reference is ``retrieval/SCHEMA.md``.
+
+Units: ``K`` [virtual N/m] and ``D`` [virtual N s/m] are the paper's virtual-model units (the
+impedance model is an internal ODE, M e'' + D e' + K e = 0, not a physical spring), stored and
+published as they are, never rescaled. Gripper angles [rad] follow the simulator's convention
+(:mod:`retrieval.gripper_geometry`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+from lcm_types.joints import Arm
+
+__all__ = [
+    "ARM_NAMES",
+    "CATEGORIES",
+    "GRIPPER_MODES",
+    "GRIPPER_SCHEMA",
+    "IMPEDANCE_SCHEMA",
+    "PROVENANCES",
+    "SCHEMA_VERSION",
+    "TRAJECTORIES",
+    "ArmGainSpec",
+    "GripperDatabase",
+    "GripperEntry",
+    "ImpedanceDatabase",
+    "ImpedanceEntry",
+]
+
+SCHEMA_VERSION: Final = 1
+IMPEDANCE_SCHEMA: Final = "hvlm.impedance_db"
+GRIPPER_SCHEMA: Final = "hvlm.gripper_db"
+
+# Trajectories rt_controller implements; an impedance entry must name one of them.
+TRAJECTORIES: Final = frozenset({"follow_surface", "apply_pressure", "dual_placement", "tool_poke", "grasp_lift", "place_single"})
+# paper_table1: the value is the HumanoidVLM paper's Table 1. project_default_unvalidated: chosen
+# by this project, never validated on hardware.
+PROVENANCES: Final = frozenset({"paper_table1", "project_default_unvalidated"})
+CATEGORIES: Final = frozenset({"rigid", "soft", "deformable", "fragile", "tool"})
+# "retrieve": stage 2 picks this arm's gripper entry; "none": the hand holds nothing (stays open).
+GRIPPER_MODES: Final = frozenset({"retrieve", "none"})
+ARM_NAMES: Final[dict[str, Arm]] = {"left": Arm.LEFT, "right": Arm.RIGHT}
+
+
+@dataclass(frozen=True, slots=True)
+class ArmGainSpec:
+    """Gains of one arm in one task.
+
+    Attributes:
+        arm: which arm.
+        K: stiffness (x, y, z) [virtual N/m], each finite and >= 0.
+        D: damping (x, y, z) [virtual N s/m], each finite and >= 0.
+        provenance_K: provenance of each K component.
+        provenance_D: provenance of each D component.
+        gripper: ``"retrieve"`` (stage 2 picks a gripper entry) or ``"none"`` (hand holds nothing).
+        gripper_context: stage-2 context for this arm; ``None`` uses the entry's scenario.
+    """
+
+    arm: Arm
+    K: tuple[float, float, float]
+    D: tuple[float, float, float]
+    provenance_K: tuple[str, str, str]
+    provenance_D: tuple[str, str, str]
+    gripper: str
+    gripper_context: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class ImpedanceEntry:
+    """One task of the impedance database.
+
+    Attributes:
+        id: task id, e.g. ``"grasp_fragile"``.
+        scenario_id: id of the scenario, e.g. ``"grasp_fragile/tabletop"``.
+        scenario: scenario description, the stage-2 context.
+        descriptions: texts embedded for stage 1 (at least one).
+        trajectory: trajectory the controller runs (one of :data:`TRAJECTORIES`).
+        arms: gains per arm used, in arm order (left before right), each arm at most once.
+        notes: free text (where the values come from).
+    """
+
+    id: str
+    scenario_id: str
+    scenario: str
+    descriptions: tuple[str, ...]
+    trajectory: str
+    arms: tuple[ArmGainSpec, ...]
+    notes: str
+
+
+@dataclass(frozen=True, slots=True)
+class GripperEntry:
+    """One object of the gripper database.
+
+    Attributes:
+        id: object id, e.g. ``"egg"``.
+        name: human-readable object name.
+        category: one of :data:`CATEGORIES`.
+        descriptions: texts embedded for stage 2 (at least one).
+        nominal_width_m: object width across the grasp [m] (for simulator calibration).
+        open_rad: open target [rad], ``0 <= open_rad < close_rad``.
+        close_rad: close target [rad], ``< Q_TOUCH_RAD`` (1.2 rad, fingers touching).
+        provenance: one of :data:`PROVENANCES`.
+        notes: free text.
+    """
+
+    id: str
+    name: str
+    category: str
+    descriptions: tuple[str, ...]
+    nominal_width_m: float
+    open_rad: float
+    close_rad: float
+    provenance: str
+    notes: str
+
+
+@dataclass(frozen=True, slots=True)
+class ImpedanceDatabase:
+    """A validated impedance database.
+
+    Attributes:
+        entries: the tasks, in file order.
+        content_sha256: SHA-256 of the file's canonical JSON (keys sorted), hex.
+        source: the file it was read from (for messages).
+    """
+
+    entries: tuple[ImpedanceEntry, ...]
+    content_sha256: str
+    source: str
+
+    def by_id(self, task_id: str) -> ImpedanceEntry:
+        """The entry with ``task_id``; ``KeyError`` if none."""
+        for entry in self.entries:
+            if entry.id == task_id:
+                return entry
+        raise KeyError(task_id)
+
+
+@dataclass(frozen=True, slots=True)
+class GripperDatabase:
+    """A validated gripper database (same attributes as :class:`ImpedanceDatabase`)."""
+
+    entries: tuple[GripperEntry, ...]
+    content_sha256: str
+    source: str
+
+    def by_id(self, gripper_id: str) -> GripperEntry:
+        """The entry with ``gripper_id``; ``KeyError`` if none."""
+        for entry in self.entries:
+            if entry.id == gripper_id:
+                return entry
+        raise KeyError(gripper_id)
