@@ -1,0 +1,195 @@
+"""The perception process: HEAD_CAMERA_RGB (+ SIM_GROUND_TRUTH for the oracle) in, TASK_LABEL out.
+
+Threads: the LCM handlers run on the caller's thread (:meth:`PerceptionNode.run` spins
+``handle_timeout``) and only decode, check and hand a frame over; the question tree runs on one
+worker thread, so a slow VLM never blocks the bus. While the worker is busy, new frames are
+**dropped** (counted), not queued: a label describes the scene as it is now, not a backlog.
+``min_interval_s`` also drops frames that arrive sooner than that after the last accepted one.
+
+Ground truth (oracle only): the latest ``scene_description`` per ``(scene, seed)`` is kept; a frame
+is answered with the description of its own ``scene``/``scene_seed`` (the sim sets both), or the
+latest one when the frame names no scene. A frame with no matching description is skipped.
+
+Bad messages (wrong type on a channel, truncated, bad image, bad scene JSON) are logged and
+skipped; the process keeps running.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from lcm_types import camera_image_t, channels
+from lcm_types.codec import decode, encode
+from lcm_types.errors import ContractError
+from perception.backends.base import Backend, Observation
+from perception.camera_frame import frame_to_image
+from perception.errors import PerceptionError
+from perception.infer import InferenceResult, infer_task
+from perception.scene_description import SceneDescription, parse_scene_description
+from perception.tree import QuestionTree
+
+__all__ = ["NodeStats", "PerceptionNode"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass
+class NodeStats:
+    """Counters of the process (read them for monitoring; written by the node only)."""
+
+    frames_received: int = 0
+    frames_dropped_busy: int = 0
+    frames_dropped_interval: int = 0
+    frames_skipped: int = 0  # accepted but not inferred: bad image or (oracle) no ground truth
+    messages_rejected: int = 0
+    labels_published: int = 0
+    last_result: InferenceResult | None = field(default=None, repr=False)
+
+
+class PerceptionNode:
+    """Runs the question tree on camera frames from ``lc`` and publishes a ``task_label_t`` each.
+
+    Args:
+        lc: an open ``lcm.LCM``.
+        tree: the question tree.
+        backend: answers the questions (its ``is_oracle`` decides whether SIM_GROUND_TRUTH is needed).
+        once: stop after the first published label.
+        min_interval_s: [s] drop frames arriving sooner than this after the last accepted one.
+    """
+
+    def __init__(self, lc: Any, tree: QuestionTree, backend: Backend, *, once: bool = False, min_interval_s: float = 0.0) -> None:
+        self.lc = lc
+        self.tree = tree
+        self.backend = backend
+        self.once = once
+        self.min_interval_s = float(min_interval_s)
+        self.stats = NodeStats()
+        self.done = threading.Event()
+        self._busy = threading.Event()
+        self._frames: queue.Queue[camera_image_t | None] = queue.Queue(maxsize=1)
+        self._truth: dict[tuple[str, int | None], SceneDescription] = {}
+        self._latest_truth: SceneDescription | None = None
+        self._truth_lock = threading.Lock()
+        self._last_accept = -float("inf")
+        self._seq = 0
+        self._subs = [lc.subscribe(channels.CAMERA_IMAGE, self._on_camera)]
+        if backend.is_oracle:
+            self._subs.append(lc.subscribe(channels.SIM_GROUND_TRUTH, self._on_truth))
+        self._worker = threading.Thread(target=self._work, name="perception-worker", daemon=True)
+        self._worker.start()
+
+    # -- LCM handlers: decode, check, hand over; never infer here ---------------------------
+    def _on_camera(self, channel: str, data: bytes) -> None:
+        try:
+            msg = decode(channel, data)
+        except ContractError as exc:
+            self.stats.messages_rejected += 1
+            _log.warning("REJECTED %s", exc)
+            return
+        self.stats.frames_received += 1
+        if self.done.is_set():
+            return
+        now = time.monotonic()
+        if now - self._last_accept < self.min_interval_s:
+            self.stats.frames_dropped_interval += 1
+            return
+        if self._busy.is_set():
+            self.stats.frames_dropped_busy += 1
+            return
+        self._busy.set()
+        self._last_accept = now
+        self._frames.put_nowait(msg)
+
+    def _on_truth(self, channel: str, data: bytes) -> None:
+        try:
+            msg = decode(channel, data)
+            scene = parse_scene_description(msg.scene_description)
+        except (ContractError, PerceptionError) as exc:
+            self.stats.messages_rejected += 1
+            _log.warning("REJECTED %s: %s", channel, exc)
+            return
+        key = (scene.scene, scene.seed if scene.seed is not None else int(msg.seed))
+        with self._truth_lock:
+            if key not in self._truth and len(self._truth) >= 64:
+                self._truth.pop(next(iter(self._truth)))  # bounded: old scenes age out
+            self._truth[key] = scene
+            self._latest_truth = scene
+
+    # -- worker ------------------------------------------------------------------------------
+    def _scene_for(self, frame: camera_image_t) -> SceneDescription | None:
+        with self._truth_lock:
+            if frame.scene:
+                return self._truth.get((frame.scene, int(frame.scene_seed)))
+            return self._latest_truth
+
+    def _work(self) -> None:
+        while True:
+            frame = self._frames.get()
+            if frame is None:
+                return
+            try:
+                self._infer_and_publish(frame)
+            except Exception:  # the worker must survive anything one frame does; logged with traceback
+                self.stats.frames_skipped += 1
+                _log.exception("frame %d: inference failed", frame.seq)
+            finally:
+                self._busy.clear()
+
+    def _infer_and_publish(self, frame: camera_image_t) -> None:
+        try:
+            image = frame_to_image(frame)
+        except PerceptionError as exc:
+            self.stats.frames_skipped += 1
+            _log.warning("frame skipped: %s", exc)
+            return
+        scene = None
+        if self.backend.is_oracle:
+            scene = self._scene_for(frame)
+            if scene is None:
+                self.stats.frames_skipped += 1
+                _log.warning("frame %d skipped: no SIM_GROUND_TRUTH scene description yet for scene %r seed %d",
+                             frame.seq, frame.scene, frame.scene_seed)
+                return
+        result = infer_task(self.tree, self.backend, Observation(image, scene, int(frame.utime), int(frame.seq)))
+        self._seq += 1
+        msg = result.to_message(self._seq)
+        self.lc.publish(channels.TASK_LABEL, encode(channels.TASK_LABEL, msg))
+        self.stats.labels_published += 1
+        self.stats.last_result = result
+        oracle = " [ORACLE: ground truth, not a VLM]" if result.is_oracle else ""
+        why = f" ({result.unknown_reason})" if result.unknown_reason else ""
+        _log.info("label %d (frame %d, %s%s): %r%s in %.1f ms, %d questions", self._seq, frame.seq, result.backend, oracle,
+                  result.label, why, result.inference_ms, len(result.trace))
+        if self.once:
+            self.done.set()
+
+    # -- loop --------------------------------------------------------------------------------
+    def run(self, stop: threading.Event | None = None, timeout_ms: int = 100) -> NodeStats:
+        """Handle LCM messages until ``stop`` is set or (with ``once``) a label is published.
+
+        Returns:
+            The counters.
+        """
+        stop = stop or threading.Event()
+        try:
+            while not stop.is_set() and not self.done.is_set():
+                self.lc.handle_timeout(timeout_ms)
+        finally:
+            self.close()
+        return self.stats
+
+    def close(self) -> None:
+        """Stop the worker (after the frame in progress) and unsubscribe."""
+        if self._worker.is_alive():
+            with contextlib.suppress(queue.Full):
+                self._frames.put(None, timeout=1.0)
+            self._worker.join(timeout=30.0)
+        for sub in self._subs:
+            self.lc.unsubscribe(sub)
+        self._subs = []
