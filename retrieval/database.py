@@ -3,7 +3,8 @@
 Every problem raises :class:`~retrieval.errors.DatabaseError` naming the file, the entry (id and
 index) and the field (a dotted path such as ``arms.right.K[2]``): unknown or missing fields, wrong
 types, wrong lengths, non-finite or negative gains, unknown arms / trajectories / categories /
-provenances, gripper angles outside the simulator's convention, empty texts and duplicate ids.
+provenances, gripper angles outside the simulator's convention or inconsistent with the object's
+width (:mod:`g1_description.gripper` geometry), empty texts and duplicate ids.
 A database that raises is never used: the process refuses to start rather than publish from it.
 """
 
@@ -17,14 +18,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from g1_description.gripper import GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture, gripper_max_width
 from retrieval.errors import DatabaseError
-from retrieval.gripper_geometry import Q_TOUCH_RAD
 from retrieval.schema import (
     ARM_NAMES,
     CATEGORIES,
     GRIPPER_MODES,
     GRIPPER_SCHEMA,
     IMPEDANCE_SCHEMA,
+    OPEN_CLEARANCE_M,
     PROVENANCES,
     SCHEMA_VERSION,
     TRAJECTORIES,
@@ -256,12 +258,26 @@ def parse_gripper_db(doc: Any, source: str = "<gripper db>") -> GripperDatabase:
         width = ctx.number(raw["nominal_width_m"], "nominal_width_m")
         if width <= 0.0:
             raise ctx.error("nominal_width_m", f"{width} m must be > 0")
+        widest = gripper_max_width() - OPEN_CLEARANCE_M
+        if width > widest:
+            raise ctx.error("nominal_width_m", f"{width} m is wider than the open gripper allows ({widest:.4f} m)")
         open_rad = ctx.number(raw["open_rad"], "open_rad")
         close_rad = ctx.number(raw["close_rad"], "close_rad")
-        if close_rad >= Q_TOUCH_RAD:
-            raise ctx.error("close_rad", f"{close_rad} rad must be < {Q_TOUCH_RAD} rad (fingers touching)")
+        if close_rad >= GRIPPER_Q_MAX:
+            raise ctx.error("close_rad", f"{close_rad} rad must be < {GRIPPER_Q_MAX} rad (jaws touching)")
         if open_rad >= close_rad:
             raise ctx.error("open_rad", f"{open_rad} rad must be < close_rad {close_rad} rad (0 = fully open)")
+        if gripper_aperture(open_rad) < width + OPEN_CLEARANCE_M:
+            raise ctx.error(
+                "open_rad",
+                f"{open_rad} rad opens only {gripper_aperture(open_rad):.4f} m: the object ({width} m) needs "
+                f"{OPEN_CLEARANCE_M} m of clearance",
+            )
+        contact = gripper_angle_for_width(width)
+        if close_rad <= contact:
+            raise ctx.error(
+                "close_rad", f"{close_rad} rad does not close past the contact angle {contact:.3f} rad of a {width} m object"
+            )
         entries.append(
             GripperEntry(
                 id=entry_id,

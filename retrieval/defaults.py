@@ -26,7 +26,6 @@ from __future__ import annotations
 from typing import Final
 
 from lcm_types.joints import Arm
-from retrieval.gripper_geometry import Q_OPEN_RAD
 from retrieval.result import ArmResult, GripperMatch
 
 __all__ = ["DEFAULT_ARMS", "DEFAULT_D", "DEFAULT_K", "OOD_FLOOR", "default_arms"]
@@ -35,11 +34,12 @@ OOD_FLOOR: Final = 0.54  # [cosine] see module doc for the calibration
 DEFAULT_K: Final = (1.0, 1.0, 1.0)  # [virtual N/m]
 DEFAULT_D: Final = (2.0, 2.0, 2.0)  # [virtual N s/m]
 DEFAULT_ARMS: Final = (Arm.LEFT, Arm.RIGHT)
+_OPEN_RAD: Final = 0.0  # [rad] fully open (g1_description.gripper convention)
 
 
 def default_arms() -> tuple[ArmResult, ...]:
     """The default gains for both arms, grippers open and holding nothing."""
     open_gripper = GripperMatch(
-        gripper_id=None, score=None, open_rad=Q_OPEN_RAD, close_rad=Q_OPEN_RAD, category=None, query="", runner_up=None
+        gripper_id=None, score=None, open_rad=_OPEN_RAD, close_rad=_OPEN_RAD, category=None, query="", runner_up=None
     )
     return tuple(ArmResult(arm=arm, K=DEFAULT_K, D=DEFAULT_D, gripper=open_gripper) for arm in DEFAULT_ARMS)

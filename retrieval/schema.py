@@ -5,8 +5,9 @@ that does not fit; nothing downstream re-checks. The full field reference is ``r
 
 Units: ``K`` [virtual N/m] and ``D`` [virtual N s/m] are the paper's virtual-model units (the
 impedance model is an internal ODE, M e'' + D e' + K e = 0, not a physical spring), stored and
-published as they are, never rescaled. Gripper angles [rad] follow the simulator's convention
-(:mod:`retrieval.gripper_geometry`).
+published as they are, never rescaled. Gripper angles [rad] follow the simulator's convention and
+geometry, :mod:`g1_description.gripper` (the single source: q = 0 open, GRIPPER_Q_MAX = 1.2 rad
+jaws touching, :func:`~g1_description.gripper.gripper_angle_for_width` the contact angle).
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ __all__ = [
     "GRIPPER_MODES",
     "GRIPPER_SCHEMA",
     "IMPEDANCE_SCHEMA",
+    "OPEN_CLEARANCE_M",
     "PROVENANCES",
     "SCHEMA_VERSION",
+    "SQUEEZE_MARGIN_RAD",
     "TRAJECTORIES",
     "ArmGainSpec",
     "GripperDatabase",
@@ -45,6 +48,22 @@ CATEGORIES: Final = frozenset({"rigid", "soft", "deformable", "fragile", "tool"}
 # "retrieve": stage 2 picks this arm's gripper entry; "none": the hand holds nothing (stays open).
 GRIPPER_MODES: Final = frozenset({"retrieve", "none"})
 ARM_NAMES: Final[dict[str, Arm]] = {"left": Arm.LEFT, "right": Arm.RIGHT}
+
+# [rad] How the shipped gripper database's close_rad values were derived (the file stays explicit,
+# nothing recomputes them at load time): close_rad = gripper_angle_for_width(nominal_width_m) +
+# SQUEEZE_MARGIN_RAD[category], rounded to 1 mrad. The simulated servo squeezes about
+# GRIPPER_KP / JAW_TCP_RADIUS = 250 N/rad past contact (at most ~25 N, the effort limit), so the
+# fragile margin is the smallest: ~7 N on an egg held at its widest section, against the simulator's
+# 15 N break threshold. Checked in the simulator by tests/test_sim_gripper_db.py.
+SQUEEZE_MARGIN_RAD: Final[dict[str, float]] = {
+    "fragile": 0.03,
+    "soft": 0.10,
+    "rigid": 0.15,
+    "tool": 0.15,
+    "deformable": 0.20,
+}
+# [m] An entry's open_rad must open the jaws (gripper_aperture) at least this much wider than the object.
+OPEN_CLEARANCE_M: Final = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,8 +122,10 @@ class GripperEntry:
         category: one of :data:`CATEGORIES`.
         descriptions: texts embedded for stage 2 (at least one).
         nominal_width_m: object width across the grasp [m] (for simulator calibration).
-        open_rad: open target [rad], ``0 <= open_rad < close_rad``.
-        close_rad: close target [rad], ``< Q_TOUCH_RAD`` (1.2 rad, fingers touching).
+        open_rad: open target [rad], ``0 <= open_rad < close_rad``, opening the jaws at least
+            :data:`OPEN_CLEARANCE_M` wider than the object.
+        close_rad: close target [rad], past the object's contact angle and ``< GRIPPER_Q_MAX`` (1.2 rad,
+            jaws touching).
         provenance: one of :data:`PROVENANCES`.
         notes: free text.
     """

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from g1_description.gripper import GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture
 from lcm_types.joints import Arm
 from retrieval.database import (
     DEFAULT_GRIPPER_DB,
@@ -20,7 +21,7 @@ from retrieval.database import (
     parse_impedance_db,
 )
 from retrieval.errors import DatabaseError, RetrievalError
-from retrieval.gripper_geometry import Q_TOUCH_RAD, SQUEEZE_MARGIN_RAD, contact_angle_rad
+from retrieval.schema import OPEN_CLEARANCE_M, SQUEEZE_MARGIN_RAD
 
 TASK_IDS = [
     "follow_surface",
@@ -89,14 +90,16 @@ def test_gripper_angles_follow_the_sim_convention_and_object_width() -> None:
     db = load_gripper_db()
     margins = {}
     for g in db.entries:
-        assert 0.0 <= g.open_rad < g.close_rad < Q_TOUCH_RAD
-        contact = contact_angle_rad(g.nominal_width_m)
+        assert 0.0 <= g.open_rad < g.close_rad < GRIPPER_Q_MAX
+        assert gripper_aperture(g.open_rad) >= g.nominal_width_m + OPEN_CLEARANCE_M, g.id
+        contact = gripper_angle_for_width(g.nominal_width_m)  # the sim's real opening curve
         assert g.close_rad > contact, g.id  # closes past contact, so it holds
-        assert g.close_rad == pytest.approx(contact + SQUEEZE_MARGIN_RAD[g.category], abs=0.006), g.id
+        assert g.close_rad == pytest.approx(contact + SQUEEZE_MARGIN_RAD[g.category], abs=0.0006), g.id
         assert g.provenance == "project_default_unvalidated"
         margins[g.id] = g.close_rad - contact
-    assert margins["egg"] == min(margins.values())  # the fragile egg only just past contact
-    assert margins["egg"] <= 0.05
+    assert margins["egg"] == pytest.approx(min(margins.values()), abs=1e-3)  # the fragile egg only just past contact
+    assert margins["egg"] <= 0.04
+    assert SQUEEZE_MARGIN_RAD["fragile"] == min(SQUEEZE_MARGIN_RAD.values())
 
 
 # --- bad databases --------------------------------------------------------------------------------
@@ -182,6 +185,9 @@ GRIPPER_CASES = [
     ("missing width", lambda d: _entry(d, "egg").pop("nominal_width_m"), "egg", "nominal_width_m"),
     ("zero width", lambda d: _entry(d, "egg").update(nominal_width_m=0.0), "egg", "nominal_width_m"),
     ("close at touch", lambda d: _entry(d, "fork").update(close_rad=1.2), "fork", "close_rad"),
+    ("close short of contact", lambda d: _entry(d, "egg").update(close_rad=0.6), "egg", "close_rad"),
+    ("wider than the gripper", lambda d: _entry(d, "cup").update(nominal_width_m=0.085), "cup", "nominal_width_m"),
+    ("open too narrow", lambda d: _entry(d, "massage_ball").update(open_rad=0.2), "massage_ball", "open_rad"),
     ("open past close", lambda d: _entry(d, "cup").update(open_rad=0.5), "cup", "open_rad"),
     ("negative angle", lambda d: _entry(d, "cup").update(open_rad=-0.1), "cup", "open_rad"),
     ("NaN angle", lambda d: _entry(d, "cup").update(close_rad=math.nan), "cup", "close_rad"),

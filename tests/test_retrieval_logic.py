@@ -109,7 +109,7 @@ def test_stage1_and_stage2_on_a_database_description(retriever: Retriever) -> No
     assert r.task_score == pytest.approx(1.0, abs=1e-5)
     (arm,) = r.arms
     assert arm.arm == Arm.RIGHT and arm.K == (2.0, 2.0, 2.0)
-    assert arm.gripper.gripper_id == "egg" and arm.gripper.close_rad == 0.69
+    assert arm.gripper.gripper_id == "egg" and arm.gripper.close_rad == load_gripper_db().by_id("egg").close_rad
     assert arm.gripper.query == "The right hand gently grasps a fragile object from the table and lifts it. pick up an egg"
 
 
@@ -222,7 +222,7 @@ def test_gain_set_message_round_trips_through_the_contract(retriever: Retriever)
     assert not msg.out_of_distribution and not msg.is_default and msg.database_version == r.database_version
     assert [(a.arm, a.gripper_id) for a in msg.arms] == [(0, "sauce_bottle"), (1, "egg")]
     assert list(msg.arms[0].K) == [6.0, 6.0, 6.0] and list(msg.arms[1].D) == [1.0, 1.0, 1.0]
-    assert msg.arms[1].gripper_close_rad == 0.69
+    assert msg.arms[1].gripper_close_rad == load_gripper_db().by_id("egg").close_rad
 
 
 def test_default_gain_set_message(retriever: Retriever) -> None:
