@@ -1,0 +1,89 @@
+"""Tick compute time of the controller for two arms (target: p99 <= 0.5 ms).
+
+Runs the pure update in a closed loop with the kinematic fake robot through the bimanual task
+(both arms move, IK for both every tick), with a softest -> stiffest gain switch at a task
+boundary, and prints p50 / p99 / max of the per-tick compute time, plus the main parts::
+
+    .venv/bin/python benchmarks/bench_controller.py [--ticks N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from lcm_types.joints import Arm
+from rt_controller.config import ControllerConfig
+from rt_controller.controller import Controller, TickInputs
+from rt_controller.fake_robot import FakeRobot
+from rt_controller.testing import arm_gains, gain_set, task_command
+
+
+def _percentiles(samples: list[float]) -> str:
+    us = np.asarray(samples) * 1e6
+    p50, p99 = np.percentile(us, [50, 99])
+    return f"p50 {p50:7.1f} us   p99 {p99:7.1f} us   max {us.max():7.1f} us   (n={len(us)})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--ticks", type=int, default=3000, help="ticks to time (repeats the task)")
+    args = parser.parse_args(argv)
+    controller = Controller(ControllerConfig())
+    robot = FakeRobot()
+    soft = [arm_gains(Arm.LEFT, (2, 2, 2), (1, 1, 1)), arm_gains(Arm.RIGHT, (2, 2, 2), (1, 1, 1))]
+    stiff = [arm_gains(Arm.LEFT, (6, 6, 6), (3, 3, 3)), arm_gains(Arm.RIGHT, (6, 6, 6), (3, 3, 3))]
+    seq = 0
+    times: list[float] = []
+    gc.collect()
+    for tick in range(args.ticks + 50):
+        gains, tasks = [], []
+        phase = tick % 500
+        if phase == 1:
+            seq += 1
+            gains = [gain_set(seq, soft if seq % 2 else stiff, trajectory="dual_placement")]
+        elif phase == 3:
+            tasks = [task_command(seq, "dual_placement")]
+        elif phase == 60:  # arrives mid-segment: applied (and ramped) at the next boundary
+            seq += 1
+            gains = [gain_set(seq, stiff if seq % 2 == 0 else soft, trajectory="dual_placement")]
+        inputs = TickInputs(states=[robot.state().encode()], gain_sets=[g.encode() for g in gains],
+                            task_commands=[t.encode() for t in tasks])
+        t0 = time.perf_counter()
+        out = controller.step(tick, inputs)
+        dt = time.perf_counter() - t0
+        if tick >= 50:  # skip warm-up
+            times.append(dt)
+        robot.apply(out.command)
+    model, ik = controller.model, controller.ik
+    q = robot.q.copy()
+    pos, rot = model.fk(q)
+    parts = {
+        "IK solve (both arms)": lambda: ik.solve(q, pos + 1e-3, rot, q_rest=q),
+        "FK + Jacobians": lambda: model.jacobians(q),
+        "gravity RNEA": lambda: model.gravity(q),
+        "encode command+status": lambda: (out.command.encode(), out.status.encode()),
+    }
+    print(f"rt_controller tick compute, two arms, {args.ticks} ticks (dual_placement + gain switches):")
+    print(f"  tick                   {_percentiles(times)}")
+    for name, fn in parts.items():
+        samples = []
+        for _ in range(1000):
+            t0 = time.perf_counter()
+            fn()
+            samples.append(time.perf_counter() - t0)
+        print(f"  {name:22s} {_percentiles(samples)}")
+    p99 = float(np.percentile(np.asarray(times) * 1e6, 99))
+    print(f"target p99 <= 500 us: {'met' if p99 <= 500 else 'NOT met'} (p99 = {p99:.1f} us)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

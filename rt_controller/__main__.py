@@ -1,0 +1,53 @@
+"""CLI: ``python -m rt_controller [--config FILE] [--lockstep] [--rate HZ] [--ticks N]``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from lcm_types.bus import bus_url, open_lcm
+from rt_controller.config import ControllerConfig, load_config
+from rt_controller.controller import Controller
+from rt_controller.errors import ControllerError
+from rt_controller.node import ControllerNode
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments, build the controller and run its node until SIGINT/SIGTERM."""
+    parser = argparse.ArgumentParser(prog="python -m rt_controller",
+                                     description="Deterministic 50 Hz cartesian impedance + IK controller (G1 arms).")
+    parser.add_argument("--config", help="controller config (.toml or .json; keys = ControllerConfig fields)")
+    parser.add_argument("--lockstep", action="store_true", help="tick once per received robot_state_t (sim)")
+    parser.add_argument("--rate", type=float, default=None, help="[Hz] real-time tick rate (default 1/dt_nominal)")
+    parser.add_argument("--ticks", type=int, default=None, help="stop after this many ticks (tests)")
+    parser.add_argument("--url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s rt_controller %(levelname)s %(message)s")
+    log = logging.getLogger("rt_controller")
+    try:
+        cfg = load_config(args.config) if args.config else ControllerConfig()
+        rate = args.rate if args.rate is not None else 1.0 / cfg.dt_nominal
+        if rate <= 0:
+            raise ControllerError(f"--rate must be > 0, got {rate}")
+        if abs(rate * cfg.dt_nominal - 1.0) > 1e-6:
+            log.warning("--rate %.3g Hz differs from 1/dt_nominal = %.3g Hz: controller time runs at %.3gx",
+                        rate, 1.0 / cfg.dt_nominal, rate * cfg.dt_nominal)
+        controller = Controller(cfg)
+        lc = open_lcm(args.url)
+    except (ControllerError, OSError, RuntimeError) as exc:
+        print(f"rt_controller: {exc}", file=sys.stderr)
+        return 2
+    node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate)
+    node.install_signal_handlers()
+    log.info("model %s; %s mode at %.3g Hz on %s", controller.model.source,
+             "lockstep" if args.lockstep else "real-time", rate, bus_url(args.url))
+    stats = node.run(max_ticks=args.ticks)
+    log.info("stopped after %d ticks, %d overruns", stats.ticks, stats.overruns)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,203 @@
+"""Controller configuration: one keyword-only, frozen dataclass validated on construction.
+
+Units are SI except K and D, which are the paper's virtual-model units (the impedance model is an
+internal ODE, see :mod:`rt_controller.impedance`). Load a file with :func:`load_config`
+(``.toml`` or ``.json``, keys = field names, unknown keys rejected).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rt_controller.errors import ConfigError
+
+__all__ = ["ControllerConfig", "load_config"]
+
+Vec3 = tuple[float, float, float]
+Bounds = tuple[float, float]
+
+
+def _vec3(name: str, value: Any) -> Vec3:
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected 3 numbers, got {value!r}") from None
+    if len(out) != 3 or not all(math.isfinite(v) for v in out):
+        raise ConfigError(f"{name}: expected 3 finite numbers, got {value!r}")
+    return out  # type: ignore[return-value]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    """Every tunable of the controller.
+
+    Attributes:
+        dt_nominal: [s] tick period; the update only ever sees this, never a clock.
+        mass: [virtual kg] diagonal M of the translational impedance model (x, y, z). Fixed.
+        default_K: [virtual N/m] gains in force before any gain set is applied (conservative).
+        default_D: [virtual N s/m] damping in force before any gain set is applied.
+        k_bounds: [virtual N/m] admissible (min, max) of every K entry of a gain set.
+        d_bounds: [virtual N s/m] admissible (min, max) of every D entry of a gain set.
+        kb_alpha: [1/s] the constant alpha of the Kronander-Billard condition; ``None`` derives
+            0.9 * d_bounds[0] / max(mass), which satisfies D - alpha M > 0 for every admissible D.
+        d_rate_max: [virtual N s/m / s] largest rate at which D may rise during a transition.
+        k_rise_fraction: fraction (0, 1] of the largest K rise rate the condition allows that a
+            transition uses (1 would sit exactly on the boundary of the condition).
+        pending_max_age_s: [s] an accepted gain set not applied within this much controller time
+            expires (a proposal computed for an old scene must not be applied much later).
+        stale_timeout_s: [s] no valid robot state for this long -> hold (real-time mode).
+        kp_shoulder_elbow: [N m/rad] joint stiffness of shoulder pitch/roll/yaw and elbow.
+        kd_shoulder_elbow: [N m s/rad]
+        kp_wrist: [N m/rad] joint stiffness of wrist roll/pitch/yaw.
+        kd_wrist: [N m s/rad]
+        joint_limit_margin: [rad] joint targets stay this far inside the model's limits.
+        slew_rate_max: [rad/s] largest change of any joint target per second (per tick: * dt).
+        workspace_lo: [m] per-arm (left, right) lower corner of the hand workspace box, world frame.
+        workspace_hi: [m] per-arm upper corner.
+        ik_iterations: damped-least-squares iterations per arm per tick.
+        ik_damping: [m] damping lambda of the DLS step (Levenberg-Marquardt regulariser).
+        ik_rot_weight: [m/rad] weight of the orientation error against the position error; the
+            orientation reference is the hand orientation latched at seeding (fixed rotational
+            impedance: the hand keeps its orientation).
+        ik_posture_gain: fraction of the way to the rest posture (pose latched at seeding) closed per
+            IK iteration in the null space of the hand task, in [0, 1].
+        ik_fail_residual: [m] IK position residual above which the tick counts as an IK failure
+            and the controller holds its last safe target. A target slightly out of reach (e.g. the
+            impedance model overshooting at the edge of the workspace) is tracked best-effort within
+            the joint limits and reported as ``ik_residual``; one this far out means a model mismatch
+            or a bad reference.
+        gripper_effort_max: [N m] gripper effort limit sent with every command.
+        gripper_default_open: [rad] gripper "open" target when the gain set has no entry for the arm.
+        gripper_default_close: [rad] gripper "close" target when the gain set has no entry for the arm.
+        trajectory_time_scale: multiplies every segment duration of the task trajectories.
+        allow_default_gains_start: let a task start on the controller's default gains when no
+            retrieved gain set was ever accepted (off: a task needs a retrieved gain set).
+    """
+
+    dt_nominal: float = 0.02
+    mass: Vec3 = (1.0, 1.0, 1.0)
+    default_K: Vec3 = (2.0, 2.0, 2.0)
+    default_D: Vec3 = (2.0, 2.0, 2.0)
+    k_bounds: Bounds = (0.5, 20.0)
+    d_bounds: Bounds = (0.5, 10.0)
+    kb_alpha: float | None = None
+    d_rate_max: float = 5.0
+    k_rise_fraction: float = 0.9
+    pending_max_age_s: float = 30.0
+    stale_timeout_s: float = 0.1
+    kp_shoulder_elbow: float = 80.0
+    kd_shoulder_elbow: float = 3.0
+    kp_wrist: float = 40.0
+    kd_wrist: float = 1.5
+    joint_limit_margin: float = 0.05
+    slew_rate_max: float = 1.5
+    workspace_lo: tuple[Vec3, Vec3] = ((-0.10, -0.20, 0.55), (-0.10, -0.65, 0.55))
+    workspace_hi: tuple[Vec3, Vec3] = ((0.65, 0.65, 1.45), (0.65, 0.20, 1.45))
+    ik_iterations: int = 1
+    ik_damping: float = 0.02
+    ik_rot_weight: float = 0.3
+    ik_fail_residual: float = 0.05
+    ik_posture_gain: float = 0.1
+    gripper_effort_max: float = 2.0
+    gripper_default_open: float = 0.0
+    gripper_default_close: float = 0.8
+    trajectory_time_scale: float = 1.0
+    allow_default_gains_start: bool = False
+    _alpha: float = field(init=False, repr=False, compare=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "default_K", "default_D"):
+            object.__setattr__(self, name, _vec3(name, getattr(self, name)))
+        for name in ("k_bounds", "d_bounds"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
+                raise ConfigError(f"{name}: need 0 < min <= max (finite), got {getattr(self, name)!r}")
+            object.__setattr__(self, name, (lo, hi))
+        for name in ("workspace_lo", "workspace_hi"):
+            value = getattr(self, name)
+            if len(value) != 2:
+                raise ConfigError(f"{name}: need one box corner per arm (left, right), got {value!r}")
+            object.__setattr__(self, name, (_vec3(f"{name}[0]", value[0]), _vec3(f"{name}[1]", value[1])))
+        for arm in (0, 1):
+            if any(lo >= hi for lo, hi in zip(self.workspace_lo[arm], self.workspace_hi[arm], strict=True)):
+                raise ConfigError(f"workspace arm {arm}: every lo must be < hi")
+        positive = (
+            "dt_nominal", "d_rate_max", "pending_max_age_s", "stale_timeout_s", "kp_shoulder_elbow",
+            "kp_wrist", "slew_rate_max", "ik_damping", "ik_fail_residual", "trajectory_time_scale",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name}: must be a finite number > 0, got {value!r}")
+        for name in ("kd_shoulder_elbow", "kd_wrist", "joint_limit_margin", "ik_rot_weight", "gripper_effort_max"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name}: must be a finite number >= 0, got {value!r}")
+        if any(m <= 0 for m in self.mass):
+            raise ConfigError(f"mass: every entry must be > 0, got {self.mass!r}")
+        if not 0.0 <= self.ik_posture_gain <= 1.0:
+            raise ConfigError(f"ik_posture_gain: must be in [0, 1], got {self.ik_posture_gain!r}")
+        if not 0.0 < self.k_rise_fraction <= 1.0:
+            raise ConfigError(f"k_rise_fraction: must be in (0, 1], got {self.k_rise_fraction!r}")
+        if not (isinstance(self.ik_iterations, int) and self.ik_iterations >= 1):
+            raise ConfigError(f"ik_iterations: must be an int >= 1, got {self.ik_iterations!r}")
+        lo_k, hi_k = self.k_bounds
+        lo_d, hi_d = self.d_bounds
+        if not all(lo_k <= k <= hi_k for k in self.default_K) or not all(lo_d <= d <= hi_d for d in self.default_D):
+            raise ConfigError("default_K/default_D must lie inside k_bounds/d_bounds")
+        # Kronander-Billard needs one constant alpha with D(t) - alpha M > 0 for all t: the smallest
+        # admissible D over the largest M bounds it for every gain the controller can ever apply.
+        alpha_max = lo_d / max(self.mass)
+        alpha = 0.9 * alpha_max if self.kb_alpha is None else float(self.kb_alpha)
+        if not (math.isfinite(alpha) and 0.0 < alpha < alpha_max):
+            raise ConfigError(f"kb_alpha: must be in (0, d_bounds[0]/max(mass) = {alpha_max:g}), got {self.kb_alpha!r}")
+        object.__setattr__(self, "_alpha", alpha)
+
+    @property
+    def alpha(self) -> float:
+        """[1/s] The Kronander-Billard alpha in use (explicit or derived)."""
+        return self._alpha
+
+    @property
+    def stale_ticks(self) -> int:
+        """Ticks without a valid state after which the controller holds (ceil of timeout / dt)."""
+        return max(1, math.ceil(self.stale_timeout_s / self.dt_nominal - 1e-9))
+
+    @property
+    def pending_max_age_ticks(self) -> int:
+        """Ticks after which an unapplied pending gain set expires."""
+        return max(1, math.ceil(self.pending_max_age_s / self.dt_nominal - 1e-9))
+
+    def replace(self, **changes: Any) -> ControllerConfig:
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+def load_config(path: str | Path) -> ControllerConfig:
+    """Read a ``.toml`` or ``.json`` file whose keys are :class:`ControllerConfig` fields.
+
+    Raises:
+        ConfigError: unreadable file, unknown key, or an invalid value (the message says which).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+        data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: cannot read controller config: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a table/object of field names")
+    known = {f.name for f in dataclasses.fields(ControllerConfig) if f.init}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {unknown}; known: {sorted(known)}")
+    try:
+        return ControllerConfig(**data)
+    except TypeError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc

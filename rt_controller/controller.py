@@ -1,0 +1,495 @@
+"""The controller's update: a pure discrete step x_{k+1} = f(k, x_k, u_k), no clock, no I/O.
+
+:meth:`Controller.step` takes the tick index and the raw LCM bytes received since the previous
+tick (per input channel) and returns the joint command and the status to publish. It reads as a
+recipe (franka ``update()`` style):
+
+    consume inputs (state, then gain sets, then task commands: a fixed order, so a replay that
+    feeds the same bytes to the same ticks reproduces the same commands bit for bit)
+    → safety gate (no state yet / non-finite / robot fault / stale → hold the last safe command)
+    → seed from the measured pose after start or a hold (no jump)
+    → gain transition toward the target (Kronander–Billard rate limit, checked every tick)
+    → reference x_ref from the task trajectory (segment ends = task boundaries: pending gains apply)
+    → compliant target x_cmd = x_ref − e_c → workspace clip → IK → joint limits − margin → slew
+    → gravity feed-forward → joint command; then advance the impedance model one tick.
+
+Behaviour before the first valid state: ``MODE_WAIT_STATE``, no joint command is published (the
+robot side keeps its own safe posture), status only. On the first valid state the reference, the
+impedance model and the IK seed are latched from the measured pose (franka ``starting()``).
+
+Hold rules (always on): a non-finite state, a robot-side fault flag, no valid state for
+``stale_timeout_s`` (real-time mode), an IK failure or any non-finite computed value → the
+command is the last safe joint target (``MODE_HOLD``, zero velocity), the running task is
+aborted, ``fault_reason`` says why. When the cause clears, the controller re-seeds from the
+measured pose (as at start) and goes idle; the first command after the hold moves at most one
+slew step from the held target. After a stale period, state ``seq`` may restart (bridge restart).
+
+Gain sets (see :mod:`rt_controller.gains` for validation): an accepted set becomes *pending*; it is
+applied when no task runs, at a task start, or at the next segment end; pending sets expire after
+``pending_max_age_s``. Gripper targets are those of the gain set in force when the task starts.
+An out-of-distribution or default gain set is rejected, drops any pending set and blocks task
+starts until an in-distribution set is accepted; a task start also needs a retrieved gain set
+(active or pending) unless ``allow_default_gains_start``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from g1_description import GRIPPER_Q_MAX
+from lcm_types import arm_status_t, channels, controller_status_t, joint_command_t, robot_state_t, task_command_t
+from lcm_types.codec import decode
+from lcm_types.errors import ContractError
+from lcm_types.joints import Arm, ArmJoint
+from rt_controller.config import ControllerConfig
+from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
+from rt_controller.gains import GainSet, GainSetError, validate_gain_set
+from rt_controller.ik import DlsIk
+from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretise, impedance_step, virtual_force
+from rt_controller.model import ArmModel
+from rt_controller.safety import clip_workspace, first_non_finite, joint_target_bounds, slew_limit
+from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, plan
+
+__all__ = ["Controller", "TickInputs", "TickOutput"]
+
+_MODE = controller_status_t
+_WRIST = {ArmJoint.left_wrist_roll_joint, ArmJoint.left_wrist_pitch_joint, ArmJoint.left_wrist_yaw_joint,
+          ArmJoint.right_wrist_roll_joint, ArmJoint.right_wrist_pitch_joint, ArmJoint.right_wrist_yaw_joint}
+
+
+@dataclass(frozen=True)
+class TickInputs:
+    """Raw LCM payloads received since the previous tick, per input channel, in arrival order."""
+
+    states: Sequence[bytes] = ()
+    gain_sets: Sequence[bytes] = ()
+    task_commands: Sequence[bytes] = ()
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    """What one tick publishes.
+
+    Attributes:
+        command: the joint command, or ``None`` before the first valid state.
+        status: the controller status (published every tick).
+    """
+
+    command: joint_command_t | None
+    status: controller_status_t
+
+
+class Controller:
+    """The 50 Hz cartesian impedance + IK controller of both G1 arms.
+
+    Args:
+        cfg: configuration.
+        model: the arm model (built from :mod:`g1_description` when omitted).
+    """
+
+    def __init__(self, cfg: ControllerConfig | None = None, model: ArmModel | None = None) -> None:
+        self.cfg = cfg = cfg or ControllerConfig()
+        self.model = model or ArmModel()
+        self.q_lo, self.q_hi = joint_target_bounds(self.model.q_lower, self.model.q_upper, cfg.joint_limit_margin)
+        self.ik = DlsIk(self.model, self.q_lo, self.q_hi, damping=cfg.ik_damping, rot_weight=cfg.ik_rot_weight,
+                        iterations=cfg.ik_iterations, posture_gain=cfg.ik_posture_gain)
+        self.dt = cfg.dt_nominal
+        self.M = np.asarray(cfg.mass)
+        self.M6 = np.tile(self.M, 2)
+        self.ws_lo = np.asarray(cfg.workspace_lo)
+        self.ws_hi = np.asarray(cfg.workspace_hi)
+        self.kp = np.array([cfg.kp_wrist if j in _WRIST else cfg.kp_shoulder_elbow for j in ArmJoint])
+        self.kd = np.array([cfg.kd_wrist if j in _WRIST else cfg.kd_shoulder_elbow for j in ArmJoint])
+        self.slew_step = cfg.slew_rate_max * self.dt  # [rad/tick]
+        self._default_K = np.tile(np.asarray(cfg.default_K), (2, 1))
+        self._default_D = np.tile(np.asarray(cfg.default_D), (2, 1))
+        self._disc_cache: dict[bytes, ZohDiscretisation] = {}
+        # --- inputs and counters
+        self.state: robot_state_t | None = None  # last valid state
+        self.state_tick = -1
+        self.state_rx = self.gain_rx = self.task_rx = 0
+        self.rejected_count = self.stale_count = self.fault_count = 0
+        self.last_rejection_reason = ""
+        self.last_rejection_utime = -1
+        self.last_fault_reason = ""
+        # --- gains
+        self.K = self._default_K.copy()
+        self.D = self._default_D.copy()
+        self.K_target, self.D_target = self.K.copy(), self.D.copy()
+        self._in_transition = False  # K, D differ from their targets
+        self._steady_check: StabilityCheck | None = None  # the condition for constant gains (cached)
+        self.active: GainSet | None = None
+        self.pending: GainSet | None = None
+        self.pending_tick = -1
+        self.last_gain_seq, self.last_gain_utime = -1, 0
+        self.ood_latched = False
+        self.last_task_seq = -1
+        # --- task and reference
+        self.task: TaskTrajectory | None = None
+        self.task_start_tick = 0
+        self.plan: TaskPlan | None = None
+        self.grip_open = np.full(2, cfg.gripper_default_open)
+        self.grip_close = np.full(2, cfg.gripper_default_close)
+        self.segment_index = -1
+        self.segment_progress = 0.0
+        self.x_hold = np.zeros((2, 3))
+        self.R_ref = np.tile(np.eye(3), (2, 1, 1))
+        self.q_rest = np.zeros(14)  # [rad] IK null-space rest posture (latched at seeding)
+        self.e = np.zeros((2, 3))  # impedance model error e_c = x_ref - x_cmd [m], at the current tick
+        self.de = np.zeros((2, 3))  # [m/s]
+        # --- command
+        self.needs_seed = True
+        self.holding = False
+        self.q_cmd: np.ndarray | None = None  # last safe command sent [rad]
+        self.gripper_cmd = np.zeros(2)
+
+    # ------------------------------------------------------------------------------------ inputs
+    def _measured(self) -> robot_state_t:
+        """The last valid state (only called once one arrived)."""
+        if self.state is None:  # pragma: no cover - guarded by step()
+            raise RuntimeError("no robot state yet")
+        return self.state
+
+    def _reject(self, tick: int, reason: str) -> None:
+        self.rejected_count += 1
+        self.last_rejection_reason = reason
+        self.last_rejection_utime = self._utime(tick)
+
+    def _utime(self, tick: int) -> int:
+        return round(tick * self.dt * 1e6)
+
+    def _consume_states(self, tick: int, payloads: Sequence[bytes]) -> str | None:
+        """Keep the newest valid state; return a reason when the newest message was non-finite."""
+        bad: str | None = None
+        resync = self.state is not None and tick - self.state_tick >= self.cfg.stale_ticks
+        for data in payloads:
+            self.state_rx += 1
+            try:
+                msg = decode(channels.ROBOT_STATE, data)
+            except ContractError as exc:
+                self._reject(tick, f"robot state rejected: {exc}")
+                continue
+            where = first_non_finite(q=msg.q, dq=msg.dq, gripper_q=msg.gripper_q, gripper_dq=msg.gripper_dq)
+            if where is not None:
+                bad = f"non-finite robot state seq {msg.seq}: {where}"
+                self._reject(tick, bad)
+                continue
+            if self.state is not None and msg.seq <= self.state.seq and not resync:
+                self._reject(tick, f"robot state seq {msg.seq} not after {self.state.seq} (old or duplicate)")
+                continue
+            self.state, self.state_tick, bad, resync = msg, tick, None, False
+        return bad
+
+    def _consume_gain_sets(self, tick: int, payloads: Sequence[bytes]) -> None:
+        for data in payloads:
+            self.gain_rx += 1
+            try:
+                gs = validate_gain_set(decode(channels.GAIN_SET, data), self.cfg, self.last_gain_seq,
+                                       self.last_gain_utime)
+            except ContractError as exc:
+                self._reject(tick, f"gain set rejected: {exc}")
+                continue
+            except GainSetError as exc:
+                self._reject(tick, str(exc))
+                if exc.out_of_distribution:
+                    self.pending, self.ood_latched = None, True
+                continue
+            self.last_gain_seq, self.last_gain_utime = gs.seq, gs.utime
+            self.pending, self.pending_tick, self.ood_latched = gs, tick, False
+        if self.pending is not None and tick - self.pending_tick > self.cfg.pending_max_age_ticks:
+            self._reject(tick, f"gain set {self.pending.seq} expired: no task boundary within "
+                               f"{self.cfg.pending_max_age_s:g} s")
+            self.pending = None
+        if self.pending is not None and self.task is None:
+            self._apply_pending()  # idle counts as a task boundary
+
+    def _apply_pending(self) -> None:
+        gs = self.pending
+        if gs is None:
+            return
+        self.active, self.pending = gs, None
+        for arm in Arm:
+            entry = gs.arms.get(arm)
+            self.K_target[arm] = entry.K if entry is not None else self._default_K[arm]
+            self.D_target[arm] = entry.D if entry is not None else self._default_D[arm]
+        self._in_transition, self._steady_check = True, None
+
+    def _consume_task_commands(self, tick: int, payloads: Sequence[bytes]) -> None:
+        for data in payloads:
+            self.task_rx += 1
+            try:
+                msg = decode(channels.TASK_COMMAND, data)
+            except ContractError as exc:
+                self._reject(tick, f"task command rejected: {exc}")
+                continue
+            if msg.seq <= self.last_task_seq:
+                self._reject(tick, f"task command {msg.seq}: seq not increasing (last {self.last_task_seq})")
+                continue
+            self.last_task_seq = msg.seq
+            if msg.command == task_command_t.COMMAND_STOP:
+                if self.task is not None:
+                    self._end_task(tick, abort=True)
+            elif msg.command == task_command_t.COMMAND_START:
+                reason = self._start_refusal(msg)
+                if reason is not None:
+                    self._reject(tick, f"task command {msg.seq} START {msg.trajectory!r} refused: {reason}")
+                else:
+                    self._start_task(tick, TRAJECTORIES[msg.trajectory])
+            else:
+                self._reject(tick, f"task command {msg.seq}: unknown command {msg.command}")
+
+    def _start_refusal(self, msg: task_command_t) -> str | None:
+        if msg.trajectory not in TRAJECTORIES:
+            return f"unknown trajectory; known {sorted(TRAJECTORIES)}"
+        if self.task is not None:
+            return f"task {self.task.name!r} is running (send STOP first)"
+        if self.holding or self.state is None:
+            return "controller is holding or has no robot state"
+        if self.ood_latched:
+            return "the last gain set was out of distribution / default (scene not recognised)"
+        candidate = self.pending or self.active
+        want = int(msg.gain_set_seq)
+        if want >= 0:
+            if candidate is None or candidate.seq != want:
+                have = -1 if candidate is None else candidate.seq
+                return f"gain set {want} is not the accepted one (newest accepted: {have})"
+            if candidate.trajectory and candidate.trajectory != msg.trajectory:
+                return f"gain set {want} was retrieved for {candidate.trajectory!r}"
+        if candidate is None and not self.cfg.allow_default_gains_start:
+            return "no retrieved gain set accepted yet (controller defaults do not start tasks)"
+        return None
+
+    # ------------------------------------------------------------------------------ references
+    def _reference(self, tick: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x_ref, v_ref, a_ref (2, 3), gripper (2,)) of the running regime at ``tick``."""
+        if self.task is None:
+            z = np.zeros((2, 3))
+            return self.x_hold, z, z, self.gripper_cmd
+        if self.plan is None:  # pragma: no cover - a task always has a plan
+            raise RuntimeError("task without a plan")
+        s = self.plan.sample((tick - self.task_start_tick) * self.dt)
+        if s.segment_index != self.segment_index:  # a segment ended: a task boundary
+            self.segment_index = s.segment_index
+            self._apply_pending()
+        self.segment_progress = s.progress
+        if s.done:
+            self.x_hold = s.x.copy()
+            self.gripper_cmd = s.gripper.copy()
+            self.task, self.segment_index = None, -1
+        return s.x, s.v, s.a, s.gripper
+
+    def _rebase(self, x_old: np.ndarray, v_old: np.ndarray, x_new: np.ndarray, v_new: np.ndarray) -> None:
+        """Switch the reference while keeping x_cmd and its velocity continuous."""
+        x_cmd, v_cmd = x_old - self.e, v_old - self.de
+        self.e, self.de = x_new - x_cmd, v_new - v_cmd
+
+    def _start_task(self, tick: int, traj: TaskTrajectory) -> None:
+        x_old, v_old, _, _ = self._reference(tick)
+        self._apply_pending()  # a task start is a boundary
+        if self.active is not None:
+            for arm in Arm:
+                entry = self.active.arms.get(arm)
+                self.grip_open[arm] = entry.gripper_open if entry else self.cfg.gripper_default_open
+                self.grip_close[arm] = entry.gripper_close if entry else self.cfg.gripper_default_close
+        pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
+        self.task, self.task_start_tick, self.segment_index = traj, tick, -1
+        self.plan = plan(traj, start=pos, gripper_start=self.gripper_cmd.copy(), gripper_open=self.grip_open,
+                         gripper_close=self.grip_close, time_scale=self.cfg.trajectory_time_scale)
+        x_new, v_new, _, _ = self._reference(tick)
+        self._rebase(x_old, v_old, x_new, v_new)
+
+    def _end_task(self, tick: int, *, abort: bool) -> None:
+        x_old, v_old, _, grip = self._reference(tick)
+        if self.task is None:  # it ended on its own this tick
+            return
+        self.x_hold, self.gripper_cmd = x_old.copy(), grip.copy()
+        self.task, self.segment_index = None, -1
+        self._apply_pending()
+        self._rebase(x_old, v_old, self.x_hold, np.zeros((2, 3)))
+
+    # ------------------------------------------------------------------------------------ step
+    def _seed(self) -> None:
+        """Latch reference, impedance model and IK seed from the measured pose (no jump)."""
+        q = np.minimum(np.maximum(np.asarray(self._measured().q, dtype=np.float64), self.q_lo), self.q_hi)
+        pos, rot = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))
+        self.x_hold, self.R_ref, self.q_rest = pos, rot, q
+        self.e, self.de = np.zeros((2, 3)), np.zeros((2, 3))
+        self.task, self.segment_index = None, -1
+        self.gripper_cmd = np.clip(np.asarray(self._measured().gripper_q, dtype=np.float64), 0.0, GRIPPER_Q_MAX)
+        self.q_cmd = q if self.q_cmd is None else slew_limit(q, self.q_cmd, self.slew_step)
+        self.needs_seed = False
+
+    def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
+        key = K.tobytes() + D.tobytes()
+        disc = self._disc_cache.get(key)
+        if disc is None:
+            if len(self._disc_cache) > 512:  # transitions create many; keep the cache bounded
+                self._disc_cache.clear()
+            disc = self._disc_cache[key] = discretise(K.ravel(), D.ravel(), self.M6, self.dt)
+        return disc
+
+    def step(self, tick: int, inputs: TickInputs) -> TickOutput:
+        """Run one controller tick.
+
+        Args:
+            tick: tick index (increasing by one per call; time = tick × dt_nominal).
+            inputs: payloads received since the previous tick.
+
+        Returns:
+            The command (``None`` before the first valid state) and the status.
+        """
+        cfg = self.cfg
+        # 1. Inputs, in a fixed order: state, gain sets, task commands.
+        nan_reason = self._consume_states(tick, inputs.states)
+        # 2. Safety gate.
+        fault = None
+        if self.state is None:
+            self._consume_gain_sets(tick, inputs.gain_sets)
+            self._consume_task_commands(tick, inputs.task_commands)
+            return TickOutput(None, self._status(tick, _MODE.MODE_WAIT_STATE, "", None))
+        if nan_reason is not None:
+            fault = (_MODE.MODE_HOLD_FAULT, nan_reason)
+        elif self.state.fault:
+            fault = (_MODE.MODE_HOLD_FAULT, f"robot side fault: {self.state.fault_reason or 'unspecified'}")
+        elif tick - self.state_tick >= cfg.stale_ticks:
+            age_ms = (tick - self.state_tick) * self.dt * 1e3
+            fault = (_MODE.MODE_HOLD_STALE, f"stale robot state: none valid for {age_ms:.0f} ms")
+        if fault is not None:
+            self._consume_gain_sets(tick, inputs.gain_sets)
+            self._consume_task_commands(tick, inputs.task_commands)
+            return self._hold(tick, *fault)
+        if self.needs_seed or self.holding:
+            self.holding = False
+            self._seed()
+        self._consume_gain_sets(tick, inputs.gain_sets)
+        self._consume_task_commands(tick, inputs.task_commands)
+        # 3. Gains: one rate-limited transition step, Kronander-Billard checked on the change.
+        K_prev, D_prev = self.K, self.D
+        if self._in_transition or self._steady_check is None:
+            self.K, self.D = transition_step(K_prev, D_prev, self.K_target, self.D_target, dt=self.dt,
+                                             alpha=cfg.alpha, d_rate_max=cfg.d_rate_max,
+                                             k_rise_fraction=cfg.k_rise_fraction)
+            stability = kb_margin(K_prev, D_prev, self.K, self.D, self.M, alpha=cfg.alpha, dt=self.dt)
+            self._in_transition = not (np.array_equal(self.K, self.K_target) and np.array_equal(self.D, self.D_target))
+            self._steady_check = None if self._in_transition else kb_margin(
+                self.K, self.D, self.K, self.D, self.M, alpha=cfg.alpha, dt=self.dt)
+        else:  # gains constant: the condition's value does not change from tick to tick
+            stability = self._steady_check
+        # 4. Reference and compliant target.
+        x_ref, v_ref, a_ref, gripper = self._reference(tick)
+        x_cmd, clipped = clip_workspace(x_ref - self.e, self.ws_lo, self.ws_hi)
+        if clipped.any():  # no wind-up: the model rests on the box face
+            self.e = x_ref - x_cmd
+            self.de = np.where(clipped, v_ref, self.de)
+        # 5. IK -> limits -> slew.
+        q_last = self.q_cmd
+        if q_last is None:  # pragma: no cover - set by _seed()
+            raise RuntimeError("no command to slew from")
+        ik = self.ik.solve(q_last, x_cmd, self.R_ref, q_rest=self.q_rest)
+        if not ik.ok or np.any(ik.pos_residual > cfg.ik_fail_residual):
+            return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"IK failure: residual {np.round(ik.pos_residual, 4).tolist()} m")
+        q_des = slew_limit(ik.q, q_last, self.slew_step)
+        tau_ff = self.model.gravity(q_des)
+        gripper = np.clip(gripper, 0.0, GRIPPER_Q_MAX)
+        if not math.isfinite(float(q_des.sum() + tau_ff.sum() + gripper.sum() + self.e.sum() + self.de.sum())):
+            bad = first_non_finite(q_des=q_des, tau_ff=tau_ff, gripper=gripper, e=self.e, de=self.de)
+            return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"non-finite computed value: {bad or 'overflow'}")
+        dq_des = (q_des - q_last) / self.dt
+        self.q_cmd, self.gripper_cmd = q_des, gripper
+        # 6. Telemetry on the measured pose: e = x_ref - x, de = v_ref - v (the paper's definition).
+        q_meas = np.asarray(self._measured().q, dtype=np.float64)
+        x_meas, _, jac = self.model.jacobians(q_meas)
+        v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], np.asarray(self._measured().dq, dtype=np.float64).reshape(2, 7))
+        e_meas, de_meas = x_ref - x_meas, v_ref - v_meas
+        arms = [self._arm_status(arm, x_ref=x_ref, x_cmd=x_cmd, x=x_meas, e=e_meas, de=de_meas,
+                                 margin=stability.margin[arm], clipped=bool(clipped[arm].any()),
+                                 residual=float(ik.pos_residual[arm])) for arm in Arm]
+        mode = _MODE.MODE_RUNNING if self.task is not None else _MODE.MODE_IDLE
+        status = self._status(tick, mode, "", arms, stability.ok)
+        command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
+        # 7. Advance the impedance model to the next tick (exact ZOH of ẍ_ref over the tick).
+        nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_ref.ravel(), self._disc(self.K, self.D))
+        self.e, self.de = nxt.e.reshape(2, 3), nxt.de.reshape(2, 3)
+        return TickOutput(command, status)
+
+    # ---------------------------------------------------------------------------------- outputs
+    def _hold(self, tick: int, mode: int, reason: str) -> TickOutput:
+        if not self.holding:
+            self.fault_count += 1
+        self.holding = True
+        self.needs_seed = True
+        if self.task is not None:
+            self.task, self.segment_index = None, -1
+        if mode == _MODE.MODE_HOLD_STALE:
+            self.stale_count += 1
+        self.last_fault_reason = reason
+        if self.q_cmd is None:  # fault on the very first state: hold where the robot is
+            self.q_cmd = np.minimum(np.maximum(np.asarray(self._measured().q, dtype=np.float64), self.q_lo), self.q_hi)
+            self.gripper_cmd = np.clip(np.asarray(self._measured().gripper_q, dtype=np.float64), 0.0, GRIPPER_Q_MAX)
+        command = self._command(tick, self.q_cmd, np.zeros(14), self.model.gravity(self.q_cmd),
+                                joint_command_t.MODE_HOLD)
+        return TickOutput(command, self._status(tick, mode, reason, None))
+
+    def _command(self, tick: int, q_des: np.ndarray, dq_des: np.ndarray, tau_ff: np.ndarray,
+                 mode: int) -> joint_command_t:
+        cmd = joint_command_t()
+        cmd.utime = self._utime(tick)
+        cmd.seq = tick
+        cmd.state_seq = self._measured().seq
+        cmd.q_des = q_des.tolist()
+        cmd.dq_des = dq_des.tolist()
+        cmd.kp = self.kp.tolist()
+        cmd.kd = self.kd.tolist()
+        cmd.tau_ff = tau_ff.tolist()
+        cmd.gripper_q_des = self.gripper_cmd.tolist()
+        cmd.gripper_effort_max = [self.cfg.gripper_effort_max] * 2
+        cmd.mode = mode
+        return cmd
+
+    def _arm_status(self, arm: Arm, *, x_ref: np.ndarray, x_cmd: np.ndarray, x: np.ndarray, e: np.ndarray,
+                    de: np.ndarray, margin: float, clipped: bool, residual: float) -> arm_status_t:
+        s = arm_status_t()
+        s.arm = int(arm)
+        s.x_ref, s.x_cmd, s.x = x_ref[arm].tolist(), x_cmd[arm].tolist(), x[arm].tolist()
+        s.e, s.de = e[arm].tolist(), de[arm].tolist()
+        s.F_virt = virtual_force(self.K[arm], self.D[arm], e[arm], de[arm]).tolist()
+        s.K, s.D = self.K[arm].tolist(), self.D[arm].tolist()
+        s.stability_margin = float(margin)
+        s.gripper_q_des = float(self.gripper_cmd[arm])
+        s.workspace_clipped = clipped
+        s.ik_residual = residual
+        return s
+
+    def _status(self, tick: int, mode: int, fault_reason: str, arms: list[arm_status_t] | None,
+                stability_ok: bool = True) -> controller_status_t:
+        st = controller_status_t()
+        st.utime = self._utime(tick)
+        st.tick = tick
+        st.run_id = 0  # filled in by the node
+        st.state_seq = -1 if self.state is None else self.state.seq
+        st.mode = mode
+        st.task = self.task.name if self.task is not None else ""
+        st.segment = self.task.segments[self.segment_index].name if self.task is not None else ""
+        st.segment_index = self.segment_index if self.task is not None else -1
+        st.segment_progress = float(self.segment_progress) if self.task is not None else 0.0
+        st.active_gain_seq = -1 if self.active is None else self.active.seq
+        st.pending_gain_seq = -1 if self.pending is None else self.pending.seq
+        st.gain_transition = self._in_transition
+        st.stability_ok = stability_ok
+        st.overrun_count = 0  # filled in by the node (it owns the clock)
+        st.stale_count = self.stale_count
+        st.rejected_count = self.rejected_count
+        st.last_rejection_reason = self.last_rejection_reason
+        st.last_rejection_utime = self.last_rejection_utime
+        st.fault_reason = fault_reason
+        st.fault_count = self.fault_count
+        st.last_fault_reason = self.last_fault_reason
+        st.kb_alpha = self.cfg.alpha
+        st.state_msgs_rx, st.gain_msgs_rx, st.task_msgs_rx = self.state_rx, self.gain_rx, self.task_rx
+        st.arms = arms or []
+        st.num_arms = len(st.arms)
+        return st

@@ -1,0 +1,116 @@
+"""A fake robot side for tests and bring-up: mirrors joint commands into ``robot_state_t``.
+
+Like ros2_control's mock hardware, it lets the whole controller run without a simulator: each
+command moves the measured joints a fraction ``tracking`` of the way to ``q_des`` (1 = perfect
+servo). Run it as a process on the LCM bus (lockstep: one state per command, plus one at start)::
+
+    python -m rt_controller.fake_robot [--rate HZ | --lockstep] [--ticks N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import time
+
+import numpy as np
+
+from lcm_types import channels, joint_command_t, robot_state_t
+from lcm_types.codec import decode, encode
+from lcm_types.errors import ContractError
+
+__all__ = ["READY_Q", "FakeRobot", "main"]
+
+# [rad] A ready posture: elbows bent, TCPs in front of the torso at ~ (0.29, ±0.17, 0.98) m.
+READY_Q = np.array([0.0, 0.2, 0.0, -0.3, 0.0, 0.0, 0.0, 0.0, -0.2, 0.0, -0.3, 0.0, 0.0, 0.0])
+
+
+class FakeRobot:
+    """Kinematic stand-in for the robot side.
+
+    Args:
+        q0: [rad] initial joint positions, shape (14,).
+        tracking: fraction of the command error closed per command, (0, 1].
+        dt: [s] time per state, for ``utime`` and ``dq``.
+    """
+
+    def __init__(self, q0: np.ndarray | None = None, tracking: float = 1.0, dt: float = 0.02) -> None:
+        self.q = np.array(READY_Q if q0 is None else q0, dtype=float)
+        self.dq = np.zeros(14)
+        self.gripper_q = np.zeros(2)
+        self.tracking, self.dt = tracking, dt
+        self.seq = 0
+        self.command_seq = -1
+
+    def apply(self, cmd: joint_command_t) -> None:
+        """Move toward a command."""
+        q_des = np.asarray(cmd.q_des, dtype=float)
+        q_new = self.q + self.tracking * (q_des - self.q)
+        self.dq = (q_new - self.q) / self.dt
+        self.q = q_new
+        self.gripper_q = np.asarray(cmd.gripper_q_des, dtype=float).copy()
+        self.command_seq = cmd.seq
+
+    def state(self) -> robot_state_t:
+        """The next state message (seq increases by one per call)."""
+        msg = robot_state_t()
+        msg.utime = round(self.seq * self.dt * 1e6)
+        msg.seq = self.seq
+        msg.command_seq = self.command_seq
+        msg.q, msg.dq, msg.tau_est = self.q.tolist(), self.dq.tolist(), [0.0] * 14
+        msg.gripper_q, msg.gripper_dq, msg.gripper_effort = self.gripper_q.tolist(), [0.0, 0.0], [0.0, 0.0]
+        msg.source = robot_state_t.SOURCE_SIM
+        msg.fault, msg.fault_reason = False, ""
+        self.seq += 1
+        return msg
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the fake robot on the LCM bus until ``--ticks`` states were sent (0 = forever)."""
+    from lcm_types.bus import open_lcm
+
+    parser = argparse.ArgumentParser(prog="python -m rt_controller.fake_robot", description=__doc__)
+    parser.add_argument("--lockstep", action="store_true", help="publish one state per received command")
+    parser.add_argument("--rate", type=float, default=50.0, help="[Hz] state rate (lockstep: the most per second)")
+    parser.add_argument("--ticks", type=int, default=0, help="stop after this many states (0 = never)")
+    parser.add_argument("--start-delay", type=float, default=0.0, help="[s] wait before the first state")
+    args = parser.parse_args(argv)
+    lc = open_lcm()
+    robot = FakeRobot(dt=1.0 / args.rate)
+    got: list[joint_command_t] = []
+
+    def on_command(channel: str, data: bytes) -> None:
+        with contextlib.suppress(ContractError):  # a wrong message on the command channel is ignored here
+            got.append(decode(channel, data))
+
+    lc.subscribe(channels.JOINT_COMMAND, on_command)
+    time.sleep(args.start_delay)
+    sent = 0
+    next_t = time.monotonic()
+    last_pub = time.monotonic()
+    while args.ticks == 0 or sent < args.ticks:
+        if args.lockstep:
+            lc.handle_timeout(50)
+            if got:
+                robot.apply(got[-1])
+                got.clear()
+                # Pace like a real-time simulator: at most --rate states per second.
+                next_t = max(next_t + 1.0 / args.rate, time.monotonic() - 1.0 / args.rate)
+                time.sleep(max(0.0, next_t - time.monotonic()))
+            elif sent and time.monotonic() - last_pub < 0.5:
+                continue  # lockstep: wait for the command (re-send after 0.5 s in case one was lost)
+        else:
+            next_t += 1.0 / args.rate
+            while (wait := next_t - time.monotonic()) > 0:
+                lc.handle_timeout(max(1, int(wait * 1000)))
+            if got:
+                robot.apply(got[-1])
+                got.clear()
+        lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, robot.state()))
+        last_pub = time.monotonic()
+        sent += 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,153 @@
+"""Gain-set proposals: validation of a decoded ``gain_set_t`` into a typed :class:`GainSet`.
+
+A gain set arrives on an open multicast bus from a process that runs a VLM: it is untrusted. It is
+accepted only if every rule below holds; otherwise :class:`GainSetError` carries the reason the
+controller publishes in ``controller_status_t.last_rejection_reason``:
+
+* ``num_arms`` matches the array, 1 or 2 entries, each arm a known ``ARM_*`` and at most once;
+* K and D have 3 entries each, finite, inside the configured ``k_bounds`` / ``d_bounds``;
+* gripper targets finite and inside [0, GRIPPER_Q_MAX];
+* ``trajectory`` empty or a known task trajectory;
+* ``seq`` strictly greater than the last *accepted* seq (a rejected message cannot advance it, so
+  a forged huge seq in a bad message cannot lock the controller out);
+* fresh: ``utime`` > 0 and not earlier than the last accepted gain set's ``utime``. Publisher
+  clocks differ from the robot's (retrieval host vs sim time), so ``utime`` is only compared with
+  the same publisher's earlier messages; the age that matters is measured in the controller's own
+  time base: an accepted set waiting for a task boundary expires after
+  ``ControllerConfig.pending_max_age_s`` of controller ticks (see :mod:`rt_controller.controller`);
+* not ``out_of_distribution`` and not ``is_default``: retrieval found no task for this scene, so
+  the controller must not start a task on these gains (it also drops any pending set and refuses
+  task starts until an in-distribution set is accepted).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from g1_description import GRIPPER_Q_MAX
+from lcm_types.joints import Arm
+from rt_controller.config import ControllerConfig
+from rt_controller.errors import ControllerError
+from rt_controller.trajectories import TRAJECTORIES
+
+__all__ = ["ArmGains", "GainSet", "GainSetError", "validate_gain_set"]
+
+
+class GainSetError(ControllerError):
+    """A gain-set proposal broke a validation rule; ``str(exc)`` is the published reason."""
+
+    def __init__(self, reason: str, *, out_of_distribution: bool = False) -> None:
+        super().__init__(reason)
+        self.out_of_distribution = out_of_distribution
+
+
+@dataclass(frozen=True)
+class ArmGains:
+    """Validated gains of one arm.
+
+    Attributes:
+        K: stiffness, shape (3,) [virtual N/m], world x, y, z.
+        D: damping, shape (3,) [virtual N s/m].
+        gripper_id: gripper database entry ("" when the arm holds nothing).
+        gripper_open: [rad] gripper "open" target.
+        gripper_close: [rad] gripper "close" target.
+    """
+
+    K: np.ndarray
+    D: np.ndarray
+    gripper_id: str
+    gripper_open: float
+    gripper_close: float
+
+
+@dataclass(frozen=True)
+class GainSet:
+    """A validated gain-set proposal.
+
+    Attributes:
+        seq: publisher sequence id.
+        utime: [us] publisher clock.
+        task_id: impedance database entry id.
+        trajectory: trajectory the set was retrieved for ("" if unspecified).
+        arms: gains per arm present in the message (absent arms run the controller defaults).
+    """
+
+    seq: int
+    utime: int
+    task_id: str
+    trajectory: str
+    arms: dict[Arm, ArmGains]
+
+
+def _vec3(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise GainSetError(f"{name} is not numeric") from None
+    if arr.shape != (3,):
+        raise GainSetError(f"{name} has {arr.size} entries, expected 3")
+    if not np.all(np.isfinite(arr)):
+        raise GainSetError(f"{name} is not finite: {arr.tolist()}")
+    return arr
+
+
+def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime: int) -> GainSet:
+    """Check a decoded ``gain_set_t`` against every rule in the module docstring.
+
+    Args:
+        msg: the decoded message.
+        cfg: bounds.
+        last_seq: seq of the last accepted gain set (-1 before the first).
+        last_utime: [us] utime of the last accepted gain set (0 before the first).
+
+    Returns:
+        The typed gain set.
+
+    Raises:
+        GainSetError: the first rule broken, as a reason string ("gain set 7: K[1] = 40 above max 20").
+    """
+    seq = int(msg.seq)
+    where = f"gain set {seq}"
+    if msg.out_of_distribution or msg.is_default:
+        what = "out_of_distribution" if msg.out_of_distribution else "is_default"
+        raise GainSetError(
+            f"{where}: {what} (retrieval matched no task, score {msg.task_score:.3f}); no task starts on these gains",
+            out_of_distribution=True,
+        )
+    if seq <= last_seq:
+        raise GainSetError(f"{where}: seq not increasing (last accepted {last_seq})")
+    if int(msg.utime) <= 0 or int(msg.utime) < last_utime:
+        raise GainSetError(f"{where}: stale utime {msg.utime} (last accepted {last_utime})")
+    arms = list(msg.arms)
+    if int(msg.num_arms) != len(arms):
+        raise GainSetError(f"{where}: num_arms {msg.num_arms} but {len(arms)} entries")
+    if not 1 <= len(arms) <= 2:
+        raise GainSetError(f"{where}: {len(arms)} arm entries, expected 1 or 2")
+    if msg.trajectory and msg.trajectory not in TRAJECTORIES:
+        raise GainSetError(f"{where}: unknown trajectory {msg.trajectory!r}; known {sorted(TRAJECTORIES)}")
+    lo_k, hi_k = cfg.k_bounds
+    lo_d, hi_d = cfg.d_bounds
+    out: dict[Arm, ArmGains] = {}
+    for entry in arms:
+        try:
+            arm = Arm(int(entry.arm))
+        except ValueError:
+            raise GainSetError(f"{where}: unknown arm {entry.arm}") from None
+        if arm in out:
+            raise GainSetError(f"{where}: arm {arm.name} appears twice")
+        K = _vec3(f"{where} {arm.name} K", entry.K)
+        D = _vec3(f"{where} {arm.name} D", entry.D)
+        for name, vec, lo, hi in (("K", K, lo_k, hi_k), ("D", D, lo_d, hi_d)):
+            for i, v in enumerate(vec):
+                if not lo <= v <= hi:
+                    raise GainSetError(f"{where}: {arm.name} {name}[{i}] = {v:g} outside [{lo:g}, {hi:g}]")
+        g_open, g_close = float(entry.gripper_open_rad), float(entry.gripper_close_rad)
+        for name, v in (("gripper_open_rad", g_open), ("gripper_close_rad", g_close)):
+            if not (math.isfinite(v) and 0.0 <= v <= GRIPPER_Q_MAX):
+                raise GainSetError(f"{where}: {arm.name} {name} = {v!r} outside [0, {GRIPPER_Q_MAX}]")
+        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close)
+    return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out)

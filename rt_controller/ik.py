@@ -1,0 +1,177 @@
+"""Inverse kinematics of each 7-DoF arm: a few damped-least-squares steps per tick.
+
+Why DLS and not pink's QP: the controller runs a handful of iterations per tick from the last
+commanded configuration, so each solve is a small correction of a 6×7 problem. A DLS step
+dq = Jᵀ (J Jᵀ + λ² I)⁻¹ W e is closed-form, deterministic (no solver tolerances or warm-start
+state), about 10× cheaper than ``pink.solve_ik`` (13 µs vs 95 µs per arm measured on the project
+machines), and robust at singularities thanks to the damping λ. Joint position limits (minus a
+margin) are enforced exactly by clamping; joints that sit on a limit and are pushed outward are
+removed from the step and the step is solved again (one active-set pass), so the remaining joints
+keep reducing the error on unreachable targets. The seventh DoF is pulled toward a rest posture
+(the pose latched at seeding) inside the task's null space, so the elbow does not drift.
+Velocity limits are the per-tick slew limit in :mod:`rt_controller.safety`, applied to the final
+target. The orientation target is tracked with
+weight ``rot_weight`` [m/rad] (fixed rotational impedance: the hand keeps its latched orientation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from rt_controller.model import ArmModel
+
+__all__ = ["DlsIk", "IkResult"]
+
+_MAX_STEP = 0.2  # [rad] per iteration: keeps each linearisation local
+
+
+@dataclass(frozen=True)
+class IkResult:
+    """Outcome of one IK solve.
+
+    Attributes:
+        q: [rad] joint targets, shape (14,), within [lower, upper].
+        pos_residual: [m] |x_target − FK(q)| per arm, shape (2,).
+        rot_residual: [rad] orientation error angle per arm, shape (2,).
+        ok: every value finite.
+    """
+
+    q: np.ndarray
+    pos_residual: np.ndarray
+    rot_residual: np.ndarray
+    ok: bool
+
+
+class DlsIk:
+    """Damped least squares with clamped joint limits, both arms per call.
+
+    The damping follows Levenberg–Marquardt as in Sugihara (2011): λ² = λ₀² + |W e|², so far
+    from the target (or near a singularity, where the error stops shrinking) the step shortens
+    by itself. A step that increased an arm's weighted error is undone and retried at half length,
+    so the error never increases from one iteration to the next.
+
+    Args:
+        model: the arm model.
+        lower: [rad] lowest allowed target per joint, shape (14,) (limits + margin).
+        upper: [rad] highest allowed target per joint, shape (14,).
+        damping: [m] λ₀.
+        rot_weight: [m/rad] weight of the orientation error rows.
+        iterations: steps per solve.
+        posture_gain: fraction of the distance to the rest posture closed per iteration inside the
+            task's null space (the 7th DoF of each arm: keeps the elbow from drifting).
+    """
+
+    def __init__(self, model: ArmModel, lower: np.ndarray, upper: np.ndarray, *, damping: float,
+                 rot_weight: float, iterations: int, posture_gain: float = 0.1) -> None:
+        self.model = model
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.lam2 = damping * damping
+        self.w = np.array([1.0, 1.0, 1.0, rot_weight, rot_weight, rot_weight])
+        self.iterations = iterations
+        self.posture_gain = posture_gain
+        self._eye6 = np.eye(6)
+        self._w_col = self.w[:, None]
+        self._lo2, self._hi2 = self.lower.reshape(2, 7), self.upper.reshape(2, 7)
+
+    def _limit_pass(self, q_arm: np.ndarray, *, lo: np.ndarray, hi: np.ndarray, Jw: np.ndarray, ew: np.ndarray,
+                    lam2: float, null: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Re-solve one arm's step without the joints that sit on a limit and are pushed outward."""
+        blocked = ((q_arm <= lo) & (dq < 0.0)) | ((q_arm >= hi) & (dq > 0.0))
+        if not blocked.any():
+            return dq
+        free = ~blocked
+        out = np.zeros(7)
+        if not free.any():
+            return out
+        Jf = Jw[:, free]
+        pinv = np.linalg.solve(Jf @ Jf.T + lam2 * self._eye6, Jf).T
+        nf = null[free]
+        out[free] = pinv @ ew + nf - pinv @ (Jf @ nf)
+        return out
+
+    def _errors(self, x_t: np.ndarray, R_t: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        ew = np.empty((2, 6))
+        ew[:, :3] = x_t - pos
+        for arm in (0, 1):
+            ew[arm, 3:] = pin.log3(R_t[arm] @ rot[arm].T)
+        return ew * self.w
+
+    def solve(self, q_seed: np.ndarray, x_target: np.ndarray, R_target: np.ndarray,
+              q_rest: np.ndarray | None = None) -> IkResult:
+        """Move ``q_seed`` toward the TCP targets of both arms.
+
+        Args:
+            q_seed: [rad] start configuration, shape (14,) (the last command).
+            x_target: [m] TCP position targets, shape (2, 3), world frame.
+            R_target: TCP orientation targets, shape (2, 3, 3), world-from-TCP.
+            q_rest: [rad] rest posture for the null-space pull, shape (14,); ``q_seed`` when omitted.
+
+        Returns:
+            The clamped joint targets and residuals.
+        """
+        lo, hi = self._lo2, self._hi2
+        q = np.minimum(np.maximum(np.asarray(q_seed, dtype=np.float64).reshape(2, 7), lo), hi)
+        rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=np.float64).reshape(2, 7)
+        q_best = q
+        cost_best = np.full(2, np.inf)
+        scale = np.ones(2)
+        step = np.zeros((2, 7))
+        for _ in range(self.iterations):
+            pos, rot, jac = self.model.jacobians(q.ravel())
+            ew = self._errors(x_target, R_target, pos, rot)
+            cost = (ew * ew).sum(axis=1)
+            worse = cost > cost_best
+            any_worse = bool(worse.any())
+            if any_worse:  # rare: an arm's last step made things worse: undo it, retry at half length
+                better = ~worse
+                q_best = np.where(better[:, None], q, q_best)
+                cost_best = np.where(better, cost, cost_best)
+                scale = np.where(worse, 0.5 * scale, scale)
+            else:
+                q_best, cost_best = q, cost
+            Jw = jac * self._w_col
+            lam2 = self.lam2 + cost_best
+            A = Jw @ Jw.transpose(0, 2, 1) + lam2[:, None, None] * self._eye6
+            pinv = np.linalg.solve(A, Jw).transpose(0, 2, 1)  # damped pseudo-inverses, (2, 7, 6)
+            null = self.posture_gain * (rest - q)
+            # Task step plus the posture pull projected into the (damped) null space of the task.
+            r = ew - (Jw @ null[:, :, None])[:, :, 0]
+            dq = (pinv @ r[:, :, None])[:, :, 0] + null
+            at_limit = (q <= lo) | (q >= hi)
+            if any_worse or at_limit.any():
+                for arm in (0, 1):
+                    if worse[arm]:
+                        dq[arm] = step[arm] * 0.5
+                    elif at_limit[arm].any():
+                        dq[arm] = self._limit_pass(q[arm], lo=lo[arm], hi=hi[arm], Jw=Jw[arm], ew=ew[arm],
+                                                   lam2=float(lam2[arm]), null=null[arm], dq=dq[arm])
+                dq = np.where(worse[:, None], dq, dq * scale[:, None])
+                q = np.where(worse[:, None], q_best, q)
+            elif scale[0] != 1.0 or scale[1] != 1.0:
+                dq *= scale[:, None]
+            peak = np.abs(dq).max(axis=1)
+            if peak.max() > _MAX_STEP:
+                dq *= np.minimum(1.0, _MAX_STEP / peak)[:, None]
+            step = dq
+            q = np.minimum(np.maximum(q + dq, lo), hi)
+        # Keep the best iterate of each arm (the last step may not have helped).
+        pos, rot = self.model.fk(q.ravel())
+        ew = self._errors(x_target, R_target, pos, rot)
+        e2 = ew * ew
+        worse = e2.sum(axis=1) > cost_best
+        if worse.any():
+            q = np.where(worse[:, None], q_best, q)
+            pos, rot = self.model.fk(q.ravel())
+            ew = self._errors(x_target, R_target, pos, rot)
+            e2 = ew * ew
+        q_out = q.ravel()
+        pos_res = np.sqrt(e2[:, :3].sum(axis=1))
+        rot_res = np.array([np.linalg.norm(pin.log3(R_target[a] @ rot[a].T)) for a in (0, 1)]) \
+            if self.w[3] == 0.0 else np.sqrt(e2[:, 3:].sum(axis=1)) / self.w[3]
+        ok = math.isfinite(float(q_out.sum())) and math.isfinite(float(pos_res.sum()))
+        return IkResult(q=q_out, pos_residual=pos_res, rot_residual=rot_res, ok=ok)

@@ -1,0 +1,46 @@
+"""Message builders for tests, benchmarks and bring-up scripts (valid by default, easy to break)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from lcm_types import arm_gains_t, gain_set_t, task_command_t
+from lcm_types.joints import Arm
+
+__all__ = ["arm_gains", "gain_set", "task_command"]
+
+
+def arm_gains(arm: Arm | int = Arm.RIGHT, K: Sequence[float] = (3.0, 3.0, 3.0), D: Sequence[float] = (2.0, 2.0, 2.0),
+              *, gripper_open: float = 0.1, gripper_close: float = 0.9, gripper_id: str = "") -> arm_gains_t:
+    """One arm entry of a gain set."""
+    a = arm_gains_t()
+    a.arm = int(arm)
+    a.K, a.D = list(K), list(D)
+    a.gripper_id, a.gripper_score = gripper_id, -1.0
+    a.gripper_open_rad, a.gripper_close_rad = gripper_open, gripper_close
+    return a
+
+
+def gain_set(seq: int, arms: Sequence[arm_gains_t] | None = None, *, trajectory: str = "follow_surface",
+             utime: int | None = None, out_of_distribution: bool = False, is_default: bool = False) -> gain_set_t:
+    """A gain-set proposal (``utime`` defaults to 1000 + seq so it increases with seq)."""
+    m = gain_set_t()
+    m.utime = 1000 + seq if utime is None else utime
+    m.seq, m.label_seq = seq, -1
+    m.query, m.task_id, m.scenario_id, m.trajectory = trajectory, trajectory, f"{trajectory}/test", trajectory
+    m.task_score = 0.9
+    m.out_of_distribution, m.is_default = out_of_distribution, is_default
+    m.database_version = "test"
+    m.arms = list(arms) if arms is not None else [arm_gains()]
+    m.num_arms = len(m.arms)
+    return m
+
+
+def task_command(seq: int, trajectory: str = "follow_surface", *, start: bool = True,
+                 gain_set_seq: int = -1) -> task_command_t:
+    """A START (or STOP) task command."""
+    m = task_command_t()
+    m.utime, m.seq = 1000 + seq, seq
+    m.command = task_command_t.COMMAND_START if start else task_command_t.COMMAND_STOP
+    m.trajectory, m.gain_set_seq = trajectory, gain_set_seq
+    return m

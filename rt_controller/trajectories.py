@@ -1,0 +1,254 @@
+"""Task trajectories: segments of minimum-jerk hand references, relative to the hand start pose.
+
+Each task of the paper is a list of :class:`Segment` (approach, contact, action, retreat, ...).
+Waypoints are offsets [m] in world axes (x forward, y left, z up) from the hand position latched
+when the task starts, so a task runs from wherever the hands are. Between consecutive waypoints the
+reference follows a minimum-jerk profile (zero velocity and acceleration at both ends), so every
+segment end is a rest point: these ends are the **task boundaries** at which a pending gain set
+may be applied. Grasp phases set the gripper to the gain set's "open" / "close" target, also along
+a minimum-jerk profile. Names match the impedance database's ``trajectory`` field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final, Literal
+
+import numpy as np
+
+from lcm_types.joints import Arm
+
+__all__ = ["TRAJECTORIES", "RefSample", "Segment", "TaskPlan", "TaskTrajectory", "min_jerk", "plan", "sample"]
+
+Grip = Literal["open", "close"] | None
+_ZERO: Final = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One phase of a task.
+
+    Attributes:
+        name: e.g. "approach", "contact", "action", "retreat".
+        duration: [s] nominal duration (scaled by ``trajectory_time_scale``).
+        offset: per moving arm, end waypoint relative to the start pose, [m] world axes.
+        gripper: per arm, gripper target reached at the segment end ("open"/"close"), or absent.
+    """
+
+    name: str
+    duration: float
+    offset: dict[Arm, tuple[float, float, float]]
+    gripper: dict[Arm, Literal["open", "close"]]
+
+
+@dataclass(frozen=True)
+class TaskTrajectory:
+    """A task: the arms it moves and its segments, in order."""
+
+    name: str
+    arms: tuple[Arm, ...]
+    segments: tuple[Segment, ...]
+
+    def duration(self, time_scale: float = 1.0) -> float:
+        """[s] Total duration."""
+        return sum(s.duration for s in self.segments) * time_scale
+
+
+@dataclass(frozen=True)
+class RefSample:
+    """The references at one instant.
+
+    Attributes:
+        x: hand reference positions, shape (2, 3) [m] (row = Arm).
+        v: velocities, shape (2, 3) [m/s].
+        a: accelerations, shape (2, 3) [m/s²].
+        gripper: gripper targets, shape (2,) [rad].
+        segment_index: index of the running segment (len(segments) once finished).
+        progress: [0, 1] within the segment (1 once finished).
+        done: the task has ended.
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    gripper: np.ndarray
+    segment_index: int
+    progress: float
+    done: bool
+
+
+def min_jerk(tau: float) -> tuple[float, float, float]:
+    """Minimum-jerk profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and its first two τ-derivatives, τ in [0, 1]."""
+    t = min(max(tau, 0.0), 1.0)
+    s = t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+    ds = 30.0 * t * t * (1.0 - t) * (1.0 - t)
+    dds = 60.0 * t * (1.0 - t) * (1.0 - 2.0 * t)
+    return s, ds, dds
+
+
+def _seg(name: str, duration: float, *, right: tuple[float, float, float] | None = None,
+         left: tuple[float, float, float] | None = None, grip_right: Grip = None, grip_left: Grip = None) -> Segment:
+    offset: dict[Arm, tuple[float, float, float]] = {}
+    grip: dict[Arm, Literal["open", "close"]] = {}
+    for arm, off, g in ((Arm.RIGHT, right, grip_right), (Arm.LEFT, left, grip_left)):
+        if off is not None:
+            offset[arm] = off
+        if g is not None:
+            grip[arm] = g
+    return Segment(name, duration, offset, grip)
+
+
+_R = (Arm.RIGHT,)
+# Offsets fit the sim scenes (sim_bridge.scenes): the hands start ~15 cm above the table at about
+# (0.42, ±0.17, 0.88) m, pointing forward and 0.3 rad down; the task objects sit at x ≈ 0.29–0.36 m,
+# y ≈ ±0.15 m, i.e. ~0.1 m behind and slightly inside the hands. Contact segments aim a little past
+# the expected contact height: the impedance model, not the reference, decides how hard it pushes.
+TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
+    t.name: t
+    for t in (
+        # (1) follow the curved dome with the right hand: above its top, onto it, along its long axis, back.
+        TaskTrajectory("follow_surface", _R, (
+            _seg("approach", 2.5, right=(-0.08, 0.03, -0.06)),
+            _seg("contact", 1.5, right=(-0.08, 0.03, -0.095)),
+            _seg("action", 4.0, right=(-0.08, -0.03, -0.095)),
+            _seg("lift", 1.5, right=(-0.08, -0.03, -0.05)),
+            _seg("retreat", 2.0, right=_ZERO),
+        )),
+        # (2) press the held massage ball onto the cushion (gripper closed throughout).
+        TaskTrajectory("apply_pressure", _R, (
+            _seg("approach", 2.5, right=(-0.12, 0.025, -0.04), grip_right="close"),
+            _seg("contact", 1.5, right=(-0.12, 0.025, -0.075)),
+            _seg("action", 3.0, right=(-0.12, 0.025, -0.10)),
+            _seg("release", 1.5, right=(-0.12, 0.025, -0.04)),
+            _seg("retreat", 2.5, right=_ZERO),
+        )),
+        # (3) bimanual placement: sauce bottle (left, taller) and egg (right) onto the plates, then let go.
+        TaskTrajectory("dual_placement", (Arm.LEFT, Arm.RIGHT), (
+            _seg("approach", 2.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03), grip_right="close",
+                 grip_left="close"),
+            _seg("contact", 2.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068)),
+            _seg("release", 1.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068), grip_right="open",
+                 grip_left="open"),
+            _seg("lift", 1.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03)),
+            _seg("retreat", 2.0, right=_ZERO, left=_ZERO),
+        )),
+        # (4) poke the tomato with the held fork (tines ~0.13 m ahead of the hand).
+        TaskTrajectory("tool_poke", _R, (
+            _seg("approach", 2.5, right=(-0.15, 0.025, -0.03), grip_right="close"),
+            _seg("contact", 1.5, right=(-0.15, 0.025, -0.05)),
+            _seg("action", 1.0, right=(-0.15, 0.025, -0.065)),
+            _seg("withdraw", 1.0, right=(-0.15, 0.025, -0.03)),
+            _seg("retreat", 2.5, right=_ZERO),
+        )),
+        # (5) grasp a tabletop object from behind (the hand points forward) and lift it; ends holding it up.
+        TaskTrajectory("grasp_lift", _R, (
+            _seg("pregrasp", 3.5, right=(-0.22, 0.035, 0.0), grip_right="open"),
+            _seg("descend", 2.0, right=(-0.22, 0.035, -0.10)),
+            _seg("approach", 2.0, right=(-0.13, 0.035, -0.10)),
+            _seg("grasp", 1.0, right=(-0.13, 0.035, -0.10), grip_right="close"),
+            _seg("lift", 2.0, right=(-0.13, 0.035, -0.03)),
+            _seg("hold", 1.0, right=(-0.13, 0.035, -0.03)),
+        )),
+        # (6) place the held ball on the plate and withdraw.
+        TaskTrajectory("place_single", _R, (
+            _seg("approach", 2.5, right=(-0.12, 0.045, -0.05), grip_right="close"),
+            _seg("contact", 2.0, right=(-0.12, 0.045, -0.115)),
+            _seg("release", 1.0, right=(-0.12, 0.045, -0.115), grip_right="open"),
+            _seg("lift", 1.5, right=(-0.12, 0.045, -0.05)),
+            _seg("retreat", 2.0, right=_ZERO),
+        )),
+    )
+}
+
+
+@dataclass(frozen=True)
+class TaskPlan:
+    """A task laid out from a start pose: every segment's end points, precomputed once per task.
+
+    Attributes:
+        traj: the task.
+        t_end: [s] end time of each segment, shape (n,).
+        duration: [s] each segment's duration, shape (n,).
+        x_from: [m] hand positions at each segment start, shape (n, 2, 3).
+        x_to: [m] hand positions at each segment end, shape (n, 2, 3).
+        g_from: [rad] gripper targets at each segment start, shape (n, 2).
+        g_to: [rad] gripper targets at each segment end, shape (n, 2).
+    """
+
+    traj: TaskTrajectory
+    t_end: np.ndarray
+    duration: np.ndarray
+    x_from: np.ndarray
+    x_to: np.ndarray
+    g_from: np.ndarray
+    g_to: np.ndarray
+
+    def sample(self, t: float) -> RefSample:
+        """References at ``t`` [s] since the task start (tick count × dt, never a clock)."""
+        index = int(np.searchsorted(self.t_end, t, side="right"))
+        if index >= len(self.t_end):
+            zeros = np.zeros((2, 3))
+            return RefSample(self.x_to[-1].copy(), zeros, zeros.copy(), self.g_to[-1].copy(), index, 1.0, True)
+        T = float(self.duration[index])
+        tau = (t - (float(self.t_end[index]) - T)) / T
+        s, ds, dds = min_jerk(tau)
+        x0 = self.x_from[index]
+        delta = self.x_to[index] - x0
+        g0 = self.g_from[index]
+        return RefSample(x=x0 + delta * s, v=delta * (ds / T), a=delta * (dds / (T * T)),
+                         gripper=g0 + (self.g_to[index] - g0) * s, segment_index=index, progress=max(tau, 0.0),
+                         done=False)
+
+
+def plan(
+    traj: TaskTrajectory,
+    *,
+    start: np.ndarray,
+    gripper_start: np.ndarray,
+    gripper_open: np.ndarray,
+    gripper_close: np.ndarray,
+    time_scale: float = 1.0,
+) -> TaskPlan:
+    """Lay ``traj`` out from the hand start pose.
+
+    Args:
+        traj: the task.
+        start: hand start positions, shape (2, 3) [m].
+        gripper_start: gripper targets at the start, shape (2,) [rad].
+        gripper_open: per-arm "open" targets, shape (2,) [rad].
+        gripper_close: per-arm "close" targets, shape (2,) [rad].
+        time_scale: multiplies every segment duration.
+
+    Returns:
+        The plan; arms the task does not move hold their start position.
+    """
+    start = np.asarray(start, dtype=float)
+    wp, grip = start.copy(), np.asarray(gripper_start, dtype=float).copy()
+    x_from, x_to, g_from, g_to = [], [], [], []
+    for seg in traj.segments:
+        x_from.append(wp.copy())
+        g_from.append(grip.copy())
+        for arm, off in seg.offset.items():
+            wp[arm] = start[arm] + np.asarray(off)
+        for arm, g in seg.gripper.items():
+            grip[arm] = gripper_open[arm] if g == "open" else gripper_close[arm]
+        x_to.append(wp.copy())
+        g_to.append(grip.copy())
+    duration = np.array([seg.duration * time_scale for seg in traj.segments])
+    return TaskPlan(traj, np.cumsum(duration), duration, np.array(x_from), np.array(x_to), np.array(g_from),
+                    np.array(g_to))
+
+
+def sample(
+    traj: TaskTrajectory,
+    t: float,
+    *,
+    start: np.ndarray,
+    gripper_start: np.ndarray,
+    gripper_open: np.ndarray,
+    gripper_close: np.ndarray,
+    time_scale: float = 1.0,
+) -> RefSample:
+    """References of ``traj`` at time ``t`` [s] since its start (see :func:`plan` for the arguments)."""
+    return plan(traj, start=start, gripper_start=gripper_start, gripper_open=gripper_open,
+                gripper_close=gripper_close, time_scale=time_scale).sample(t)
