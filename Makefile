@@ -26,6 +26,11 @@ spy: setup
 spy-check: setup
 	$(PY) -m lcm_types.spy --check
 
+# controller -> LCM -> hw_bridge -> DDS -> emulated G1 for one paper task (follow_surface); exit 0
+# only if it completes within the paper's error bounds and no safety limit was hit.
+hil-sim: setup
+	$(PY) -m hw_bridge.hil_sim
+
 lint: setup
 	$(VENV)/bin/ruff check .
 

@@ -1,0 +1,47 @@
+"""``python -m hw_bridge.emulated_g1``: the emulated G1 (DDS + CAN grippers) for rehearsals."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from hw_bridge.__main__ import _options
+from hw_bridge.gripper_bus import GripperCanConfig
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse the command line and run the emulated G1."""
+    p = argparse.ArgumentParser(prog="python -m hw_bridge.emulated_g1", description=(
+        "Emulated G1: publishes rt/lowstate, obeys rt/arm_sdk (weight blend + motor law, MuJoCo), CAN grippers."))
+    p.add_argument("--network-interface", default="lo")
+    p.add_argument("--domain-id", type=int, default=0)
+    p.add_argument("--lowstate-hz", type=float, default=250.0)
+    p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until stopped)")
+    p.add_argument("--can-interface", help="python-can interface of the emulated grippers (udp_multicast)")
+    p.add_argument("--can-channel", default="239.74.163.2")
+    p.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--record", type=Path)
+    p.add_argument("--summary", type=Path)
+    p.add_argument("--stale-after-active-s", type=float, help="stop rt/lowstate this long after the bridge is ACTIVE")
+    p.add_argument("--fault-after-active-s", type=float, help="report a motor fault this long after ACTIVE")
+    p.add_argument("--log-level", default="INFO")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from hw_bridge.emulated_g1.node import EmulatorOptions, run_emulator
+
+    grippers = None
+    if args.can_interface:
+        grippers = GripperCanConfig(interface=args.can_interface, channel=args.can_channel, options=_options(args.can_option))
+    return run_emulator(EmulatorOptions(network_interface=args.network_interface, domain_id=args.domain_id,
+                                        lowstate_hz=args.lowstate_hz, grippers=grippers, duration_s=args.duration_s,
+                                        record_path=args.record, summary_path=args.summary,
+                                        stale_after_active_s=args.stale_after_active_s,
+                                        fault_after_active_s=args.fault_after_active_s))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

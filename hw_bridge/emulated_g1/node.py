@@ -1,0 +1,194 @@
+"""The emulated G1 process: speaks DDS exactly like the robot (rt/lowstate out, rt/arm_sdk in) and
+the grippers' CAN frames, around :class:`hw_bridge.emulated_g1.physics.EmulatedG1Physics`.
+
+Real-time loop on absolute deadlines of the lowstate period (default 250 Hz; the robot sends
+500 Hz): physics steps, then one ``unitree_hg`` LowState_ with the SDK's CRC, then every arm_sdk
+sample that arrived. Like the robot, a command with a wrong CRC is dropped (and counted). Every
+received command is recorded (``--record``: JSONL) so tests can check what reached the "robot".
+
+Fault injection for the rehearsal tests, timed from the first command with weight >= 0.999 (the
+bridge reached ACTIVE): ``--stale-after-active S`` stops publishing rt/lowstate S seconds later;
+``--fault-after-active S`` sets ``motorstate`` of motor 18 (left elbow) to 1.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hw_bridge.dds_link import DdsLink
+from hw_bridge.emulated_g1.arm_sdk_blend import targets_from_lowcmd, untouched_motor_fields, waist_fields
+from hw_bridge.emulated_g1.physics import EmulatedG1Physics
+from hw_bridge.g1_motors import ARM_MOTORS, ARM_SDK_TOPIC, EMULATED_G1_MARK, LOWSTATE_TOPIC, WAIST_MOTORS
+from hw_bridge.gripper_bus import GripperCanConfig
+from hw_bridge.limits import arm_limits_from_model
+from hw_bridge.sdk import LowCmd_, LowState_, crc_of, new_lowstate
+
+__all__ = ["EmulatorOptions", "run_emulator"]
+
+log = logging.getLogger("hw_bridge.emulated_g1")
+FAULT_MOTOR = 18  # left elbow
+WAIST_Q = (0.01, -0.005, 0.02)  # [rad] reported waist yaw, roll, pitch (the model's waist is welded)
+_GRIPPER_STATE_EVERY_S = 0.01
+
+
+@dataclass(frozen=True, kw_only=True)
+class EmulatorOptions:
+    """Settings of the emulated G1 process.
+
+    Attributes:
+        network_interface: DDS interface (``lo``).
+        domain_id: DDS domain.
+        lowstate_hz: [Hz] rt/lowstate rate.
+        grippers: the gripper CAN bus, or ``None``.
+        duration_s: [s] exit after this long (0: until SIGINT/SIGTERM).
+        record_path: JSONL with one line per received rt/arm_sdk sample.
+        summary_path: JSON written at exit.
+        stale_after_active_s: stop publishing rt/lowstate this long after ACTIVE (``None``: never).
+        fault_after_active_s: report a motor fault this long after ACTIVE (``None``: never).
+    """
+
+    network_interface: str
+    domain_id: int = 0
+    lowstate_hz: float = 250.0
+    grippers: GripperCanConfig | None = None
+    duration_s: float = 0.0
+    record_path: Path | None = None
+    summary_path: Path | None = None
+    stale_after_active_s: float | None = None
+    fault_after_active_s: float | None = None
+
+
+def _fill_lowstate(msg: Any, phys: EmulatedG1Physics, tick_ms: int, fault: bool) -> Any:
+    msg.tick = tick_ms & 0xFFFFFFFF
+    msg.mode_machine = 5  # what a 29-DoF G1 reports
+    msg.reserve[0] = EMULATED_G1_MARK
+    msg.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0]
+    for i, motor in enumerate(WAIST_MOTORS):  # the model's waist is welded at 0; report a small real-looking pose
+        msg.motor_state[motor].q = WAIST_Q[i]
+    q, dq, tau = phys.q, phys.dq, phys.tau_applied
+    for i, motor in enumerate(ARM_MOTORS):
+        s = msg.motor_state[motor]
+        s.mode = 1
+        s.q, s.dq, s.tau_est = float(q[i]), float(dq[i]), float(tau[i])
+        s.motorstate = 1 if (fault and motor == FAULT_MOTOR) else 0
+    msg.crc = crc_of(msg)
+    return msg
+
+
+def run_emulator(opts: EmulatorOptions) -> int:
+    """Run until the duration ends or a signal arrives; returns 0."""
+    phys = EmulatedG1Physics()
+    limits = arm_limits_from_model()
+    dds = DdsLink(opts.domain_id, opts.network_interface)
+    writer = dds.writer(LOWSTATE_TOPIC, LowState_)
+    reader = dds.reader(ARM_SDK_TOPIC, LowCmd_, depth=256)
+    can_bus = layout = None
+    if opts.grippers is not None:
+        import can
+
+        layout = opts.grippers.layout
+        can_bus = can.Bus(interface=opts.grippers.interface, channel=opts.grippers.channel, **opts.grippers.options)
+    record = opts.record_path.open("w") if opts.record_path else None
+    stop = [False]
+
+    def on_signal(_signum: int, _frame: Any) -> None:
+        stop[0] = True
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    period = 1.0 / opts.lowstate_hz
+    steps_per_period = max(1, round(period / phys.dt))
+    period = steps_per_period * phys.dt
+    counts = {"received": 0, "crc_bad": 0, "legs_touched": 0, "waist_changed": 0, "lowstate_sent": 0, "gripper_frames": 0}
+    first_waist: list[list[float]] | None = None
+    active_at: float | None = None
+    max_limit_violation = 0.0
+    max_weight = 0.0
+    t0 = time.monotonic()
+    k = 0
+    next_gripper = 0.0
+    msg = new_lowstate()
+    log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz", opts.domain_id, opts.network_interface,
+             1.0 / period)
+    while not stop[0]:
+        sim_t = k * period
+        if opts.duration_s and sim_t >= opts.duration_s:
+            break
+        phys.step(steps_per_period)
+        since_active = None if active_at is None else sim_t - active_at
+        stale = opts.stale_after_active_s is not None and since_active is not None and since_active >= opts.stale_after_active_s
+        fault = opts.fault_after_active_s is not None and since_active is not None and since_active >= opts.fault_after_active_s
+        if not stale:
+            writer.write(_fill_lowstate(msg, phys, round(phys.time * 1000), fault))
+            counts["lowstate_sent"] += 1
+        for sample in DdsLink.take_valid(reader, 256):
+            counts["received"] += 1
+            crc_ok = int(sample.crc) == crc_of(sample)
+            touched = untouched_motor_fields(sample)
+            counts["legs_touched"] += bool(touched)
+            waist = waist_fields(sample)
+            first_waist = waist if first_waist is None else first_waist
+            counts["waist_changed"] += waist != first_waist
+            targets, weight = targets_from_lowcmd(sample)
+            if record is not None:
+                record.write(json.dumps({"t": round(sim_t, 4), "weight": weight, "crc": int(sample.crc), "crc_ok": crc_ok,
+                                         "touched": touched, "waist": waist, "q_des": targets.q.tolist(),
+                                         "kp": targets.kp.tolist(),
+                                         "q": phys.q.tolist()}) + "\n")
+            if not crc_ok:
+                counts["crc_bad"] += 1
+                continue
+            phys.set_arm_sdk(targets, weight)
+            max_weight = max(max_weight, weight)
+            if active_at is None and weight >= 0.999:
+                active_at = sim_t
+        if can_bus is not None and layout is not None:
+            _serve_grippers(can_bus, layout, phys, sim_t >= next_gripper, counts)
+            if sim_t >= next_gripper:
+                next_gripper = sim_t + _GRIPPER_STATE_EVERY_S
+        q = phys.q
+        max_limit_violation = max(max_limit_violation, float(np.max(np.maximum(limits.q_min - q, q - limits.q_max))))
+        k += 1
+        delay = t0 + k * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    if record is not None:
+        record.close()
+    if can_bus is not None:
+        can_bus.shutdown()
+    summary = {**counts, "sim_time_s": round(k * period, 3), "max_weight": max_weight, "final_weight": phys.weight,
+               "max_joint_limit_violation_rad": max_limit_violation, "final_q": phys.q.tolist(),
+               "final_gripper_q": phys.gripper_q.tolist()}
+    if opts.summary_path is not None:
+        opts.summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+    log.info("emulated G1 exit: %s", json.dumps(summary))
+    return 0
+
+
+def _serve_grippers(bus: Any, layout: Any, phys: EmulatedG1Physics, send_state: bool, counts: dict[str, int]) -> None:
+    import can
+
+    from hw_bridge.can_frames import STATUS_ENABLED, GripperState
+
+    while True:
+        frame = bus.recv(timeout=0.0)
+        if frame is None:
+            break
+        i = layout.gripper_of_cmd_id(frame.arbitration_id)
+        if i is not None and len(frame.data) == 8:
+            t = layout.decode_target(bytes(frame.data))
+            phys.set_gripper(i, t.q_des, t.effort_max, t.enable)
+            counts["gripper_frames"] += 1
+    if send_state:
+        q, dq, eff = phys.gripper_q, phys.gripper_dq, phys.gripper_effort
+        for i in range(2):
+            data = layout.encode_state(GripperState(q=float(q[i]), dq=float(dq[i]), effort=float(eff[i]), status=STATUS_ENABLED))
+            bus.send(can.Message(arbitration_id=layout.state_ids[i], data=data, is_extended_id=layout.extended_id, is_fd=False))

@@ -1,0 +1,252 @@
+"""The hardware bridge rehearsed against the emulated G1, each as its own process (DDS over lo).
+
+What reached the "robot" is read from the emulator's record of every rt/arm_sdk sample it got;
+what the bridge decided, from its summary. Durations are asserted in bridge ticks (commands), never
+in wall-clock time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hw_bridge.config import BridgeConfig
+from hw_bridge.emulated_g1.physics import HOME_Q
+from hw_bridge.limits import arm_limits_from_model
+from lcm_types import channels, joint_command_t
+from lcm_types.bus import open_lcm
+from lcm_types.codec import decode, encode
+from lcm_types.joints import ArmJoint
+
+pytestmark = [pytest.mark.slow, pytest.mark.lcm_bus]
+REPO = Path(__file__).resolve().parents[1]
+_RNG = random.SystemRandom()
+CFG = BridgeConfig()
+
+
+class Procs:
+    """Start the emulator / bridge as child processes with private DDS domain and CAN port."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.domain = _RNG.randint(1, 230)
+        self.can_port = _RNG.randint(20000, 60000)
+        self.procs: list[subprocess.Popen[bytes]] = []
+
+    def _start(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
+        log = (self.tmp / f"{name}.log").open("wb")
+        proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        self.procs.append(proc)
+        return proc
+
+    def can_args(self) -> list[str]:
+        return ["--can-interface", "udp_multicast", "--can-channel", "239.74.163.2", "--can-option", f"port={self.can_port}"]
+
+    def emulator(self, *extra: str) -> subprocess.Popen[bytes]:
+        proc = self._start("emu", ["-m", "hw_bridge.emulated_g1", "--network-interface", "lo", "--domain-id", str(self.domain),
+                                   "--record", str(self.tmp / "emu.jsonl"), "--summary", str(self.tmp / "emu.json"),
+                                   *self.can_args(), *extra])
+        self.wait_log("emu", "emulated G1 up")
+        return proc
+
+    def bridge(self, *extra: str) -> subprocess.Popen[bytes]:
+        return self._start("bridge", ["-m", "hw_bridge", "--network-interface", "lo", "--domain-id", str(self.domain),
+                                      "--record", str(self.tmp / "bridge.jsonl"), "--summary", str(self.tmp / "bridge.json"),
+                                      *self.can_args(), *extra])
+
+    def wait_log(self, name: str, text: str, timeout: float = 30.0) -> None:
+        end = time.monotonic() + timeout
+        path = self.tmp / f"{name}.log"
+        while time.monotonic() < end:
+            if path.exists() and text in path.read_text(errors="replace"):
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"{name} never logged {text!r}:\n{path.read_text(errors='replace') if path.exists() else ''}")
+
+    def stop(self, proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        return proc.wait(timeout=timeout)
+
+    def records(self) -> list[dict]:
+        path = self.tmp / "emu.jsonl"
+        return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+    def summary(self, name: str) -> dict:
+        return json.loads((self.tmp / f"{name}.json").read_text())
+
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Procs]:
+    p = Procs(tmp_path)
+    yield p
+    p.close()
+
+
+def _ramp_checks(weights: np.ndarray) -> None:
+    """Never a jump: every step within the emergency step (1/25); ends at 0."""
+    assert np.max(np.abs(np.diff(np.concatenate([[0.0], weights])))) <= 1.0 / CFG.emergency_ramp_ticks + 1e-6
+    assert weights[-1] == 0.0
+
+
+def _publish_commands(lc: object, n: int, build: object) -> None:
+    """Publish ``n`` commands at 50 Hz, ``build(i, state)`` making each from the newest G1_STATE."""
+    latest: list[object] = [None]
+
+    def on_state(channel: str, data: bytes) -> None:
+        latest[0] = decode(channel, data)
+
+    sub = lc.subscribe(channels.ROBOT_STATE, on_state)  # type: ignore[attr-defined]
+    end = time.monotonic() + 30.0
+    while latest[0] is None and time.monotonic() < end:
+        lc.handle_timeout(50)  # type: ignore[attr-defined]
+    assert latest[0] is not None, "the bridge never published G1_STATE"
+    t0 = time.monotonic()
+    for i in range(n):
+        msg = build(i, latest[0])  # type: ignore[operator]
+        lc.publish(channels.JOINT_COMMAND, encode(channels.JOINT_COMMAND, msg))  # type: ignore[attr-defined]
+        while (remaining := t0 + (i + 1) * 0.02 - time.monotonic()) > 0:
+            lc.handle_timeout(max(1, int(remaining * 1000)))  # type: ignore[attr-defined]
+    lc.unsubscribe(sub)  # type: ignore[attr-defined]
+
+
+def _command(seq: int, q_des: np.ndarray, gripper: float = 0.8) -> joint_command_t:
+    msg = joint_command_t()
+    msg.seq = seq
+    msg.utime = seq * 20000
+    msg.state_seq = -1
+    msg.q_des = [float(v) for v in q_des]
+    msg.kp = [60.0] * 14
+    msg.kd = [1.5] * 14
+    msg.gripper_q_des = [gripper, gripper]
+    msg.gripper_effort_max = [1.0, 1.0]
+    return msg
+
+
+def test_ramps_limits_nan_crc_and_grippers_on_the_emulated_g1(procs: Procs) -> None:
+    emu = procs.emulator()
+    bridge = procs.bridge()
+    lc = open_lcm()
+    elbow = ArmJoint.right_elbow_joint
+    target = HOME_Q.copy()
+    target[elbow] = 5.0  # beyond the model's 2.09 rad: must be clamped to the limit minus the margin
+    nan_at = 150
+
+    def build(i: int, _state: object) -> joint_command_t:
+        q = target.copy()
+        if i == nan_at:
+            q[ArmJoint.left_wrist_yaw_joint] = math.nan
+        return _command(i, q)
+
+    _publish_commands(lc, 210, build)  # ~100 during the ramp up (seed held), ~110 while ACTIVE
+    state_seen: list[object] = []
+    lc.subscribe(channels.ROBOT_STATE, lambda ch, data: state_seen.append(decode(ch, data)))
+    lc.handle_timeout(200)
+    assert procs.stop(bridge) == 0
+    procs.stop(emu)
+    rec = procs.records()
+    bsum, esum = procs.summary("bridge"), procs.summary("emu")
+    weights = np.array([r["weight"] for r in rec])
+    # Every command reached the robot with a valid SDK CRC, and only arm motors were commanded.
+    assert len(rec) == bsum["counters"]["sent"] > 300
+    assert all(r["crc_ok"] and r["crc"] != 0 for r in rec) and esum["crc_bad"] == 0
+    assert esum["legs_touched"] == 0 and esum["waist_changed"] == 0  # legs never, waist held constant
+    assert np.allclose([w[1] for w in rec[0]["waist"]], (0.01, -0.005, 0.02), atol=1e-6)  # at the measured angles
+    # Ramp up: exactly 100 commands (2 s at 50 Hz) from 0.01 to 1.0, strictly increasing.
+    first_full = int(np.argmax(weights >= 1.0))
+    assert first_full == CFG.ramp_up_ticks - 1 and np.all(np.diff(weights[: first_full + 1]) > 0)
+    # Ramp down after the stop signal: 100 commands, strictly decreasing, last one weight 0.
+    last_full = len(weights) - 1 - int(np.argmax(weights[::-1] >= 1.0))
+    down = weights[last_full:]
+    assert len(down) - 1 == CFG.ramp_down_ticks and np.all(np.diff(down) < 0)
+    _ramp_checks(weights)
+    # The seeded hold during ramp up is the measured start pose; the over-limit target is clamped.
+    assert np.allclose(rec[0]["q_des"], HOME_Q, atol=0.02)
+    limits = arm_limits_from_model()
+    q_des = np.array([r["q_des"] for r in rec])
+    assert np.max(q_des[:, elbow]) <= limits.q_max[elbow] - CFG.limit_margin + 1e-5
+    assert np.isclose(np.max(q_des[:, elbow]), limits.q_max[elbow] - CFG.limit_margin, atol=1e-5)
+    assert np.max(np.abs(np.diff(q_des, axis=0))) <= CFG.max_step_per_tick + 1e-5
+    assert esum["max_joint_limit_violation_rad"] <= 0.0
+    # The NaN command was refused with its reason; nothing non-finite reached the robot.
+    assert bsum["counters"]["refused"] == 1 and "left_wrist_yaw_joint" in bsum["last_refusal"]
+    assert np.all(np.isfinite(q_des))
+    assert bsum["counters"]["clamp_joint_limit"] > 0 and bsum["exit"] == "released" and bsum["source"] == 2
+    # Grippers over python-can udp_multicast: target reached, feedback published in G1_STATE.
+    assert np.allclose(esum["final_gripper_q"], 0.8, atol=0.05)
+    assert state_seen and np.allclose(state_seen[-1].gripper_q, 0.8, atol=0.05)  # type: ignore[attr-defined]
+    print(f"measured: {len(rec)} commands; ramp up {rec[first_full]['t'] - rec[0]['t']:.3f} s emulator time "
+          f"for {first_full + 1} commands; ramp down {rec[-1]['t'] - rec[last_full]['t']:.3f} s")
+
+
+@pytest.mark.parametrize("trigger", ["stale", "fault"])
+def test_stale_lowstate_or_fault_triggers_the_emergency_ramp(procs: Procs, trigger: str) -> None:
+    emu = procs.emulator(f"--{trigger}-after-active-s", "0.3")
+    bridge = procs.bridge()
+    procs.wait_log("bridge", "EMERGENCY ramp")
+    procs.wait_log("bridge", "EMERGENCY_RAMP -> RELEASED")
+    assert procs.stop(bridge) == 1  # ended released after an emergency
+    procs.stop(emu)
+    rec = procs.records()
+    weights = np.array([r["weight"] for r in rec])
+    last_full = len(weights) - 1 - int(np.argmax(weights[::-1] >= 1.0))
+    down = weights[last_full:]
+    # 0.5 s = 25 ticks from 1 to 0, strictly decreasing, never a jump.
+    assert len(down) - 1 == CFG.emergency_ramp_ticks and np.all(np.diff(down) < 0)
+    _ramp_checks(weights)
+    bsum = procs.summary("bridge")
+    assert ("stale" if trigger == "stale" else "left_elbow_joint") in bsum["latched_reason"]
+    assert bsum["counters"]["emergency"] == 1 and bsum["exit"] == "emergency"
+    print(f"measured: emergency ramp ({trigger}) {rec[-1]['t'] - rec[last_full]['t']:.3f} s emulator time "
+          f"for {len(down) - 1} commands")
+
+
+def test_dry_run_sends_nothing(procs: Procs) -> None:
+    emu = procs.emulator()
+    bridge = procs.bridge("--dry-run", "--max-ticks", "40")
+    assert bridge.wait(timeout=60) == 0
+    procs.stop(emu)
+    would_send = [json.loads(line) for line in (procs.tmp / "bridge.jsonl").read_text().splitlines()]
+    assert len(would_send) >= 80 and all(r["dry_run"] for r in would_send)  # it ran the ramps ...
+    assert procs.summary("emu")["received"] == 0 and procs.summary("emu")["gripper_frames"] == 0  # ... and sent nothing
+    assert "DRY RUN would send rt/arm_sdk" in (procs.tmp / "bridge.log").read_text()
+
+
+def test_refuses_to_start_next_to_another_writer_or_robot_side(procs: Procs) -> None:
+    from hw_bridge.dds_link import DdsLink
+
+    procs.emulator()
+    other = DdsLink(procs.domain, "lo")
+    other_writer = other.arm_sdk_writer()  # exists, never writes: discovery alone must be enough
+    lc = open_lcm()
+    bridge = procs.bridge()
+    from lcm_types import robot_state_t
+
+    fake = robot_state_t()
+    fake.source = robot_state_t.SOURCE_SIM
+    end = time.monotonic() + 30
+    while bridge.poll() is None and time.monotonic() < end:  # a sim bridge "running" meanwhile
+        lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, fake))
+        time.sleep(0.02)
+    assert bridge.wait(timeout=10) == 2
+    reason = procs.summary("bridge")["reason"]
+    assert "another rt/arm_sdk writer" in reason and "G1_STATE" in reason
+    assert procs.records() == []
+    del other_writer
