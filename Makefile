@@ -18,6 +18,15 @@ setup:
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+# The main job: one full sim episode (image -> task -> gains -> controller -> MuJoCo) as separate
+# processes. Pick the task scene and variation with SCENE=... SEED=..., the perception backend
+# with BACKEND=oracle|molmo|local:DIR.
+SCENE ?= follow_surface
+SEED ?= 0
+BACKEND ?= oracle
+demo: setup
+	$(PY) -m launcher.demo --scene $(SCENE) --seed $(SEED) --backend $(BACKEND)
+
 # lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
 # when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.
 spy: setup

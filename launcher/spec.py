@@ -25,6 +25,11 @@ class ProcessSpec:
         main: the stack's job: when it exits, the launcher stops the others and returns its code.
         start_delay_s: [s] wait this long after the previous process started (e.g. let a
             subscriber come up before a one-shot publisher).
+        oneshot: may finish early: exiting 0 does not stop the stack (a non-zero exit still does).
+        ready_line: if set, the next process starts only once this one printed a line containing
+            it (e.g. a node that loads a model before it subscribes); the stack fails if that takes
+            longer than ``ready_timeout_s``.
+        ready_timeout_s: [s] see ``ready_line``.
     """
 
     name: str
@@ -32,12 +37,19 @@ class ProcessSpec:
     env: dict[str, str] = field(default_factory=dict)
     main: bool = False
     start_delay_s: float = 0.0
+    oneshot: bool = False
+    ready_line: str | None = None
+    ready_timeout_s: float = 120.0
 
     def __post_init__(self) -> None:
+        if self.main and self.oneshot:
+            raise LaunchError(f"process {self.name!r}: `main` and `oneshot` exclude each other")
         if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
             raise LaunchError(f"process name {self.name!r} must be a non-empty word ([A-Za-z0-9_-])")
         if not self.argv:
             raise LaunchError(f"process {self.name!r}: empty command")
+        if self.ready_line is not None and (not self.ready_line or self.ready_timeout_s <= 0):
+            raise LaunchError(f"process {self.name!r}: ready_line must be non-empty with ready_timeout_s > 0")
         if self.start_delay_s < 0:
             raise LaunchError(f"process {self.name!r}: start_delay_s must be >= 0")
 
@@ -71,7 +83,7 @@ def _parse_proc(source: str, index: int, raw: object) -> ProcessSpec:
     where = f"{source}: [[process]] #{index + 1}"
     if not isinstance(raw, dict):
         raise LaunchError(f"{where}: must be a table")
-    unknown = set(raw) - {"name", "cmd", "env", "main", "start_delay_s"}
+    unknown = set(raw) - {"name", "cmd", "env", "main", "start_delay_s", "oneshot", "ready_line", "ready_timeout_s"}
     if unknown:
         raise LaunchError(f"{where}: unknown keys {sorted(unknown)}")
     cmd = raw.get("cmd")
@@ -90,6 +102,9 @@ def _parse_proc(source: str, index: int, raw: object) -> ProcessSpec:
             argv=argv,
             env=dict(env),
             main=bool(raw.get("main", False)),
+            oneshot=bool(raw.get("oneshot", False)),
+            ready_line=None if raw.get("ready_line") is None else str(raw["ready_line"]),
+            ready_timeout_s=float(raw.get("ready_timeout_s", 120.0)),
             start_delay_s=float(raw.get("start_delay_s", 0.0)),
         )
     except LaunchError as exc:

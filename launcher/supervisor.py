@@ -62,6 +62,8 @@ class Supervisor:
         self._stop_requested = threading.Event()
         self._width = max(len(p.name) for p in stack.processes)
         self.start_failure: tuple[str, int] | None = None
+        self._specs = {p.name: p for p in stack.processes}
+        self._ready = {p.name: threading.Event() for p in stack.processes}
 
     # -- output ----------------------------------------------------------------------------
     def log(self, name: str, line: str) -> None:
@@ -70,8 +72,12 @@ class Supervisor:
             self._out.flush()
 
     def _pump(self, name: str, stream: IO[bytes]) -> None:
+        want = self._specs[name].ready_line
         for raw in iter(stream.readline, b""):
-            self.log(name, raw.decode("utf-8", errors="replace"))
+            line = raw.decode("utf-8", errors="replace")
+            if want is not None and want in line:
+                self._ready[name].set()
+            self.log(name, line)
         stream.close()
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -83,6 +89,8 @@ class Supervisor:
             if self._stop_requested.is_set() or self.first_exit() is not None:
                 return
             self._spawn(spec)
+            if spec.ready_line is not None and not self._wait_ready(spec):
+                return
 
     def _spawn(self, spec: ProcessSpec) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
@@ -108,14 +116,28 @@ class Supervisor:
         reader.start()
         self._readers.append(reader)
 
+    def _wait_ready(self, spec: ProcessSpec) -> bool:
+        """Wait for ``spec.ready_line``; False (and the stack fails) on timeout, exit or stop."""
+        deadline = time.monotonic() + spec.ready_timeout_s
+        while not self._ready[spec.name].wait(0.05):
+            if self._stop_requested.is_set() or self.first_exit() is not None:
+                return False
+            if time.monotonic() > deadline:
+                self.log("launcher", f"{spec.name} did not print {spec.ready_line!r} within {spec.ready_timeout_s:g} s")
+                self.start_failure = (spec.name, 124)
+                self.request_stop()
+                return False
+        return True
+
     def request_stop(self) -> None:
         """Ask the run to end (signal handler safe)."""
         self._stop_requested.set()
 
     def first_exit(self) -> str | None:
-        """Name of a process that has exited, if any."""
+        """Name of a process whose exit ends the run, if any (a ``oneshot`` that exited 0 does not)."""
         for name, proc in self._procs.items():
-            if proc.poll() is not None:
+            rc = proc.poll()
+            if rc is not None and not (rc == 0 and self._specs[name].oneshot):
                 return name
         return None
 

@@ -123,3 +123,41 @@ def test_a_command_that_does_not_exist_fails_the_stack_with_127() -> None:
     stack = StackSpec(processes=(ProcessSpec(name="ghost", argv=("/nonexistent/binary",)),
                                  _proc("steady", "import time; time.sleep(60)")), grace_s=1.0)
     assert run_stack(stack, out=io.StringIO(), install_signal_handlers=False) == 127
+
+
+def test_a_oneshot_process_may_finish_early_but_not_fail() -> None:
+    ok = StackSpec(processes=(
+        _proc("once", "print('did my bit')", oneshot=True),
+        _proc("job", "import time; time.sleep(0.8)", main=True),
+    ), grace_s=1.0)
+    out = io.StringIO()
+    assert run_stack(ok, out=out, install_signal_handlers=False) == 0
+    assert "job exited with 0" in out.getvalue()
+    failing = StackSpec(processes=(
+        _proc("once", "import sys; sys.exit(4)", oneshot=True),
+        _proc("job", "import time; time.sleep(30)", main=True),
+    ), grace_s=1.0)
+    assert run_stack(failing, out=io.StringIO(), install_signal_handlers=False) == 4
+
+
+def test_the_next_process_waits_for_the_ready_line(tmp_path: Path) -> None:
+    order = tmp_path / "order"
+    slow = (f"import time; time.sleep(0.7); open({str(order)!r}, 'a').write('slow '); "
+            "print('ready: serving', flush=True); time.sleep(30)")
+    fast = f"open({str(order)!r}, 'a').write('fast ')"
+    stack = StackSpec(processes=(
+        _proc("slow", slow, ready_line="ready: serving"),
+        _proc("fast", fast, main=True),
+    ), grace_s=1.0)
+    assert run_stack(stack, out=io.StringIO(), install_signal_handlers=False) == 0
+    assert order.read_text().split() == ["slow", "fast"]
+
+
+def test_a_process_that_never_gets_ready_fails_the_stack() -> None:
+    stack = StackSpec(processes=(
+        _proc("mute", "import time; time.sleep(30)", ready_line="ready", ready_timeout_s=0.5),
+        _proc("job", "pass", main=True),
+    ), grace_s=1.0)
+    out = io.StringIO()
+    assert run_stack(stack, out=out, install_signal_handlers=False) == 124
+    assert "mute did not print 'ready' within 0.5 s" in out.getvalue()

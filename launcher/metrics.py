@@ -1,0 +1,94 @@
+"""Per-episode figures from the controller's telemetry and the simulator's ground truth.
+
+Pure functions over recorded samples, shared by ``make demo`` (its summary) and ``make eval``
+(the reproduced Table 1). The z axis is the world vertical (the paper's normal direction).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lcm_types.joints import Arm
+
+__all__ = ["ArmMetrics", "EpisodeRecorder", "arm_metrics", "pearson"]
+
+
+@dataclass(frozen=True)
+class ArmMetrics:
+    """The paper's Table 1 columns for one arm, plus what only simulation measures.
+
+    Attributes:
+        K_z: [virtual N/m] stiffness in z applied at the end of the task.
+        D_z: [virtual N s/m] damping in z.
+        mean_abs_e_z_m: [m] mean |e_z| over the task's ticks.
+        max_abs_e_z_m: [m] max |e_z|.
+        max_abs_F_virt_z: [virtual N] max |F_virt,z| (paper: "arb." units).
+        max_contact_force_N: [N] peak magnitude of the real contact force on the hand (sim only).
+        f_virt_contact_corr: Pearson correlation of |F_virt| and the contact force magnitude over
+            the task (nan when either is constant).
+        ticks: number of samples.
+    """
+
+    K_z: float
+    D_z: float
+    mean_abs_e_z_m: float
+    max_abs_e_z_m: float
+    max_abs_F_virt_z: float
+    max_contact_force_N: float
+    f_virt_contact_corr: float
+    ticks: int
+
+
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation of two equal-length series; nan if either has no variance."""
+    if len(a) < 2 or np.std(a) == 0 or np.std(b) == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+@dataclass
+class EpisodeRecorder:
+    """Samples of one arm's telemetry while a task runs (appended once per controller tick)."""
+
+    e: list[list[float]] = field(default_factory=list)  # [m]
+    F_virt: list[list[float]] = field(default_factory=list)  # [virtual N]
+    K: list[list[float]] = field(default_factory=list)
+    D: list[list[float]] = field(default_factory=list)
+    contact_force: list[float] = field(default_factory=list)  # [N], aligned with e (0 when unknown)
+    x_ref: list[list[float]] = field(default_factory=list)  # [m]
+    x: list[list[float]] = field(default_factory=list)  # [m]
+
+    def add(self, arm_status: object, contact_force_n: float) -> None:
+        """Append one tick of an ``arm_status_t`` and the hand's contact force [N]."""
+        s = arm_status
+        self.e.append(list(s.e))  # type: ignore[attr-defined]
+        self.F_virt.append(list(s.F_virt))  # type: ignore[attr-defined]
+        self.K.append(list(s.K))  # type: ignore[attr-defined]
+        self.D.append(list(s.D))  # type: ignore[attr-defined]
+        self.x_ref.append(list(s.x_ref))  # type: ignore[attr-defined]
+        self.x.append(list(s.x))  # type: ignore[attr-defined]
+        self.contact_force.append(float(contact_force_n))
+
+
+def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
+    """Reduce one arm's samples to :class:`ArmMetrics`. Raises ValueError on no samples."""
+    if not rec.e:
+        raise ValueError("no samples recorded for this arm")
+    e = np.asarray(rec.e)
+    f = np.asarray(rec.F_virt)
+    contact = np.asarray(rec.contact_force)
+    return ArmMetrics(
+        K_z=float(rec.K[-1][2]),
+        D_z=float(rec.D[-1][2]),
+        mean_abs_e_z_m=float(np.mean(np.abs(e[:, 2]))),
+        max_abs_e_z_m=float(np.max(np.abs(e[:, 2]))),
+        max_abs_F_virt_z=float(np.max(np.abs(f[:, 2]))),
+        max_contact_force_N=float(np.max(contact)) if len(contact) else 0.0,
+        f_virt_contact_corr=pearson(np.linalg.norm(f, axis=1), contact),
+        ticks=len(e),
+    )
+
+
+ARM_NAMES = {Arm.LEFT: "left", Arm.RIGHT: "right"}

@@ -1,0 +1,94 @@
+"""Did the task succeed? Rules per scene, over the simulator's ground truth while the task ran.
+
+Pure functions of recorded ``sim_ground_truth_t`` samples (only simulation can say this; the
+controller never sees ground truth). The rules are what the paper's task groups need:
+
+* ``follow_surface``: the right hand kept contact with the curved surface for at least
+  ``CONTACT_KEPT_FRACTION`` of the ``action`` segment;
+* ``apply_pressure``: the held ball pressed on the cushion (normal force above ``PRESS_MIN_N``) for
+  at least half of the ``action`` segment;
+* ``dual_placement``: both objects end released (touching no hand) on their plates, egg unbroken;
+* ``tool_poke``: the fork touched the tomato (normal force above ``POKE_MIN_N``) at least once;
+* ``grasp_*``: the target ends lifted (``object_lifted``), egg unbroken;
+* ``place_single``: the ball ends released on the plate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["CONTACT_KEPT_FRACTION", "POKE_MIN_N", "PRESS_MIN_N", "Outcome", "Sample", "judge"]
+
+CONTACT_KEPT_FRACTION = 0.8
+PRESS_MIN_N = 0.5  # [N]
+POKE_MIN_N = 0.2  # [N]
+_TOUCH_N = 0.05  # [N] any normal force above this counts as touching
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One tick while the task ran: the controller's segment and the ground truth of that tick."""
+
+    segment: str
+    gt: Any  # sim_ground_truth_t
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Whether the task succeeded, and why (one human-readable line)."""
+
+    success: bool
+    reason: str
+
+
+def _force(gt: Any, a: str, b: str) -> float:
+    """[N] summed normal force between entities ``a`` and ``b`` (either order, prefix match on b)."""
+    total = 0.0
+    for c in gt.contacts:
+        pair = (c.body_a, c.body_b)
+        if (pair[0] == a and pair[1].startswith(b)) or (pair[1] == a and pair[0].startswith(b)):
+            total += c.normal_force
+    return total
+
+
+def _touches_hand(gt: Any, obj: str) -> bool:
+    return _force(gt, obj, "left_hand") > _TOUCH_N or _force(gt, obj, "right_hand") > _TOUCH_N
+
+
+def _fraction(samples: Sequence[Sample], segment: str, pred: Any) -> tuple[float, int]:
+    seg = [s for s in samples if s.segment == segment]
+    if not seg:
+        return 0.0, 0
+    return sum(1 for s in seg if pred(s.gt)) / len(seg), len(seg)
+
+
+def judge(scene: str, samples: Sequence[Sample]) -> Outcome:
+    """Apply the rule of ``scene`` (the module docstring) to the samples of one task run."""
+    if not samples:
+        return Outcome(False, "no ground truth recorded while the task ran")
+    final = samples[-1].gt
+    broken = any(s.gt.egg_broken for s in samples)
+    if scene == "follow_surface":
+        frac, n = _fraction(samples, "action", lambda gt: _force(gt, "right_hand", "curved_surface") > _TOUCH_N)
+        return Outcome(n > 0 and frac >= CONTACT_KEPT_FRACTION, f"contact with the surface in {frac:.0%} of {n} action ticks")
+    if scene == "apply_pressure":
+        frac, n = _fraction(samples, "action", lambda gt: _force(gt, "massage_ball", "cushion") > PRESS_MIN_N)
+        return Outcome(n > 0 and frac >= 0.5,
+                       f"ball pressing on the cushion (> {PRESS_MIN_N} N) in {frac:.0%} of {n} action ticks")
+    if scene == "dual_placement":
+        placed = {o: _force(final, o, "left_plate" if o == "sauce_bottle" else "right_plate") > _TOUCH_N
+                  and not _touches_hand(final, o) for o in ("sauce_bottle", "egg")}
+        ok = all(placed.values()) and not broken
+        return Outcome(ok, f"on its plate and released: {placed}; egg broken: {broken}")
+    if scene == "tool_poke":
+        peak = max(_force(s.gt, "fork", "tomato") for s in samples)
+        return Outcome(peak > POKE_MIN_N, f"peak fork-tomato normal force {peak:.2f} N")
+    if scene.startswith("grasp_"):
+        ok = bool(final.object_lifted) and not broken
+        return Outcome(ok, f"target lifted at the end: {bool(final.object_lifted)}; egg broken: {broken}")
+    if scene == "place_single":
+        ok = _force(final, "tennis_ball", "plate") > _TOUCH_N and not _touches_hand(final, "tennis_ball")
+        return Outcome(ok, f"ball on the plate and released: {ok}")
+    return Outcome(False, f"no success rule for scene {scene!r}")
