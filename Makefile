@@ -27,6 +27,10 @@ BACKEND ?= oracle
 demo: setup
 	$(PY) -m launcher.demo --scene $(SCENE) --seed $(SEED) --backend $(BACKEND)
 
+# The paper's evaluation in simulation: results/eval.json, results/eval.md, results/*.png.
+eval: setup
+	$(PY) -m launcher.evaluate --out results --backend $(BACKEND)
+
 # lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
 # when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.
 spy: setup

@@ -7,13 +7,12 @@ Skipped when the retrieval package, its embedding model or the simulator is not 
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
 retriever = pytest.importorskip("retrieval.retriever", reason="retrieval package not importable")
 pytest.importorskip("sentence_transformers", reason="sentence-transformers not installed (pip install '.[retrieval]')")
 
+from launcher.evaluate import expected_grippers  # noqa: E402
 from lcm_types.joints import Arm  # noqa: E402
 from perception.backends.base import Observation  # noqa: E402
 from perception.backends.oracle import SceneOracleBackend  # noqa: E402
@@ -22,21 +21,6 @@ from perception.scene_description import parse_scene_description  # noqa: E402
 from perception.tree import load_question_tree  # noqa: E402
 
 SEEDS = range(6)  # enough for every object alternative of every scene template to appear
-
-GRIPPER_IDS = {"egg", "sauce_bottle", "massage_ball", "fork", "tomato", "banana", "sponge", "cup", "tennis_ball"}
-
-
-def expected_grippers(scene_description: str) -> dict[Arm, str | None]:
-    """The gripper entry per arm the second stage should pick: what each hand holds, else (single-arm
-    grasps) the scene's target object; None where no gripper entry applies (follow_surface)."""
-    doc = json.loads(scene_description)
-    held = {Arm.LEFT: doc["hands"].get("left"), Arm.RIGHT: doc["hands"].get("right")}
-    if held[Arm.LEFT] is not None:
-        return held
-    if held[Arm.RIGHT] is not None:
-        return {Arm.RIGHT: held[Arm.RIGHT]}
-    return {Arm.RIGHT: doc["target"] if doc["target"] in GRIPPER_IDS else None}
-
 
 @pytest.fixture(scope="module")
 def retrieve():  # type: ignore[no-untyped-def]
@@ -68,7 +52,7 @@ def test_every_scene_oracle_label_retrieves_the_scenes_task_and_grippers(retriev
                 continue
             checked.add((scene, label))
             result = retrieve(label)
-            grippers = {a.arm: a.gripper.gripper_id for a in result.arms}
+            grippers = {("left" if a.arm == Arm.LEFT else "right"): a.gripper.gripper_id or None for a in result.arms}
             if result.task_id != scene or result.is_default or grippers != expected_grippers(raw):
                 wrong.append(f"{scene} seed {seed}: {label!r} -> {result.task_id} (score {result.task_score:.3f}, "
                              f"candidates {result.candidates}), grippers {grippers}")

@@ -1,0 +1,284 @@
+"""``make eval``: the paper's evaluation reproduced in simulation.
+
+1. **Table 1** (per task scene and arm): the full pipeline as separate processes in lockstep
+   (:func:`launcher.demo.demo_stack`: sim -> perception -> retrieval -> controller), one episode per
+   scene and seed; K_z, D_z, mean / max |e_z|, max |F_virt,z|, plus what only simulation measures:
+   the peak real contact force on the hand, the correlation of |F_virt| with it, and success
+   (:mod:`launcher.success`).
+2. **Retrieval accuracy** over seeded image variations of every task: the head-camera image of
+   each (scene, seed) is rendered, the question tree runs on it with the chosen perception backend,
+   the label goes through the two retrieval stages, and the result is correct when the task entry
+   and every arm's gripper entry are the scene's (the paper's criterion). The backend is named in
+   the output: with the default scene oracle, the figure measures the tree + retrieval, *not* a VLM.
+3. Plots: the Fig. 4 analogue (desired vs measured x, y, z over time, surface following) and the
+   Fig. 3 analogue (correct / incorrect per task).
+
+Writes ``results/eval.json`` (``table1``: rows; ``retrieval``: accuracy), ``results/eval.md`` and
+``results/*.png``. Exit code 1 if any episode failed or any retrieval was wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from launcher.demo import demo_stack
+from launcher.supervisor import run_stack
+from lcm_types.joints import Arm
+
+__all__ = ["PAPER_TABLE1", "expected_grippers", "run_retrieval_eval", "run_table1", "write_report"]
+
+GRIPPER_IDS = frozenset({"egg", "sauce_bottle", "massage_ball", "fork", "tomato", "banana", "sponge", "cup", "tennis_ball"})
+
+# Paper Table 1: (task scene, arm) -> (K_z, D_z, mean |e_z| [m], max |e_z| [m], max |F_virt,z| [arb.]).
+PAPER_TABLE1: dict[tuple[str, str], tuple[float, float, float, float, float]] = {
+    ("follow_surface", "right"): (3.0, 2.0, 0.016, 0.024, 0.103),
+    ("apply_pressure", "right"): (5.0, 3.0, 0.017, 0.035, 0.334),
+    ("dual_placement", "right"): (2.0, 1.0, 0.013, 0.034, 0.089),
+    ("dual_placement", "left"): (6.0, 1.5, 0.009, 0.013, 0.176),
+    ("tool_poke", "right"): (2.0, 1.5, 0.006, 0.016, 0.183),
+    ("grasp_rigid", "right"): (4.0, 1.5, 0.013, 0.022, 0.153),
+}
+PAPER_MAX_E_Z_M = 0.035
+
+
+def expected_grippers(scene_description: str) -> dict[str, str | None]:
+    """The gripper entry per arm the second stage should pick for a scene: what each hand holds,
+    else (single-arm grasps) the scene's target object; None where no gripper applies."""
+    doc = json.loads(scene_description)
+    held = {"left": doc["hands"].get("left"), "right": doc["hands"].get("right")}
+    if held["left"] is not None:
+        return held
+    if held["right"] is not None:
+        return {"right": held["right"]}
+    return {"right": doc["target"] if doc["target"] in GRIPPER_IDS else None}
+
+
+# -- Table 1 -------------------------------------------------------------------------------------
+def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, log: Any) -> tuple[list[dict[str, Any]], dict]:
+    """One full-pipeline episode per (scene, seed). Returns the rows and the raw episode results."""
+    rows: list[dict[str, Any]] = []
+    episodes: dict[str, Any] = {}
+    for scene in scenes:
+        for seed in seeds:
+            out_json = work / f"episode_{scene}_{seed}.json"
+            t0 = time.monotonic()
+            buf = io.StringIO()
+            rc = run_stack(demo_stack(scene, seed, backend, json_out=out_json, progress=False), out=buf,
+                           install_signal_handlers=False)
+            wall = time.monotonic() - t0
+            if not out_json.exists():
+                (work / f"episode_{scene}_{seed}.log").write_text(buf.getvalue())
+                print(f"  {scene:<17} seed {seed}: NO RESULT (exit {rc}, {wall:.0f} s); log in {work}", file=log)
+                rows.append({"task": scene, "seed": seed, "arm": "right", "success": False,
+                             "error": f"stack exited {rc} without a result"})
+                continue
+            res = json.loads(out_json.read_text())
+            episodes[f"{scene}/{seed}"] = res
+            for arm, m in sorted(res["arms"].items()):
+                rows.append({
+                    "task": scene, "seed": seed, "arm": arm, "task_id_retrieved": res["task_id"],
+                    "K_z": m["K_z"], "D_z": m["D_z"], "mean_abs_e_z_m": m["mean_abs_e_z_m"],
+                    "max_abs_e_z_m": m["max_abs_e_z_m"], "max_abs_F_virt_z": m["max_abs_F_virt_z"],
+                    "max_contact_force_N": m["max_contact_force_N"], "f_virt_contact_corr": m["f_virt_contact_corr"],
+                    "success": bool(res["success"]), "success_reason": res["success_reason"], "ticks": m["ticks"],
+                })
+            if not res["arms"]:
+                rows.append({"task": scene, "seed": seed, "arm": "right", "task_id_retrieved": res["task_id"],
+                             "success": False, "success_reason": res["success_reason"] or "no task ran"})
+            print(f"  {scene:<17} seed {seed}: {'ok  ' if res['success'] else 'FAIL'} {res['success_reason']} "
+                  f"({wall:.0f} s)", file=log, flush=True)
+    return rows, episodes
+
+
+# -- retrieval accuracy ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Case:
+    scene: str
+    seed: int
+    label: str
+    task_id: str
+    grippers: dict[str, str | None]
+    expected: dict[str, str | None]
+
+    @property
+    def correct(self) -> bool:
+        return self.task_id == self.scene and self.grippers == self.expected
+
+
+def run_retrieval_eval(scenes: list[str], seeds: list[int], backend_spec: str, log: Any) -> dict[str, Any]:
+    """Image -> question tree -> two-stage retrieval for every (scene, seed)."""
+    from PIL import Image
+
+    from perception.backends import make_backend
+    from perception.backends.base import Observation
+    from perception.infer import infer_task
+    from perception.scene_description import parse_scene_description
+    from perception.tree import load_question_tree
+    from retrieval.loader import RetrieverConfig, load_retriever
+    from sim_bridge.camera import HeadCamera
+    from sim_bridge.sim import G1Sim
+
+    backend = make_backend(backend_spec)
+    tree = load_question_tree()
+    retriever, _ = load_retriever(RetrieverConfig())
+    cases: list[_Case] = []
+    for scene in scenes:
+        for seed in seeds:
+            sim = G1Sim(scene, seed)
+            for _ in range(10):  # settle like the bridge does before its first frame
+                sim.advance()
+            cam = HeadCamera(sim.model, 640, 480)
+            try:
+                image = Image.fromarray(cam.render(sim.data))
+            finally:
+                cam.close()
+            raw = sim.ground_truth().scene_description
+            scene_doc = parse_scene_description(raw) if backend.is_oracle else None
+            inference = infer_task(tree, backend, Observation(image, scene_doc))
+            result = retriever.query(inference.label)
+            grippers = {("left" if a.arm == Arm.LEFT else "right"): (a.gripper.gripper_id or None) for a in result.arms}
+            task_id = "" if result.is_default else (result.task_id or "")
+            case = _Case(scene, seed, inference.label, task_id, grippers,
+                         expected_grippers(raw))
+            cases.append(case)
+            if not case.correct:
+                print(f"  retrieval WRONG {scene} seed {seed}: {case.label!r} -> {case.task_id or 'OOD'} {case.grippers} "
+                      f"(expected {case.expected})", file=log)
+    per_task = {s: {"correct": sum(c.correct for c in cases if c.scene == s),
+                    "total": sum(1 for c in cases if c.scene == s)} for s in scenes}
+    return {
+        "backend": backend.name, "is_oracle": bool(backend.is_oracle),
+        "note": ("scene oracle: answers read from simulator ground truth, not the image; this measures the question "
+                 "tree + retrieval, NOT VLM accuracy") if backend.is_oracle else "VLM answers from the rendered image",
+        "correct": sum(c.correct for c in cases), "total": len(cases), "per_task": per_task,
+        "cases": [{"scene": c.scene, "seed": c.seed, "label": c.label, "task_id": c.task_id, "grippers": c.grippers,
+                   "expected_grippers": c.expected, "correct": c.correct} for c in cases],
+    }
+
+
+# -- report ----------------------------------------------------------------------------------------
+def _plots(out: Path, episodes: dict[str, Any], retrieval: dict[str, Any]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    made = []
+    follow = next((v for k, v in sorted(episodes.items()) if k.startswith("follow_surface/")), None)
+    if follow and "right" in follow["series"]:
+        s = follow["series"]["right"]
+        x_ref, x = np.asarray(s["x_ref"]), np.asarray(s["x"])
+        t = np.arange(len(x)) * 0.02
+        fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+        for i, (ax, name) in enumerate(zip(axes, "xyz", strict=True)):
+            ax.plot(t, x_ref[:, i], "--", label=f"desired {name}")
+            ax.plot(t, x[:, i], label=f"measured {name}")
+            ax.set_ylabel(f"{name} [m]")
+            ax.legend(loc="best", fontsize=8)
+        axes[-1].set_xlabel("time since task start [s]")
+        fig.suptitle("Surface following, right hand (sim): desired vs measured")
+        fig.tight_layout()
+        fig.savefig(out / "fig4_follow_surface_xyz.png", dpi=110)
+        plt.close(fig)
+        made.append("fig4_follow_surface_xyz.png")
+    tasks = list(retrieval["per_task"])
+    ok = [retrieval["per_task"][k]["correct"] for k in tasks]
+    bad = [retrieval["per_task"][k]["total"] - retrieval["per_task"][k]["correct"] for k in tasks]
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    ax.bar(tasks, ok, label="correct", color="tab:green")
+    ax.bar(tasks, bad, bottom=ok, label="incorrect", color="tab:red")
+    ax.set_ylabel("images")
+    ax.set_title(f"Retrieval per task ({retrieval['backend']}): {retrieval['correct']}/{retrieval['total']} correct")
+    ax.tick_params(axis="x", rotation=30)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "fig3_retrieval.png", dpi=110)
+    plt.close(fig)
+    made.append("fig3_retrieval.png")
+    return made
+
+
+def _fmt(v: Any, scale: float = 1.0, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    return f"{v * scale:.{digits}f}"
+
+
+def write_report(out: Path, rows: list[dict[str, Any]], retrieval: dict[str, Any], episodes: dict[str, Any],
+                 meta: dict[str, Any]) -> None:
+    """``eval.json``, ``eval.md`` and the plots under ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    plots = _plots(out, episodes, retrieval)
+    (out / "eval.json").write_text(json.dumps({"meta": meta, "table1": rows, "retrieval": retrieval, "plots": plots},
+                                              indent=1, default=float))
+    lines = [
+        "# Evaluation in simulation", "",
+        f"Generated by `make eval` ({meta['command']}) on {meta['date']}; perception backend "
+        f"**{retrieval['backend']}**{' (ORACLE: ground truth, not a VLM)' if retrieval['is_oracle'] else ''}.", "",
+        "## Table 1 reproduced (sim)", "",
+        "| task | seed | arm | K_z | D_z | mean abs e_z [cm] | max abs e_z [cm] | max abs F_virt,z | peak contact [N] "
+        "| corr(F_virt, contact) | success | paper mean / max e_z [cm], max F |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        paper = PAPER_TABLE1.get((r["task"], r["arm"]))
+        ptxt = f"{paper[2] * 100:.1f} / {paper[3] * 100:.1f}, {paper[4]:.3f}" if paper else "–"
+        lines.append(f"| {r['task']} | {r['seed']} | {r['arm']} | {_fmt(r.get('K_z'), digits=1)} | "
+                     f"{_fmt(r.get('D_z'), digits=1)} | "
+                     f"{_fmt(r.get('mean_abs_e_z_m'), 100, 2)} | {_fmt(r.get('max_abs_e_z_m'), 100, 2)} | "
+                     f"{_fmt(r.get('max_abs_F_virt_z'))} | {_fmt(r.get('max_contact_force_N'), digits=1)} | "
+                     f"{_fmt(r.get('f_virt_contact_corr'), digits=2)} | {'yes' if r['success'] else '**no**'} | {ptxt} |")
+    within = [r for r in rows if r.get("max_abs_e_z_m") is not None and r["max_abs_e_z_m"] <= PAPER_MAX_E_Z_M]
+    lines += ["", f"{len(within)}/{len(rows)} rows within the paper's band (max |e_z| ≤ 3.5 cm); "
+              f"{sum(r['success'] for r in rows)}/{len(rows)} rows succeeded.", "",
+              "## Retrieval over seeded image variations", "",
+              f"{retrieval['correct']}/{retrieval['total']} correct ({retrieval['note']}).", "",
+              "| task | correct | total |", "|---|---|---|"]
+    lines += [f"| {k} | {v['correct']} | {v['total']} |" for k, v in retrieval["per_task"].items()]
+    lines += ["", *[f"![{p}]({p})" for p in plots], ""]
+    (out / "eval.md").write_text("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m launcher.evaluate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder")
+    parser.add_argument("--scenes", nargs="*", help="scenes (default: all)")
+    parser.add_argument("--table-seeds", type=int, default=1, help="episodes per scene for Table 1 (seeds 0..N-1)")
+    parser.add_argument("--retrieval-seeds", type=int, default=5, help="image variations per scene (seeds 0..N-1)")
+    parser.add_argument("--backend", default="oracle", help="perception backend: oracle | molmo[:DIR] | local:DIR")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim_bridge.scenes import scene_names
+
+    scenes = args.scenes or list(scene_names())
+    log = sys.stdout
+    with tempfile.TemporaryDirectory(prefix="hvlm-eval-") as tmp:
+        print(f"Table 1: {len(scenes)} scenes x {args.table_seeds} seed(s), full pipeline as processes", file=log)
+        rows, episodes = run_table1(scenes, list(range(args.table_seeds)), args.backend, Path(tmp), log)
+        failed_logs = {p.name: p.read_text()[-4000:] for p in Path(tmp).glob("*.log")}
+    print(f"Retrieval: {len(scenes)} scenes x {args.retrieval_seeds} image variations", file=log)
+    retrieval = run_retrieval_eval(scenes, list(range(args.retrieval_seeds)), args.backend, log)
+    meta = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs}
+    write_report(args.out, rows, retrieval, episodes, meta)
+    n_ok = sum(r["success"] for r in rows)
+    print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "
+          f"({retrieval['backend']}); wrote {args.out / 'eval.json'}, {args.out / 'eval.md'}", file=log)
+    return 0 if n_ok == len(rows) and retrieval["correct"] == retrieval["total"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
