@@ -44,6 +44,12 @@ spy-check: setup
 hil-sim: setup
 	$(PY) -m hw_bridge.hil_sim
 
+# Headline figures (controller tick, real-time loop jitter and state -> command latency over LCM,
+# retrieval latency per database size, sim lockstep RTF, peak memory per process) -> results/bench.json
+# and a table. ~5 min; BENCH_ARGS=--quick for a reduced check run (figures not for reporting).
+bench: setup
+	$(PY) benchmarks/bench_all.py --out results/bench.json $(BENCH_ARGS)
+
 lint: setup
 	$(VENV)/bin/ruff check .
 

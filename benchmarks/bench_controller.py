@@ -32,10 +32,8 @@ def _percentiles(samples: list[float]) -> str:
     return f"p50 {p50:7.1f} us   p99 {p99:7.1f} us   max {us.max():7.1f} us   (n={len(us)})"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--ticks", type=int, default=3000, help="ticks to time (repeats the task)")
-    args = parser.parse_args(argv)
+def tick_times(ticks: int = 3000) -> tuple[list[float], dict[str, list[float]]]:
+    """Per-tick compute times [s] of ``ticks`` ticks (after 50 warm-up ticks), and of the main parts."""
     controller = Controller(ControllerConfig())
     robot = FakeRobot()
     soft = [arm_gains(Arm.LEFT, (2, 2, 2), (1, 1, 1)), arm_gains(Arm.RIGHT, (2, 2, 2), (1, 1, 1))]
@@ -43,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     seq = 0
     times: list[float] = []
     gc.collect()
-    for tick in range(args.ticks + 50):
+    out = None
+    for tick in range(ticks + 50):
         gains, tasks = [], []
         phase = tick % 500
         if phase == 1:
@@ -62,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
         if tick >= 50:  # skip warm-up
             times.append(dt)
         robot.apply(out.command)
+    assert out is not None
+    last = out
     model, ik = controller.model, controller.ik
     q = robot.q.copy()
     pos, rot = model.fk(q)
@@ -69,16 +70,27 @@ def main(argv: list[str] | None = None) -> int:
         "IK solve (both arms)": lambda: ik.solve(q, pos + 1e-3, rot, q_rest=q),
         "FK + Jacobians": lambda: model.jacobians(q),
         "gravity RNEA": lambda: model.gravity(q),
-        "encode command+status": lambda: (out.command.encode(), out.status.encode()),
+        "encode command+status": lambda: (last.command.encode(), last.status.encode()),
     }
-    print(f"rt_controller tick compute, two arms, {args.ticks} ticks (dual_placement + gain switches):")
-    print(f"  tick                   {_percentiles(times)}")
+    part_times: dict[str, list[float]] = {}
     for name, fn in parts.items():
         samples = []
         for _ in range(1000):
             t0 = time.perf_counter()
             fn()
             samples.append(time.perf_counter() - t0)
+        part_times[name] = samples
+    return times, part_times
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--ticks", type=int, default=3000, help="ticks to time (repeats the task)")
+    args = parser.parse_args(argv)
+    times, part_times = tick_times(args.ticks)
+    print(f"rt_controller tick compute, two arms, {args.ticks} ticks (dual_placement + gain switches):")
+    print(f"  tick                   {_percentiles(times)}")
+    for name, samples in part_times.items():
         print(f"  {name:22s} {_percentiles(samples)}")
     p99 = float(np.percentile(np.asarray(times) * 1e6, 99))
     print(f"target p99 <= 500 us: {'met' if p99 <= 500 else 'NOT met'} (p99 = {p99:.1f} us)")

@@ -34,11 +34,44 @@ def _cmd(k: int, q: list[float]) -> joint_command_t:
     return c
 
 
-def main() -> None:
+def lockstep_rtf(scene: str = "grasp_rigid", periods: int = 500, url: str | None = None) -> dict[str, float]:
+    """Lockstep real-time factor of ``python -m sim_bridge --lockstep`` (subprocess, ground truth on, no
+    camera) driven over LCM by this process: one joint command per received state, ``periods`` times."""
+    url = bus_url(url)
+    lc = open_lcm(url)
+    states: list[bytes] = []
+    lc.subscribe(channels.ROBOT_STATE, lambda _c, d: states.append(d))
+    proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--scene", scene, "--lockstep", "--camera-hz", "0",
+                             "--duration", str(periods * CONTROL_PERIOD_S)], cwd=ROOT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT), LCM_DEFAULT_URL=url))
+    try:
+        while not states:
+            lc.handle_timeout(100)
+            if proc.poll() is not None:
+                raise RuntimeError(f"sim_bridge exited with {proc.returncode} before its first state")
+        q = list(codec.decode(channels.ROBOT_STATE, states[0]).q)
+        t = time.perf_counter()
+        for k in range(periods):
+            m = len(states)
+            lc.publish(channels.JOINT_COMMAND, codec.encode(channels.JOINT_COMMAND, _cmd(k, q)))
+            while len(states) == m:
+                lc.handle_timeout(1000)
+        wall = time.perf_counter() - t
+    finally:
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return {"periods": periods, "wall_s": wall, "rtf": periods * CONTROL_PERIOD_S / wall,
+            "round_trip_ms": 1e3 * wall / periods}
+
+
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="grasp_rigid")
     ap.add_argument("--periods", type=int, default=500)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     sim = G1Sim(args.scene, 0)
     n = 2000
     t = time.perf_counter()
@@ -62,28 +95,9 @@ def main() -> None:
             cam.render(sim.data)
         print(f"render {w}x{h}                {1e3 * (time.perf_counter() - t) / 20:8.1f} ms")
         cam.close()
-    url = bus_url()
-    lc = open_lcm(url)
-    states: list[bytes] = []
-    lc.subscribe(channels.ROBOT_STATE, lambda _c, d: states.append(d))
-    proc = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--scene", args.scene, "--lockstep", "--camera-hz", "0",
-                             "--duration", str(args.periods * CONTROL_PERIOD_S)], cwd=ROOT,
-                            env=dict(os.environ, PYTHONPATH=str(ROOT), LCM_DEFAULT_URL=url))
-    try:
-        while not states:
-            lc.handle_timeout(100)
-        q = list(codec.decode(channels.ROBOT_STATE, states[0]).q)
-        t = time.perf_counter()
-        for k in range(args.periods):
-            m = len(states)
-            lc.publish(channels.JOINT_COMMAND, codec.encode(channels.JOINT_COMMAND, _cmd(k, q)))
-            while len(states) == m:
-                lc.handle_timeout(1000)
-        wall = time.perf_counter() - t
-    finally:
-        proc.wait(timeout=30)
-    print(f"lockstep over LCM (with ground truth, no camera): {args.periods} periods in {wall:.2f} s "
-          f"-> RTF {args.periods * CONTROL_PERIOD_S / wall:.1f}x, {1e3 * wall / args.periods:.2f} ms per round trip")
+    r = lockstep_rtf(args.scene, args.periods)
+    print(f"lockstep over LCM (with ground truth, no camera): {args.periods} periods in {r['wall_s']:.2f} s "
+          f"-> RTF {r['rtf']:.1f}x, {r['round_trip_ms']:.2f} ms per round trip")
     _ = np
 
 

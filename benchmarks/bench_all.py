@@ -1,0 +1,288 @@
+"""``make bench``: every headline figure of the stack in one JSON file, plus a table on stdout.
+
+    .venv/bin/python benchmarks/bench_all.py [--out results/bench.json] [--quick]
+
+Figures (how each is measured: see the module of each part and ``"method"`` in the JSON):
+
+* ``controller_tick_us_p50`` / ``_p99``: :func:`bench_controller.tick_times` (pure controller
+  step, two arms, dual_placement with gain switches, in this process);
+* ``loop_period_jitter_us_p99``, ``state_to_command_latency_us_p50`` / ``_p99``:
+  :func:`bench_loop.realtime_loop` (``python -m rt_controller`` real-time 50 Hz + ``python -m
+  sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, one listener clock);
+* ``retrieval_latency_ms_p99``: ``benchmarks/bench_retrieval.py`` as a subprocess (label ->
+  gain set, per database size);
+* ``sim_lockstep_rtf``: :func:`bench_sim.lockstep_rtf` (sim bridge in lockstep driven over LCM);
+* ``peak_rss_mb``: :func:`bench_memory.demo_peak_rss` (VmHWM of the demo stack's processes).
+
+The figures are what this machine gave at that moment: it is shared and noisy (the load average
+at the start and the end are recorded under ``machine``). Nothing here asserts a speed.
+``--quick`` runs every part reduced (a few seconds each, retrieval concurrently with the rest) to
+check the harness and the file's structure; its figures are not for reporting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import importlib.metadata
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE))
+
+from bench_controller import tick_times  # noqa: E402
+from bench_loop import child_env, lockstep_loop, private_url, realtime_loop  # noqa: E402
+from bench_memory import demo_peak_rss  # noqa: E402
+from bench_sim import lockstep_rtf  # noqa: E402
+
+__all__ = ["REQUIRED_KEYS", "RETRIEVAL_SIZES", "main", "problems"]
+
+REQUIRED_KEYS = ("controller_tick_us_p50", "controller_tick_us_p99", "loop_period_jitter_us_p99",
+                 "state_to_command_latency_us_p50", "state_to_command_latency_us_p99", "retrieval_latency_ms_p99",
+                 "sim_lockstep_rtf", "peak_rss_mb", "machine")
+RETRIEVAL_SIZES = ("9", "1000", "100000")
+PROCESSES = ("sim_bridge", "rt_controller", "retrieval", "perception")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def machine_info() -> dict[str, Any]:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu_model": model,
+        "cores": os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0)),
+        "load_average_start": [round(x, 2) for x in os.getloadavg()],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "mujoco": _version("mujoco"),
+        "torch": _version("torch"),
+        "faiss": _version("faiss-cpu"),
+        "kernel": platform.release(),
+        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "note": "shared, noisy machine: other jobs may run during the benchmark (see the load averages)",
+    }
+
+
+def _retrieval_cmd(quick: bool, json_out: Path) -> tuple[list[str], dict[str, Any]]:
+    sizes = [int(s) for s in RETRIEVAL_SIZES]
+    if quick:
+        params: dict[str, Any] = {"sizes": sizes, "queries": 10, "compare_from": None, "startup": False}
+    else:
+        params = {"sizes": sizes, "queries": 300, "compare_from": 100_000, "startup": True}
+    cmd = [sys.executable, str(HERE / "bench_retrieval.py"), "--sizes", *map(str, sizes), "--queries",
+           str(params["queries"]), "--compare-from", str(params["compare_from"] or 10**12), "--json", str(json_out)]
+    if not params["startup"]:
+        cmd.append("--no-startup")
+    return cmd, params
+
+
+def _retrieval_figures(raw: dict[str, Any], params: dict[str, Any]) -> tuple[dict[str, float], dict[str, Any]]:
+    p99 = {k: v["label_to_gain_set"]["p99_ms"] for k, v in raw["sizes"].items()}
+    detail = {"params": params, "model_load_s": raw.get("model_load_s"), "startup": raw.get("startup"), "sizes": {}}
+    for k, v in raw["sizes"].items():
+        row = {"index": v["index"], "label_to_gain_set_p50_ms": v["label_to_gain_set"]["p50_ms"],
+               "label_to_gain_set_p99_ms": v["label_to_gain_set"]["p99_ms"], "search_only_p50_ms": v["search_only"]["p50_ms"],
+               "search_only_p99_ms": v["search_only"]["p99_ms"], "queries": v["label_to_gain_set"]["n"]}
+        if "alternative" in v:
+            alt = v["alternative"]
+            row["alternative"] = {"index": alt["index"], "build_s": alt["build_s"],
+                                  "label_to_gain_set_p99_ms": alt["label_to_gain_set"]["p99_ms"],
+                                  "search_only_p99_ms": alt["search_only"]["p99_ms"],
+                                  "hnsw_top1_agreement_with_exact_real_labels": v["hnsw_top1_agreement_with_exact_real_labels"]}
+        detail["sizes"][k] = row
+    return p99, detail
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def problems(result: dict[str, Any]) -> list[str]:
+    """What is missing or not a finite number among the required figures (empty: the file is complete)."""
+    out = [f"missing {k}" for k in REQUIRED_KEYS if k not in result]
+    for k in (*REQUIRED_KEYS[:5], "sim_lockstep_rtf"):
+        if k in result and not _finite(result[k]):
+            out.append(f"{k} = {result[k]!r} is not a finite number")
+    for size in RETRIEVAL_SIZES:
+        v = result.get("retrieval_latency_ms_p99", {}).get(size)
+        if not _finite(v):
+            out.append(f"retrieval_latency_ms_p99[{size}] = {v!r}")
+    for proc in PROCESSES:
+        v = result.get("peak_rss_mb", {}).get(proc)
+        if not _finite(v):
+            out.append(f"peak_rss_mb[{proc}] = {v!r}")
+    m = result.get("machine", {})
+    for k in ("cpu_model", "cores", "load_average_start", "python", "numpy", "mujoco", "torch", "date"):
+        if m.get(k) is None:
+            out.append(f"machine.{k} missing")
+    return out
+
+
+def _clean(x: Any) -> Any:
+    """NaN / inf -> None, so the file is strict JSON (and a missing figure shows as null)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def _table(r: dict[str, Any]) -> str:
+    rows = [
+        ("controller tick compute, two arms",
+         f"p50 {r['controller_tick_us_p50']:.1f} us   p99 {r['controller_tick_us_p99']:.1f} us"),
+        ("real-time loop |period - 20 ms| (G1_COMMAND)", f"p99 {r['loop_period_jitter_us_p99']:.1f} us"),
+        ("state -> command latency, real time", f"p50 {r['state_to_command_latency_us_p50']:.1f} us   "
+                                                 f"p99 {r['state_to_command_latency_us_p99']:.1f} us"),
+    ]
+    lat = r.get("realtime_loop", {}).get("state_to_command_latency_us", {})
+    if lat.get("states_received"):
+        rows.append(("  real time: states used by a tick / waited > 10 ms",
+                     f"{lat['states_answered']}/{lat['states_received']} / {100 * (lat.get('fraction_over_10ms') or 0):.0f} %"))
+    lk = r.get("lockstep_loop")
+    if lk:
+        s = lk["state_to_command_latency_us"]
+        rows.append(("state -> command latency, lockstep (extra)", f"p50 {s['p50']:.1f} us   p99 {s['p99']:.1f} us"))
+    for size, v in r["retrieval_latency_ms_p99"].items():
+        rows.append((f"retrieval label -> gain set, {size} entries", f"p99 {v:.2f} ms"))
+    rows.append(("sim bridge lockstep RTF over LCM", f"{r['sim_lockstep_rtf']:.2f}x"))
+    for proc, mb in r["peak_rss_mb"].items():
+        rows.append((f"peak RSS (VmHWM) {proc}", f"{mb:.1f} MiB"))
+    m = r["machine"]
+    width = max(len(a) for a, _ in rows)
+    lines = [f"make bench{' --quick (NOT for reporting)' if r.get('quick') else ''}: {m['cpu_model']}, {m['cores']} cores, "
+             f"load average {m['load_average_start']} at start, {m.get('load_average_end')} at end; {m['date']}"]
+    lines += [f"  {a:<{width}}  {b}" for a, b in rows]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench.json")
+    ap.add_argument("--quick", action="store_true", help="reduced run (harness check, figures not for reporting)")
+    ap.add_argument("--loop-seconds", type=float, default=None, help="[s] real-time loop window (default 15; quick 2)")
+    args = ap.parse_args(argv)
+    quick = args.quick
+    t_start = time.monotonic()
+    result: dict[str, Any] = {"machine": machine_info(), "quick": quick}
+    timings: dict[str, float] = {}
+
+    def log(msg: str) -> None:
+        print(f"[bench {time.monotonic() - t_start:6.1f} s] {msg}", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        retrieval_json = Path(tmp) / "retrieval.json"
+        rcmd, rparams = _retrieval_cmd(quick, retrieval_json)
+        rproc = None
+        env = child_env(private_url())
+        if quick:  # concurrently with the rest: quick figures are not for reporting
+            rproc = subprocess.Popen(rcmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+        # The timing-sensitive parts first, while nothing of ours runs beside them.
+        ticks = 300 if quick else 3000
+        log(f"controller tick compute ({ticks} ticks)")
+        t0 = time.monotonic()
+        times, _parts = tick_times(ticks)
+        us = np.asarray(times) * 1e6
+        result["controller_tick_us_p50"] = float(np.percentile(us, 50))
+        result["controller_tick_us_p99"] = float(np.percentile(us, 99))
+        result["controller_tick"] = {"ticks": ticks, "max_us": float(us.max()),
+                                     "method": "Controller.step in this process, two arms, dual_placement + gain switches, "
+                                               "kinematic FakeRobot, 50 warm-up ticks skipped"}
+        timings["controller"] = time.monotonic() - t0
+
+        seconds = args.loop_seconds or (2.0 if quick else 15.0)
+        log(f"real-time loop over LCM ({seconds:g} s window)")
+        t0 = time.monotonic()
+        rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0)
+        result["loop_period_jitter_us_p99"] = rt["command_jitter_us"]["p99"]
+        result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
+        result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
+        rt["method"] = ("listener in the bench process stamps G1_STATE / G1_COMMAND / CONTROLLER_STATUS arrivals with "
+                        "time.monotonic_ns(); jitter = |G1_COMMAND inter-arrival - 20 ms|; latency = first command with "
+                        "state_seq == seq minus arrival of that state (includes the wait for the controller's next tick)")
+        result["realtime_loop"] = rt
+        timings["realtime_loop"] = time.monotonic() - t0
+
+        if not quick:
+            log("lockstep loop over LCM (extra: latency without the clock phase)")
+            t0 = time.monotonic()
+            result["lockstep_loop"] = lockstep_loop(5.0, robot="sim")
+            timings["lockstep_loop"] = time.monotonic() - t0
+
+        periods = 100 if quick else 500
+        log(f"sim bridge lockstep RTF ({periods} periods)")
+        t0 = time.monotonic()
+        sim = lockstep_rtf("follow_surface", periods, url=private_url())
+        result["sim_lockstep_rtf"] = sim["rtf"]
+        result["sim_lockstep"] = {**sim, "scene": "follow_surface",
+                                  "method": "python -m sim_bridge --lockstep --camera-hz 0 (ground truth on) driven by "
+                                            "this process over LCM: one joint command per received state"}
+        timings["sim_lockstep"] = time.monotonic() - t0
+
+        log("peak memory of the demo stack (one episode)")
+        t0 = time.monotonic()
+        mem = demo_peak_rss("follow_surface", 0)
+        result["peak_rss_mb"] = mem.pop("peak_rss_mb")
+        result["peak_rss"] = {**mem, "unit": "MiB (VmHWM kB / 1024)",
+                              "method": "launcher.demo.demo_stack under launcher.supervisor.Supervisor; /proc/<pid>/status "
+                                        "VmHWM of each child sampled every 50 ms, last value kept"}
+        timings["peak_rss"] = time.monotonic() - t0
+
+        log(f"retrieval latency (sizes {' '.join(RETRIEVAL_SIZES)}, {rparams['queries']} queries each)")
+        t0 = time.monotonic()
+        if rproc is None:
+            rproc = subprocess.Popen(rcmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        rc = rproc.wait(timeout=900)
+        if rc != 0 or not retrieval_json.exists():
+            raise RuntimeError(f"bench_retrieval.py exited with {rc}: {' '.join(rcmd)}")
+        p99, detail = _retrieval_figures(json.loads(retrieval_json.read_text()), rparams)
+        result["retrieval_latency_ms_p99"] = p99
+        result["retrieval"] = {**detail, "method": "benchmarks/bench_retrieval.py (subprocess): embed (MiniLM, 1 thread) + "
+                                                   "FAISS stages + gain_set_t encode per label; synthetic entries beyond 9"}
+        timings["retrieval"] = time.monotonic() - t0
+
+    result["machine"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+    timings["total"] = time.monotonic() - t_start
+    result["bench_wall_s"] = timings
+    result = _clean(result)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
+    print(_table(result))
+    missing = problems(result)
+    for p in missing:
+        print(f"bench: incomplete: {p}", file=sys.stderr)
+    print(f"wrote {args.out} in {timings['total']:.0f} s")
+    return 1 if missing else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
