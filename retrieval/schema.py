@@ -54,10 +54,13 @@ ARM_NAMES: Final[dict[str, Arm]] = {"left": Arm.LEFT, "right": Arm.RIGHT}
 # SQUEEZE_MARGIN_RAD[category], rounded to 1 mrad. The simulated servo squeezes about
 # GRIPPER_KP / JAW_TCP_RADIUS = 250 N/rad past contact (at most ~25 N, the effort limit), so the
 # fragile margin is the smallest: ~7 N on an egg held at its widest section, against the simulator's
-# 15 N break threshold. Checked in the simulator by tests/test_sim_gripper_db.py.
+# 15 N break threshold. Checked in the simulator by tests/test_sim_gripper_db.py. The controller's
+# gripper effort limit (rt_controller gripper_effort_max, 0.6 N m) caps every squeeze at ~7-10 N;
+# "soft" (0.22) closes past contact even for a fruit sitting 1.5 cm toward the jaw tips (where
+# contact is reached ~0.13 rad later), which the open-loop grasp's +-1.5 cm placement needs.
 SQUEEZE_MARGIN_RAD: Final[dict[str, float]] = {
     "fragile": 0.03,
-    "soft": 0.10,
+    "soft": 0.22,
     "rigid": 0.15,
     "tool": 0.15,
     "deformable": 0.20,

@@ -72,7 +72,10 @@ class ControllerConfig:
             impedance model overshooting at the edge of the workspace) is tracked best-effort within
             the joint limits and reported as ``ik_residual``; one this far out means a model mismatch
             or a bad reference.
-        gripper_effort_max: [N m] gripper effort limit sent with every command.
+        gripper_effort_max: [N m] gripper effort limit sent with every command. 0.6 N m bounds the
+            squeeze to ~6-10 N wherever the object sits along the V-shaped jaws (the force is
+            ~effort / distance from the jaw pivot): a position-only close to the database angle gives
+            anything from no contact to > 30 N for a +-1.5 cm object placement (an egg breaks at 15 N).
         gripper_default_open: [rad] gripper "open" target when the gain set has no entry for the arm.
         gripper_default_close: [rad] gripper "close" target when the gain set has no entry for the arm.
         trajectory_time_scale: multiplies every segment duration of the task trajectories.
@@ -104,7 +107,7 @@ class ControllerConfig:
     ik_rot_weight: float = 0.3
     ik_fail_residual: float = 0.05
     ik_posture_gain: float = 0.1
-    gripper_effort_max: float = 2.0
+    gripper_effort_max: float = 0.6
     gripper_default_open: float = 0.0
     gripper_default_close: float = 0.8
     trajectory_time_scale: float = 1.0

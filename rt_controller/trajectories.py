@@ -99,19 +99,29 @@ def _seg(name: str, duration: float, *, right: tuple[float, float, float] | None
 
 
 _R = (Arm.RIGHT,)
-# Offsets fit the sim scenes (sim_bridge.scenes): the hands start ~15 cm above the table at about
-# (0.42, ±0.17, 0.88) m, pointing forward and 0.3 rad down; the task objects sit at x ≈ 0.29–0.36 m,
-# y ≈ ±0.15 m, i.e. ~0.1 m behind and slightly inside the hands. Contact segments aim a little past
-# the expected contact height: the impedance model, not the reference, decides how hard it pushes.
+# Offsets fit the sim scenes (sim_bridge.scenes): the hands start ~16 cm above the table at
+# (0.42, ±0.17, 0.88) m (the scenes' posture jitter keeps that point), pointing forward and 0.3 rad
+# down; the task objects sit at x ≈ 0.28–0.36 m, y ≈ ±0.15 m (±1.5 cm), i.e. ~0.1 m behind and
+# slightly inside the hands.
+#
+# Two facts set the numbers. (1) The impedance model (M ë + D ė + K e = M ẍ_ref, the paper's
+# gains: ζ = D / 2√(KM) ≈ 0.35–0.7) lags and then overshoots every min-jerk move by roughly
+# 6 M L / (K T²) … 3 M L / (D T²): a 7.5 cm move in 1.5 s at K 2, D 1 leaves |e_z| = 6 cm, in 3 s
+# 2.5 cm. Vertical moves are therefore >= 2.5–3 s long, and the reference ends where the
+# overshoot, not the reference, first meets a surface. (2) The joint servos are stiff: once in
+# contact the hand pushes ~3–6 N per mm that the compliant target x_cmd lies past the surface, so
+# contact targets are only a few mm past the measured contact height (follow_surface: the open
+# jaw's tip touches the dome top at TCP z ≈ 0.801 m, the target is 0.789 m, peaks ~8 N).
 TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
     t.name: t
     for t in (
-        # (1) follow the curved dome with the right hand: above its top, onto it, along its long axis, back.
+        # (1) follow the curved dome with the right hand: above it, onto it, 8 cm along its top
+        # (y, its long axis; the open moving jaw, 7 cm inside the TCP, is what touches), back.
         TaskTrajectory("follow_surface", _R, (
-            _seg("approach", 2.5, right=(-0.08, 0.03, -0.06)),
-            _seg("contact", 1.5, right=(-0.08, 0.03, -0.095)),
-            _seg("action", 4.0, right=(-0.08, -0.03, -0.095)),
-            _seg("lift", 1.5, right=(-0.08, -0.03, -0.05)),
+            _seg("approach", 3.0, right=(-0.08, 0.075, -0.065)),
+            _seg("contact", 2.5, right=(-0.08, 0.075, -0.089)),
+            _seg("action", 4.0, right=(-0.08, -0.005, -0.089)),
+            _seg("lift", 1.5, right=(-0.08, -0.005, -0.05)),
             _seg("retreat", 2.0, right=_ZERO),
         )),
         # (2) press the held massage ball onto the cushion (gripper closed throughout).
@@ -122,32 +132,44 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("release", 1.5, right=(-0.12, 0.025, -0.04)),
             _seg("retreat", 2.5, right=_ZERO),
         )),
-        # (3) bimanual placement: sauce bottle (left, taller) and egg (right) onto the plates, then let go.
+        # (3) bimanual placement: sauce bottle (left, taller) and egg (right) onto the plates, then
+        # let go; the lift and retreat are slow (the right arm's K 2, D 1 is the least damped). The
+        # left hand backs off the 19 cm bottle, closes its jaws and passes beside it (inside, -y):
+        # going forward over or through it drags it over.
         TaskTrajectory("dual_placement", (Arm.LEFT, Arm.RIGHT), (
             _seg("approach", 2.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03), grip_right="close",
                  grip_left="close"),
             _seg("contact", 2.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068)),
             _seg("release", 1.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068), grip_right="open",
                  grip_left="open"),
-            _seg("lift", 1.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03)),
-            _seg("retreat", 2.0, right=_ZERO, left=_ZERO),
+            _seg("lift", 3.0, right=(-0.11, 0.0, -0.05), left=(-0.17, 0.0, -0.03), grip_left="close"),
+            _seg("clear", 1.5, right=(-0.11, 0.0, -0.05), left=(-0.17, -0.065, -0.03)),
+            _seg("retreat", 3.5, right=_ZERO, left=(-0.02, -0.065, -0.03)),
+            _seg("return", 2.0, right=_ZERO, left=_ZERO, grip_left="open"),
         )),
-        # (4) poke the tomato with the held fork (tines ~0.13 m ahead of the hand).
+        # (4) poke the tomato with the held fork: the tine tips are 0.116 m ahead of and 0.031 m
+        # below the TCP, so the hand goes 0.177 m back to put them over the tomato, then ~1 cm into it.
         TaskTrajectory("tool_poke", _R, (
-            _seg("approach", 2.5, right=(-0.15, 0.025, -0.03), grip_right="close"),
-            _seg("contact", 1.5, right=(-0.15, 0.025, -0.05)),
-            _seg("action", 1.0, right=(-0.15, 0.025, -0.065)),
-            _seg("withdraw", 1.0, right=(-0.15, 0.025, -0.03)),
-            _seg("retreat", 2.5, right=_ZERO),
+            _seg("approach", 3.0, right=(-0.177, 0.04, -0.04), grip_right="close"),
+            _seg("contact", 2.0, right=(-0.177, 0.04, -0.065)),
+            _seg("action", 1.5, right=(-0.177, 0.04, -0.08)),
+            _seg("withdraw", 1.5, right=(-0.177, 0.04, -0.04)),
+            _seg("retreat", 3.0, right=_ZERO),
         )),
-        # (5) grasp a tabletop object from behind (the hand points forward) and lift it; ends holding it up.
+        # (5) grasp a tabletop object from behind (the hand points forward) and lift it; ends holding
+        # it up. The jaws stay closed (narrow) while the hand goes up, out (-y) and back past the
+        # objects (a sauce bottle is 19 cm tall) and only open behind them: wide open, the moving jaw
+        # reaches 7 cm sideways. The grasp height (TCP 0.75 m) is 9 mm above the egg's centre, in
+        # the lower half of the cup and bottle, and keeps the jaw tips 1 cm clear of the table.
         TaskTrajectory("grasp_lift", _R, (
-            _seg("pregrasp", 3.5, right=(-0.22, 0.035, 0.0), grip_right="open"),
-            _seg("descend", 2.0, right=(-0.22, 0.035, -0.10)),
-            _seg("approach", 2.0, right=(-0.13, 0.035, -0.10)),
-            _seg("grasp", 1.0, right=(-0.13, 0.035, -0.10), grip_right="close"),
-            _seg("lift", 2.0, right=(-0.13, 0.035, -0.03)),
-            _seg("hold", 1.0, right=(-0.13, 0.035, -0.03)),
+            _seg("clear", 1.2, right=(0.0, -0.035, 0.03), grip_right="close"),
+            _seg("pregrasp", 3.0, right=(-0.21, -0.035, 0.03)),
+            _seg("align", 1.5, right=(-0.21, 0.035, 0.03), grip_right="open"),
+            _seg("descend", 3.0, right=(-0.21, 0.035, -0.098)),
+            _seg("approach", 3.0, right=(-0.13, 0.035, -0.128)),
+            _seg("grasp", 1.5, right=(-0.13, 0.035, -0.128), grip_right="close"),
+            _seg("lift", 3.0, right=(-0.13, 0.035, -0.028)),
+            _seg("hold", 1.0, right=(-0.13, 0.035, -0.028)),
         )),
         # (6) place the held ball on the plate and withdraw.
         TaskTrajectory("place_single", _R, (

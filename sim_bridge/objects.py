@@ -57,6 +57,10 @@ class ObjectSpec:
         held_contacts: False for a long tool whose handle would intersect the V of the jaws when held:
             its contacts with the holding hand are excluded and only the weld carries it.
         friction: (sliding, torsional, rolling).
+        condim: MuJoCo contact dimensionality; None = 4 for free objects (sliding + torsional
+            friction), 3 for fixtures. 6 adds rolling friction (``friction[2]``).
+        priority: MuJoCo geom priority; > 0 makes this object's friction the contact's (MuJoCo otherwise
+            takes the larger of the two geoms', i.e. the 1.5 of the gripper pads for every hand contact).
     """
 
     name: str
@@ -71,6 +75,8 @@ class ObjectSpec:
     free: bool = True
     held_contacts: bool = True
     friction: tuple[float, float, float] = (1.0, 0.01, 0.001)
+    priority: int = 0
+    condim: int | None = None
     description: str = field(default="")
 
 
@@ -85,8 +91,10 @@ def _capsule_along(yaw: float) -> tuple[float, float, float, float]:
 
 
 CATALOGUE: Final[dict[str, ObjectSpec]] = {o.name: o for o in (
+    # Rolling friction (condim 6): a real egg's asymmetric shape and shell stop it within a few cm;
+    # the sim's symmetric ellipsoid without it rolls off the plate (and off the table) when released.
     ObjectSpec("egg", "fragile", (GeomSpec(_ELL, (0.028, 0.022, 0.021)),), 0.06, (0.93, 0.86, 0.72, 1.0), 0.044, 0.021,
-               friction=(1.2, 0.01, 0.001), description="hen egg lying on its side, long axis forward"),
+               friction=(1.2, 0.01, 0.003), condim=6, description="hen egg lying on its side, long axis forward"),
     ObjectSpec("sauce_bottle", "rigid", (GeomSpec(_CYL, (0.028, 0.065)), GeomSpec(_CYL, (0.012, 0.025), pos=(0, 0, 0.085)),
                                          GeomSpec(_CYL, (0.014, 0.008), pos=(0, 0, 0.112), rgba=(0.95, 0.95, 0.95, 1))),
                0.30, (0.80, 0.10, 0.08, 1.0), 0.056, 0.065, description="red sauce bottle, upright"),
@@ -113,9 +121,14 @@ CATALOGUE: Final[dict[str, ObjectSpec]] = {o.name: o for o in (
                                 GeomSpec(_CYL, (0.026, 0.002), pos=(0, 0, 0.045), rgba=(0.2, 0.15, 0.1, 1))),
                0.15, (0.20, 0.45, 0.85, 1.0), 0.06, 0.045, description="blue cup, upright"),
     ObjectSpec("tennis_ball", "rigid", (GeomSpec(_SPHERE, (0.0335,)),), 0.058, (0.80, 0.95, 0.20, 1.0), 0.067, 0.0335,
-               solref=(0.01, 1.0), solimp=(0.9, 0.95, 0.003), friction=(1.2, 0.02, 0.005), description="tennis ball"),
+               solref=(0.01, 1.0), solimp=(0.9, 0.95, 0.003), friction=(1.2, 0.02, 0.005), condim=6,
+               description="tennis ball"),  # condim 6: its rolling friction applies (felt; it rolled off the plate)
+    # Smooth varnished wood: sliding friction 0.3 against the hand (priority 1 so it, not the
+    # grippy 1.5 of the jaw pads, sets the contact); with the pads' 1.5 the hand sticks and drags
+    # ~3 cm behind its target while sliding, and the contact is lost.
     ObjectSpec("curved_surface", "fixture", (GeomSpec(_ELL, (0.12, 0.20, 0.055)),), 1.0, (0.55, 0.45, 0.35, 1.0), 0.0, 0.0,
-               free=False, description="curved wooden dome to follow with the right hand"),
+               free=False, friction=(0.3, 0.005, 0.0001), priority=1, solref=(0.01, 1.0),
+               description="curved wooden dome to follow with the right hand"),
     ObjectSpec("cushion", "fixture", (GeomSpec(_BOX, (0.07, 0.07, 0.02)),), 0.5, (0.35, 0.55, 0.60, 1.0), 0.14, 0.02,
                solref=(0.03, 1.0), solimp=(0.7, 0.95, 0.01), description="soft cushion to press the ball onto"),
     ObjectSpec("plate", "fixture", (GeomSpec(_CYL, (0.07, 0.005)),), 0.3, (0.95, 0.95, 0.95, 1.0), 0.14, 0.005,
@@ -143,7 +156,7 @@ def add_object(parent: mujoco.MjsBody, spec: ObjectSpec, name: str, *, pos: tupl
         body.add_geom(name=f"{name}_g{i}", type=g.type, size=size, pos=list(g.pos), quat=list(g.quat),
                       rgba=list(g.rgba or rgba or spec.rgba), mass=spec.mass * vol / total,
                       solref=list(spec.solref), solimp=[*spec.solimp, 0.5, 2.0], friction=list(spec.friction),
-                      condim=4 if spec.free else 3)
+                      condim=spec.condim or (4 if spec.free else 3), priority=spec.priority)
     return body
 
 

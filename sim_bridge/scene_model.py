@@ -17,7 +17,7 @@ from g1_description import gripper as grip
 from g1_description.robot_mjcf import HEAD_CAMERA_NAME, HEAD_CAMERA_PITCH_DOWN, HEAD_CAMERA_POS_IN_TORSO
 from lcm_types.joints import Arm
 from sim_bridge.objects import CATALOGUE, DISTRACTORS, add_object
-from sim_bridge.scenes import TABLE_CENTER_XY, TABLE_HALF_SIZE, TABLE_TOP_Z, SceneVariation
+from sim_bridge.scenes import TABLE_CENTER_XY, TABLE_HALF_SIZE, TABLE_TOP_Z, SceneVariation, nominal_wrist_rotation
 
 __all__ = ["HeldPose", "build_scene_model", "held_pose_in_wrist", "weld_name"]
 
@@ -52,6 +52,12 @@ def held_pose_in_wrist(arm: Arm, kind: str) -> HeldPose:
     quat = np.array([1.0, 0.0, 0.0, 0.0])
     if kind == "egg":  # long axis along the palm normal: its round section lies between the jaws
         quat = np.array([math.sqrt(0.5), 0.0, -math.sqrt(0.5), 0.0])
+    if kind == "sauce_bottle":  # as upright as a turn about the jaws' closing axis (wrist y) makes it
+        # at the nominal arm pose (the hand is pitched down there): held along the palm normal it
+        # would lean ~20 deg and topple when placed. Only about wrist y, so the jaws still see its 56 mm.
+        up = nominal_wrist_rotation(arm).T @ np.array([0.0, 0.0, 1.0])  # world up in the wrist frame
+        phi = math.atan2(up[0], up[2])
+        quat = np.array([math.cos(phi / 2.0), 0.0, math.sin(phi / 2.0), 0.0])
     if kind == "fork":  # back of the handle at the TCP, tines forward along the hand axis
         pos = np.array([TCP_OFFSET_IN_WRIST[arm][0] - 0.02, pos[1], 0.0])
     return HeldPose(pos, quat, q)

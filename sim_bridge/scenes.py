@@ -10,14 +10,17 @@ Frames: world = the simulator's world (pelvis at ``PELVIS_POS_WORLD``, x forward
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from dataclasses import dataclass
 from typing import Final
 
+import mujoco
 import numpy as np
 
-from lcm_types.joints import Arm
+from g1_description import TCP_SITE, WRIST_BODY, robot_mjcf_path
+from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.objects import CATALOGUE, DISTRACTORS
 
@@ -32,6 +35,7 @@ __all__ = [
     "SceneTemplate",
     "SceneVariation",
     "TableSlot",
+    "nominal_wrist_rotation",
     "sample_variation",
     "scene_names",
 ]
@@ -47,7 +51,12 @@ NOMINAL_ARM_Q: Final = {
     Arm.LEFT: np.array([-0.8, 0.2, 0.0, 1.1, 0.0, 0.0, 0.0]),
     Arm.RIGHT: np.array([-0.8, -0.2, 0.0, 1.1, 0.0, 0.0, 0.0]),
 }
-_ARM_Q_JITTER: Final = np.array([0.04, 0.04, 0.05, 0.04, 0.05, 0.05, 0.05])  # [rad] uniform +-
+# [rad] uniform +- per joint. The jitter varies the arm posture (elbow, shoulder, wrist angles, so the
+# camera sees different arm poses) but is then corrected so that each TCP starts at its nominal
+# position (:func:`_keep_tcp_positions`): the task trajectories are offsets from the measured hand
+# start, so a raw joint jitter would move every contact and grasp height by up to +-3 cm, far more
+# than the tasks (egg grasp: +-3 mm) absorb. The hand orientation still varies by a few degrees.
+_ARM_Q_JITTER: Final = np.array([0.04, 0.04, 0.05, 0.04, 0.05, 0.05, 0.05])
 _CAMERA_POS_JITTER: Final = 0.01  # [m] uniform +- per axis
 _CAMERA_ANGLE_JITTER: Final = 0.05  # [rad] uniform +- on pitch and yaw
 
@@ -185,6 +194,56 @@ def _footprint(kind: str) -> float:
     return max(0.04, spec.nominal_width_m / 2 + 0.02)
 
 
+@functools.cache
+def _robot_kinematics() -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, tuple[int, int], np.ndarray]:
+    """Robot-only model, arm qpos/dof addresses, TCP site ids and the nominal TCP positions (2, 3)."""
+    m = mujoco.MjModel.from_xml_path(str(robot_mjcf_path()))
+    qadr = np.array([m.joint(n).qposadr[0] for n in ARM_JOINT_NAMES])
+    dadr = np.array([m.joint(n).dofadr[0] for n in ARM_JOINT_NAMES])
+    sites = (m.site(TCP_SITE[Arm.LEFT]).id, m.site(TCP_SITE[Arm.RIGHT]).id)
+    d = mujoco.MjData(m)
+    d.qpos[qadr] = np.concatenate([NOMINAL_ARM_Q[Arm.LEFT], NOMINAL_ARM_Q[Arm.RIGHT]])
+    mujoco.mj_kinematics(m, d)
+    nominal = np.array([d.site_xpos[s].copy() for s in sites])
+    return m, qadr, dadr, sites, nominal
+
+
+@functools.cache
+def nominal_wrist_rotation(arm: Arm) -> np.ndarray:
+    """World rotation (3, 3) of ``arm``'s wrist-yaw link at :data:`NOMINAL_ARM_Q` (read-only)."""
+    m, qadr, _, _, _ = _robot_kinematics()
+    d = mujoco.MjData(m)
+    d.qpos[qadr] = np.concatenate([NOMINAL_ARM_Q[Arm.LEFT], NOMINAL_ARM_Q[Arm.RIGHT]])
+    mujoco.mj_kinematics(m, d)
+    rot = d.xmat[m.body(WRIST_BODY[arm]).id].reshape(3, 3).copy()
+    rot.setflags(write=False)
+    return rot
+
+
+def _keep_tcp_positions(arm_q: np.ndarray) -> np.ndarray:
+    """``arm_q`` (14,) moved by the minimum-norm joint correction that puts both TCPs back at their
+    nominal positions (Gauss-Newton on the 3 x 7 position Jacobian of each arm, to < 0.1 mm): the
+    posture jitter stays in the arms' null space."""
+    m, qadr, dadr, sites, nominal = _robot_kinematics()
+    d = mujoco.MjData(m)
+    q = np.array(arm_q, dtype=float)
+    jp = np.zeros((3, m.nv))
+    for _ in range(20):
+        d.qpos[qadr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        worst = 0.0
+        for arm, site in zip((Arm.LEFT, Arm.RIGHT), sites, strict=True):
+            err = nominal[arm] - d.site_xpos[site]
+            worst = max(worst, float(np.abs(err).max()))
+            mujoco.mj_jacSite(m, d, jp, None, site)
+            cols = slice(7 * arm, 7 * arm + 7)
+            q[cols] += np.linalg.pinv(jp[:, dadr[cols]]) @ err
+        if worst < 1e-5:
+            break
+    return q
+
+
 def sample_variation(scene: str, seed: int) -> SceneVariation:
     """The seeded variation ``seed`` of ``scene`` (see the module docstring).
 
@@ -228,7 +287,7 @@ def sample_variation(scene: str, seed: int) -> SceneVariation:
         objects.append(PlacedObject(f"{kind}_{i}", kind, (x, y, TABLE_TOP_Z + DISTRACTORS[kind].rest_height_m),
                                     rng.uniform(-math.pi, math.pi), rgba=rgba))
     arm_q = np.concatenate([NOMINAL_ARM_Q[Arm.LEFT], NOMINAL_ARM_Q[Arm.RIGHT]])
-    arm_q = arm_q + rng.uniform(-1.0, 1.0, size=14) * np.concatenate([_ARM_Q_JITTER, _ARM_Q_JITTER])
+    arm_q = _keep_tcp_positions(arm_q + rng.uniform(-1.0, 1.0, size=14) * np.concatenate([_ARM_Q_JITTER, _ARM_Q_JITTER]))
     cam = tuple(rng.uniform(-_CAMERA_POS_JITTER, _CAMERA_POS_JITTER, size=3).tolist())
     pitch, yaw = rng.uniform(-_CAMERA_ANGLE_JITTER, _CAMERA_ANGLE_JITTER, size=2).tolist()
     arm_q.setflags(write=False)

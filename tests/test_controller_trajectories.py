@@ -22,7 +22,7 @@ def at(name: str, t: float, start: np.ndarray = START):
 def test_every_database_trajectory_exists() -> None:
     assert set(TRAJECTORIES) == DATABASE_NAMES
     for traj in TRAJECTORIES.values():
-        assert len(traj.segments) >= 3 and traj.segments[0].name in {"approach", "pregrasp"}
+        assert len(traj.segments) >= 3 and traj.segments[0].name in {"approach", "pregrasp", "clear"}
 
 
 def test_min_jerk_profile() -> None:
@@ -77,7 +77,9 @@ def test_grasp_phases_use_the_gain_sets_gripper_targets() -> None:
     traj = TRAJECTORIES["grasp_lift"]
     ends = np.cumsum([s.duration for s in traj.segments])
     names = [s.name for s in traj.segments]
-    assert at("grasp_lift", ends[names.index("pregrasp")]).gripper[Arm.RIGHT] == pytest.approx(G_OPEN[Arm.RIGHT])
+    # closed (narrow) while passing over the objects, open behind them before descending, closed on the object
+    assert at("grasp_lift", ends[names.index("clear")]).gripper[Arm.RIGHT] == pytest.approx(G_CLOSE[Arm.RIGHT])
+    assert at("grasp_lift", ends[names.index("align")]).gripper[Arm.RIGHT] == pytest.approx(G_OPEN[Arm.RIGHT])
     assert at("grasp_lift", ends[names.index("grasp")]).gripper[Arm.RIGHT] == pytest.approx(G_CLOSE[Arm.RIGHT])
     assert at("place_single", 100.0).gripper[Arm.RIGHT] == pytest.approx(G_OPEN[Arm.RIGHT])
     done = at("dual_placement", 100.0).gripper

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from g1_description import GRIPPER_Q_MAX
+from g1_description import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX
 from lcm_types.joints import Arm
 from retrieval.database import load_gripper_db
 from retrieval.schema import GripperEntry
@@ -79,7 +79,7 @@ def test_db_egg_setting_lifts_the_egg_from_the_table_without_breaking_it(seed: i
 def test_hard_squeeze_still_breaks_the_egg() -> None:
     sim = G1Sim("grasp_fragile", 0)
     q_at = approach(sim, "egg", dz=EGG_TABLE_DZ, open_q=_entry("egg").open_rad)
-    move(sim, q_at, q_at, GRIPPER_Q_MAX, 40)
+    move(sim, q_at, q_at, GRIPPER_Q_MAX, 40, effort=GRIPPER_EFFORT_MAX)  # the gripper's full effort
     assert sim.egg_broken and sim.egg_peak_force > EGG_BREAK_FORCE_N
 
 

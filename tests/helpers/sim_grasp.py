@@ -14,12 +14,14 @@ import numpy as np
 
 from g1_description import TCP_SITE, gripper_angle_for_width
 from lcm_types.joints import Arm, ArmJoint
+from rt_controller.config import ControllerConfig
 from sim_bridge.command import DEFAULT_HOLD_KD, DEFAULT_HOLD_KP, MotorCommand
 from sim_bridge.objects import CATALOGUE
 from sim_bridge.scenes import sample_variation
 from sim_bridge.sim import G1Sim
 
 __all__ = [
+    "EFFORT",
     "GRASP_DZ",
     "GRASP_MAT",
     "LIFT_M",
@@ -46,6 +48,8 @@ GRASP_MAT = np.array([[np.cos(PITCH), 0.0, np.sin(PITCH)], [0.0, 1.0, 0.0], [-np
 # clear the table), the tall bottle a bit below its centre (it tips less).
 GRASP_DZ = {"egg": 0.014, "sauce_bottle": -0.03}
 LIFT_M = 0.11  # [m] the TCP goes this far up after closing (the object must rise > 9 cm)
+# [N m] Gripper effort limit: the controller's (what the database angles are used with).
+EFFORT = ControllerConfig().gripper_effort_max
 
 
 def ik(sim: G1Sim, q0: np.ndarray, target_pos: np.ndarray, target_mat: np.ndarray) -> np.ndarray:
@@ -90,13 +94,13 @@ def gravity(sim: G1Sim, q: np.ndarray) -> np.ndarray:
     return d.qfrc_bias[sim._arm_dadr].copy()
 
 
-def command(sim: G1Sim, q: np.ndarray, grip_right: float, effort: float = 2.0, *, grip_left: float = 0.0) -> MotorCommand:
+def command(sim: G1Sim, q: np.ndarray, grip_right: float, effort: float = EFFORT, *, grip_left: float = 0.0) -> MotorCommand:
     """Hold ``q`` at the default hold gains; grippers at ``grip_left`` (default open) and ``grip_right``."""
     return MotorCommand(q_des=q, dq_des=np.zeros(14), kp=DEFAULT_HOLD_KP, kd=DEFAULT_HOLD_KD, tau_ff=gravity(sim, q),
-                        gripper_q_des=np.array([grip_left, grip_right]), gripper_effort_max=np.array([2.0, effort]), seq=0)
+                        gripper_q_des=np.array([grip_left, grip_right]), gripper_effort_max=np.array([effort, effort]), seq=0)
 
 
-def move(sim: G1Sim, q_from: np.ndarray, q_to: np.ndarray, grip_right: float, periods: int, *, effort: float = 2.0,
+def move(sim: G1Sim, q_from: np.ndarray, q_to: np.ndarray, grip_right: float, periods: int, *, effort: float = EFFORT,
          grip_left: float = 0.0) -> None:
     """Ramp the arm set point from ``q_from`` to ``q_to`` over 80 % of ``periods`` control periods, then hold."""
     for k in range(1, periods + 1):
