@@ -7,7 +7,8 @@ controller never sees ground truth). The rules are what the paper's task groups 
   ``CONTACT_KEPT_FRACTION`` of the ``action`` segment;
 * ``apply_pressure``: the held ball pressed on the cushion (normal force above ``PRESS_MIN_N``) for
   at least half of the ``action`` segment;
-* ``dual_placement``: both objects end released (touching no hand) on their plates, egg unbroken;
+* ``dual_placement``: both objects end released (touching no hand) on their plates, the bottle
+  upright (tilt below ``UPRIGHT_MAX_TILT_RAD``), egg unbroken;
 * ``tool_poke``: the fork touched the tomato (normal force above ``POKE_MIN_N``) at least once;
 * ``grasp_*``: the target ends lifted (``object_lifted``), egg unbroken;
 * ``place_single``: the ball ends released on the plate.
@@ -15,15 +16,17 @@ controller never sees ground truth). The rules are what the paper's task groups 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["CONTACT_KEPT_FRACTION", "POKE_MIN_N", "PRESS_MIN_N", "Outcome", "Sample", "judge"]
+__all__ = ["CONTACT_KEPT_FRACTION", "POKE_MIN_N", "PRESS_MIN_N", "UPRIGHT_MAX_TILT_RAD", "Outcome", "Sample", "judge", "tilt_rad"]
 
 CONTACT_KEPT_FRACTION = 0.8
 PRESS_MIN_N = 0.5  # [N]
 POKE_MIN_N = 0.2  # [N]
+UPRIGHT_MAX_TILT_RAD = math.radians(30.0)
 _TOUCH_N = 0.05  # [N] any normal force above this counts as touching
 
 
@@ -53,6 +56,16 @@ def _force(gt: Any, a: str, b: str) -> float:
     return total
 
 
+def tilt_rad(gt: Any, obj: str) -> float:
+    """[rad] angle between the object's body z axis and the world vertical (nan if not in ``gt``)."""
+    for o in gt.objects:
+        if o.name == obj:
+            _w, x, y, _z = o.quaternion
+            # z component of the body z axis in world coordinates: 1 - 2 (x^2 + y^2).
+            return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+    return float("nan")
+
+
 def _touches_hand(gt: Any, obj: str) -> bool:
     return _force(gt, obj, "left_hand") > _TOUCH_N or _force(gt, obj, "right_hand") > _TOUCH_N
 
@@ -80,8 +93,11 @@ def judge(scene: str, samples: Sequence[Sample]) -> Outcome:
     if scene == "dual_placement":
         placed = {o: _force(final, o, "left_plate" if o == "sauce_bottle" else "right_plate") > _TOUCH_N
                   and not _touches_hand(final, o) for o in ("sauce_bottle", "egg")}
-        ok = all(placed.values()) and not broken
-        return Outcome(ok, f"on its plate and released: {placed}; egg broken: {broken}")
+        tilt = tilt_rad(final, "sauce_bottle")
+        upright = tilt < UPRIGHT_MAX_TILT_RAD
+        ok = all(placed.values()) and upright and not broken
+        return Outcome(ok, f"on its plate and released: {placed}; bottle tilt {math.degrees(tilt):.0f} deg; "
+                           f"egg broken: {broken}")
     if scene == "tool_poke":
         peak = max(_force(s.gt, "fork", "tomato") for s in samples)
         return Outcome(peak > POKE_MIN_N, f"peak fork-tomato normal force {peak:.2f} N")

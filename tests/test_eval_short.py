@@ -27,7 +27,8 @@ def test_every_task_succeeds_through_the_full_pipeline_one_seed_each(tmp_path: P
         assert keys <= set(row), row
     assert {"backend", "correct", "total"} <= set(report["retrieval"])
     assert report["retrieval"]["backend"] == "scene-oracle" and report["retrieval"]["is_oracle"]
-    failed = [f"{r['task']}/{r['arm']}: {r.get('success_reason') or r.get('error')}" for r in report["table1"] if not r["success"]]
+    failed = [f"{r['task']}/{r['arm']}: {r.get('success_reason') or r.get('error')}"
+              for r in report["table1"] if not r["success"]]
     assert not failed, "tasks failed:\n" + "\n".join(failed) + "\n" + proc.stdout[-2000:]
     assert report["retrieval"]["correct"] == report["retrieval"]["total"]
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]

@@ -12,13 +12,17 @@ import pytest
 
 from launcher.metrics import EpisodeRecorder, arm_metrics, pearson
 from launcher.success import Sample, judge
-from lcm_types import arm_status_t, contact_t, sim_ground_truth_t
+from lcm_types import arm_status_t, contact_t, object_pose_t, sim_ground_truth_t
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _gt(contacts: dict[tuple[str, str], float], lifted: bool = False, broken: bool = False) -> sim_ground_truth_t:
+def _gt(contacts: dict[tuple[str, str], float], lifted: bool = False, broken: bool = False,
+        bottle_quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)) -> sim_ground_truth_t:
     gt = sim_ground_truth_t()
+    bottle = object_pose_t()
+    bottle.name, bottle.quaternion = "sauce_bottle", list(bottle_quat)
+    gt.objects, gt.num_objects = [bottle], 1
     for (a, b), f in contacts.items():
         c = contact_t()
         c.body_a, c.body_b, c.normal_force = a, b, f
@@ -50,6 +54,10 @@ def test_placement_needs_objects_released_on_their_plates() -> None:
     assert judge("dual_placement", [Sample("retreat", on_plates)]).success
     still_held = _gt({("sauce_bottle", "left_plate"): 4.0, ("egg", "right_plate"): 0.5, ("right_hand", "egg"): 2.0})
     assert not judge("dual_placement", [Sample("retreat", still_held)]).success
+    c, s = np.cos(np.radians(95) / 2), np.sin(np.radians(95) / 2)  # the bottle lying against the plate edge
+    lying = _gt({("sauce_bottle", "left_plate"): 4.0, ("egg", "right_plate"): 0.5}, bottle_quat=(c, s, 0.0, 0.0))
+    outcome = judge("dual_placement", [Sample("retreat", lying)])
+    assert not outcome.success and "tilt 95 deg" in outcome.reason
     assert judge("place_single", [Sample("retreat", _gt({("tennis_ball", "plate"): 0.6}))]).success
 
 
