@@ -29,7 +29,7 @@ demo: setup
 
 # The paper's evaluation in simulation: results/eval.json, results/eval.md, results/*.png.
 eval: setup
-	$(PY) -m launcher.evaluate --out results --backend $(BACKEND)
+	$(PY) -m launcher.evaluate --out results --backend $(BACKEND) --table-seeds 5 --retrieval-seeds 5
 
 # lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
 # when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.
