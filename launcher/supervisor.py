@@ -94,9 +94,11 @@ class Supervisor:
 
     def _spawn(self, spec: ProcessSpec) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
+        # "python" in a stack file means the launcher's own interpreter (the project's .venv).
+        argv = [sys.executable, *spec.argv[1:]] if spec.argv[0] in ("python", "python3") else list(spec.argv)
         try:
             proc = subprocess.Popen(
-                list(spec.argv),
+                argv,
                 stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,

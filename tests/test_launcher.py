@@ -161,3 +161,11 @@ def test_a_process_that_never_gets_ready_fails_the_stack() -> None:
     out = io.StringIO()
     assert run_stack(stack, out=out, install_signal_handlers=False) == 124
     assert "mute did not print 'ready' within 0.5 s" in out.getvalue()
+
+
+def test_python_in_a_stack_file_is_the_launchers_interpreter() -> None:
+    out = io.StringIO()
+    stack = StackSpec(processes=(ProcessSpec(name="who", argv=("python", "-c", "import sys; print(sys.executable)"),
+                                             main=True),), grace_s=1.0)
+    assert run_stack(stack, out=out, install_signal_handlers=False) == 0
+    assert f"[who] {sys.executable}" in out.getvalue()
