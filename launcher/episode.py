@@ -139,7 +139,8 @@ def _print_gains(g: Any, out: Any) -> None:
         print("  OUT OF DISTRIBUTION: conservative default gains; the controller will not start a task", file=out)
     for a in g.arms:
         print(f"  {ARM_NAMES[Arm(a.arm)]:>5} arm: K = {list(a.K)}  D = {list(a.D)}  gripper {a.gripper_id or '-'!r} "
-              f"(score {a.gripper_score:.3f}) open {a.gripper_open_rad:.3f} / close {a.gripper_close_rad:.3f} rad", file=out)
+              f"(score {a.gripper_score:.3f}) open {a.gripper_open_rad:.3f} / close {a.gripper_close_rad:.3f} rad, "
+              f"effort {a.gripper_effort_max_nm:.2f} N m", file=out)
 
 
 def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 120.0, *, out: Any = sys.stdout,
@@ -166,7 +167,8 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
     res.out_of_distribution = bool(g.out_of_distribution or g.is_default)
     used = {a.arm for a in g.arms}
     res.grippers = {ARM_NAMES[Arm(a.arm)]: {"id": a.gripper_id, "score": a.gripper_score,
-                                            "open_rad": a.gripper_open_rad, "close_rad": a.gripper_close_rad}
+                                            "open_rad": a.gripper_open_rad, "close_rad": a.gripper_close_rad,
+                                            "effort_max_nm": a.gripper_effort_max_nm}
                     for a in g.arms}
     _print_gains(g, out)
     if res.out_of_distribution or not g.trajectory:

@@ -4,7 +4,8 @@ Every problem raises :class:`~retrieval.errors.DatabaseError` naming the file, t
 index) and the field (a dotted path such as ``arms.right.K[2]``): unknown or missing fields, wrong
 types, wrong lengths, non-finite or negative gains, unknown arms / trajectories / categories /
 provenances, gripper angles outside the simulator's convention or inconsistent with the object's
-width (:mod:`g1_description.gripper` geometry), empty texts and duplicate ids.
+width (:mod:`g1_description.gripper` geometry), gripper effort limits outside (0, GRIPPER_EFFORT_MAX],
+empty texts and duplicate ids.
 A database that raises is never used: the process refuses to start rather than publish from it.
 """
 
@@ -18,7 +19,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from g1_description.gripper import GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture, gripper_max_width
+from g1_description.gripper import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture, gripper_max_width
 from retrieval.errors import DatabaseError
 from retrieval.schema import (
     ARM_NAMES,
@@ -63,6 +64,7 @@ _GRIP_KEYS = {
     "nominal_width_m",
     "open_rad",
     "close_rad",
+    "effort_max_nm",
     "provenance",
     "notes",
 }
@@ -278,6 +280,11 @@ def parse_gripper_db(doc: Any, source: str = "<gripper db>") -> GripperDatabase:
             raise ctx.error(
                 "close_rad", f"{close_rad} rad does not close past the contact angle {contact:.3f} rad of a {width} m object"
             )
+        effort = ctx.number(raw["effort_max_nm"], "effort_max_nm")
+        if not 0.0 < effort <= GRIPPER_EFFORT_MAX:
+            raise ctx.error(
+                "effort_max_nm", f"{effort} N m must be > 0 and <= {GRIPPER_EFFORT_MAX} N m (the gripper's effort limit)"
+            )
         entries.append(
             GripperEntry(
                 id=entry_id,
@@ -287,6 +294,7 @@ def parse_gripper_db(doc: Any, source: str = "<gripper db>") -> GripperDatabase:
                 nominal_width_m=width,
                 open_rad=open_rad,
                 close_rad=close_rad,
+                effort_max_nm=effort,
                 provenance=ctx.choice(raw["provenance"], "provenance", PROVENANCES),
                 notes=ctx.string(raw, "notes", "notes", allow_empty=True),
             )

@@ -10,7 +10,7 @@ so there is nothing to run.
 **The default.** K = 1 virtual N/m on every axis (half the softest database entry, 2 virtual N/m),
 D = 2 virtual N s/m (critically damped for a virtual mass of 1, over-damped below it; more damped
 than any database entry relative to its stiffness), both arms, grippers open (open = close = 0 rad,
-so a "close" action cannot squeeze anything).
+so a "close" action cannot squeeze anything; gripper effort limit 0 = the controller's default).
 
 **The floor** (:data:`OOD_FLOOR`). The best stage-1 cosine similarity must be at least this for a
 task to be chosen. Calibrated with ``python -m retrieval calibrate retrieval/data/calibration.jsonl``
@@ -40,6 +40,7 @@ _OPEN_RAD: Final = 0.0  # [rad] fully open (g1_description.gripper convention)
 def default_arms() -> tuple[ArmResult, ...]:
     """The default gains for both arms, grippers open and holding nothing."""
     open_gripper = GripperMatch(
-        gripper_id=None, score=None, open_rad=_OPEN_RAD, close_rad=_OPEN_RAD, category=None, query="", runner_up=None
+        gripper_id=None, score=None, open_rad=_OPEN_RAD, close_rad=_OPEN_RAD, effort_max_nm=0.0, category=None, query="",
+        runner_up=None,
     )
     return tuple(ArmResult(arm=arm, K=DEFAULT_K, D=DEFAULT_D, gripper=open_gripper) for arm in DEFAULT_ARMS)

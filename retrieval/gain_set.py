@@ -20,7 +20,8 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
     Returns:
         The message. Out-of-distribution / unknown results give ``task_id = ""``,
         ``trajectory = ""``, ``out_of_distribution`` and ``is_default`` true and the default gains for
-        both arms; an arm that holds nothing has ``gripper_id = ""`` and ``gripper_score = -1``.
+        both arms; an arm that holds nothing has ``gripper_id = ""``, ``gripper_score = -1`` and
+        ``gripper_effort_max_nm = 0`` (controller default).
     """
     msg = gain_set_t()
     msg.utime = int(utime)
@@ -44,6 +45,7 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
         g.gripper_score = -1.0 if arm.gripper.score is None else float(arm.gripper.score)
         g.gripper_open_rad = float(arm.gripper.open_rad)
         g.gripper_close_rad = float(arm.gripper.close_rad)
+        g.gripper_effort_max_nm = float(arm.gripper.effort_max_nm)
         msg.arms.append(g)
     msg.num_arms = len(msg.arms)
     return msg

@@ -24,6 +24,8 @@ class GripperMatch:
         score: cosine similarity of the match, [-1, 1]; ``None`` when not retrieved.
         open_rad: open target [rad].
         close_rad: close target [rad] (equal to ``open_rad`` when nothing is held: stay open).
+        effort_max_nm: gripper effort limit [N m] of the entry; 0 when nothing is held (the
+            controller then uses its configured default).
         category: object category; ``None`` when nothing is held.
         query: the stage-2 query text (scenario context + label); ``""`` when not retrieved.
         runner_up: ``(gripper_id, score)`` of the second-best entry, or ``None``.
@@ -33,6 +35,7 @@ class GripperMatch:
     score: float | None
     open_rad: float
     close_rad: float
+    effort_max_nm: float
     category: str | None
     query: str
     runner_up: tuple[str, float] | None
@@ -114,6 +117,7 @@ class RetrievalResult:
                     "score": a.gripper.score,
                     "open_rad": a.gripper.open_rad,
                     "close_rad": a.gripper.close_rad,
+                    "effort_max_nm": a.gripper.effort_max_nm,
                     "category": a.gripper.category,
                 }
                 for a in self.arms

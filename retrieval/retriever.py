@@ -45,7 +45,9 @@ def stage2_query(context: str, label: str) -> str:
 
 
 def _no_gripper() -> GripperMatch:
-    return GripperMatch(gripper_id=None, score=None, open_rad=0.0, close_rad=0.0, category=None, query="", runner_up=None)
+    return GripperMatch(
+        gripper_id=None, score=None, open_rad=0.0, close_rad=0.0, effort_max_nm=0.0, category=None, query="", runner_up=None
+    )
 
 
 def _default(query: str, reason: str, kb: KnowledgeBase, *, floor: float, score: float, cands: tuple) -> RetrievalResult:  # type: ignore[type-arg]
@@ -116,6 +118,7 @@ def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: Knowledge
             score=hits[0][1],
             open_rad=g.open_rad,
             close_rad=g.close_rad,
+            effort_max_nm=g.effort_max_nm,
             category=g.category,
             query=text,
             runner_up=runner,

@@ -52,14 +52,17 @@ ARM_NAMES: Final[dict[str, Arm]] = {"left": Arm.LEFT, "right": Arm.RIGHT}
 # [rad] How the shipped gripper database's close_rad values were derived (the file stays explicit,
 # nothing recomputes them at load time): close_rad = gripper_angle_for_width(nominal_width_m) +
 # SQUEEZE_MARGIN_RAD[category], rounded to 1 mrad. The simulated servo squeezes about
-# GRIPPER_KP / JAW_TCP_RADIUS = 250 N/rad past contact (at most ~25 N, the effort limit), so the
-# fragile margin is the smallest: ~7 N on an egg held at its widest section, against the simulator's
-# 15 N break threshold. Checked in the simulator by tests/test_sim_gripper_db.py. The controller's
-# gripper effort limit (rt_controller gripper_effort_max, 0.6 N m) caps every squeeze at ~7-10 N;
-# "soft" (0.22) closes past contact even for a fruit sitting 1.5 cm toward the jaw tips (where
-# contact is reached ~0.13 rad later), which the open-loop grasp's +-1.5 cm placement needs.
+# GRIPPER_KP / JAW_TCP_RADIUS = 250 N/rad past contact until the effort limit caps it, so the
+# squeeze force is set by the effort limit, not by the margin: the controller sends
+# min(rt_controller gripper_effort_max = 0.6 N m, the entry's effort_max_nm) (~7-10 N at 0.6 N m).
+# The margin only has to reach contact wherever the open-loop grasp puts the object: an object
+# sitting toward the jaw tips is touched later (~0.13 rad later at 1.5 cm). "fragile" (0.15) reaches
+# an egg up to 1.1 cm nearer the tips; the egg's effort_max_nm (0.2 N m) keeps its squeeze <~ 9 N
+# against the simulator's 15 N break threshold however far past contact the jaws are commanded.
+# "soft" (0.22) closes past contact even for a fruit sitting 1.5 cm toward the jaw tips. Checked in
+# the simulator by tests/test_sim_gripper_db.py and tests/test_sim_tasks.py.
 SQUEEZE_MARGIN_RAD: Final[dict[str, float]] = {
-    "fragile": 0.03,
+    "fragile": 0.15,
     "soft": 0.22,
     "rigid": 0.15,
     "tool": 0.15,
@@ -129,6 +132,10 @@ class GripperEntry:
             :data:`OPEN_CLEARANCE_M` wider than the object.
         close_rad: close target [rad], past the object's contact angle and ``< GRIPPER_Q_MAX`` (1.2 rad,
             jaws touching).
+        effort_max_nm: gripper effort limit [N m] for this object, ``0 < effort_max_nm <=
+            GRIPPER_EFFORT_MAX`` (2.0 N m, the simulated actuator's); the controller sends
+            ``min(its configured gripper_effort_max, effort_max_nm)``, so it bounds the squeeze
+            wherever the object sits along the jaws and however far close_rad is past contact.
         provenance: one of :data:`PROVENANCES`.
         notes: free text.
     """
@@ -140,6 +147,7 @@ class GripperEntry:
     nominal_width_m: float
     open_rad: float
     close_rad: float
+    effort_max_nm: float
     provenance: str
     notes: str
 

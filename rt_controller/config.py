@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from g1_description.gripper import GRIPPER_EFFORT_MAX
 from rt_controller.errors import ConfigError
 
 __all__ = ["ControllerConfig", "load_config"]
@@ -76,6 +77,10 @@ class ControllerConfig:
             squeeze to ~6-10 N wherever the object sits along the V-shaped jaws (the force is
             ~effort / distance from the jaw pivot): a position-only close to the database angle gives
             anything from no contact to > 30 N for a +-1.5 cm object placement (an egg breaks at 15 N).
+            A gain set may lower it per arm (``arm_gains_t.gripper_effort_max_nm`` > 0, from the gripper
+            database): the command then carries min(this, that) for that arm, never more than this.
+        gripper_effort_bound: [N m] largest ``gripper_effort_max_nm`` a gain set may carry (a larger
+            one is rejected); defaults to the simulated gripper's actuator limit, GRIPPER_EFFORT_MAX.
         gripper_default_open: [rad] gripper "open" target when the gain set has no entry for the arm.
         gripper_default_close: [rad] gripper "close" target when the gain set has no entry for the arm.
         trajectory_time_scale: multiplies every segment duration of the task trajectories.
@@ -108,6 +113,7 @@ class ControllerConfig:
     ik_fail_residual: float = 0.05
     ik_posture_gain: float = 0.1
     gripper_effort_max: float = 0.6
+    gripper_effort_bound: float = GRIPPER_EFFORT_MAX
     gripper_default_open: float = 0.0
     gripper_default_close: float = 0.8
     trajectory_time_scale: float = 1.0
@@ -138,7 +144,8 @@ class ControllerConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name}: must be a finite number > 0, got {value!r}")
-        for name in ("kd_shoulder_elbow", "kd_wrist", "joint_limit_margin", "ik_rot_weight", "gripper_effort_max"):
+        for name in ("kd_shoulder_elbow", "kd_wrist", "joint_limit_margin", "ik_rot_weight", "gripper_effort_max",
+                     "gripper_effort_bound"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name}: must be a finite number >= 0, got {value!r}")

@@ -26,7 +26,10 @@ slew step from the held target. After a stale period, state ``seq`` may restart 
 
 Gain sets (see :mod:`rt_controller.gains` for validation): an accepted set becomes *pending*; it is
 applied when no task runs, at a task start, or at the next segment end; pending sets expire after
-``pending_max_age_s``. Gripper targets are those of the gain set in force when the task starts.
+``pending_max_age_s``. Gripper targets and the per-arm gripper effort limit (min of the configured
+``gripper_effort_max`` and the gain set's ``gripper_effort_max_nm`` when > 0) are those of the gain
+set in force when the task starts; they stay latched after the task ends (an object still in the
+jaws keeps its gentle limit) until the next task start.
 An out-of-distribution or default gain set is rejected, drops any pending set and blocks task
 starts until an in-distribution set is accepted; a task start also needs a retrieved gain set
 (active or pending) unless ``allow_default_gains_start``.
@@ -134,6 +137,7 @@ class Controller:
         self.plan: TaskPlan | None = None
         self.grip_open = np.full(2, cfg.gripper_default_open)
         self.grip_close = np.full(2, cfg.gripper_default_close)
+        self.grip_effort = np.full(2, cfg.gripper_effort_max)  # [N m] per-arm effort limit sent
         self.segment_index = -1
         self.segment_progress = 0.0
         self.x_hold = np.zeros((2, 3))
@@ -295,6 +299,10 @@ class Controller:
                 entry = self.active.arms.get(arm)
                 self.grip_open[arm] = entry.gripper_open if entry else self.cfg.gripper_default_open
                 self.grip_close[arm] = entry.gripper_close if entry else self.cfg.gripper_default_close
+                effort = self.cfg.gripper_effort_max
+                if entry is not None and entry.gripper_effort > 0.0:
+                    effort = min(effort, entry.gripper_effort)
+                self.grip_effort[arm] = effort
         pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
         self.task, self.task_start_tick, self.segment_index = traj, tick, -1
         self.plan = plan(traj, start=pos, gripper_start=self.gripper_cmd.copy(), gripper_open=self.grip_open,
@@ -446,7 +454,7 @@ class Controller:
         cmd.kd = self.kd.tolist()
         cmd.tau_ff = tau_ff.tolist()
         cmd.gripper_q_des = self.gripper_cmd.tolist()
-        cmd.gripper_effort_max = [self.cfg.gripper_effort_max] * 2
+        cmd.gripper_effort_max = self.grip_effort.tolist()
         cmd.mode = mode
         return cmd
 

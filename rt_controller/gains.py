@@ -7,6 +7,8 @@ controller publishes in ``controller_status_t.last_rejection_reason``:
 * ``num_arms`` matches the array, 1 or 2 entries, each arm a known ``ARM_*`` and at most once;
 * K and D have 3 entries each, finite, inside the configured ``k_bounds`` / ``d_bounds``;
 * gripper targets finite and inside [0, GRIPPER_Q_MAX];
+* gripper effort limit (``gripper_effort_max_nm``) finite, >= 0 and <= ``gripper_effort_bound``
+  (0 means "use the controller's ``gripper_effort_max``"; negative is rejected);
 * ``trajectory`` empty or a known task trajectory;
 * ``seq`` strictly greater than the last *accepted* seq (a rejected message cannot advance it, so
   a forged huge seq in a bad message cannot lock the controller out);
@@ -55,6 +57,7 @@ class ArmGains:
         gripper_id: gripper database entry ("" when the arm holds nothing).
         gripper_open: [rad] gripper "open" target.
         gripper_close: [rad] gripper "close" target.
+        gripper_effort: [N m] gripper effort limit from the gain set; 0 = the controller's default.
     """
 
     K: np.ndarray
@@ -62,6 +65,7 @@ class ArmGains:
     gripper_id: str
     gripper_open: float
     gripper_close: float
+    gripper_effort: float
 
 
 @dataclass(frozen=True)
@@ -149,5 +153,10 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
         for name, v in (("gripper_open_rad", g_open), ("gripper_close_rad", g_close)):
             if not (math.isfinite(v) and 0.0 <= v <= GRIPPER_Q_MAX):
                 raise GainSetError(f"{where}: {arm.name} {name} = {v!r} outside [0, {GRIPPER_Q_MAX}]")
-        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close)
+        g_effort = float(entry.gripper_effort_max_nm)
+        if not (math.isfinite(g_effort) and 0.0 <= g_effort <= cfg.gripper_effort_bound):
+            raise GainSetError(
+                f"{where}: {arm.name} gripper_effort_max_nm = {g_effort!r} outside [0, {cfg.gripper_effort_bound:g}]"
+            )
+        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort)
     return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out)

@@ -94,6 +94,27 @@ def test_gain_set_is_applied_at_once_when_idle_and_ramps_up(model: ArmModel) -> 
     assert list(ControllerConfig().default_K) == outs[-1].status.arms[Arm.LEFT].K
 
 
+def test_gain_set_gripper_effort_reaches_the_command_capped_by_the_config(model: ArmModel) -> None:
+    cfg = ControllerConfig()
+    rig = Rig(model, cfg)
+    rig.step()
+    assert rig.step().command.gripper_effort_max == [cfg.gripper_effort_max] * 2  # before any task
+    gs = gain_set(1, [arm_gains(Arm.LEFT, gripper_effort=0.0), arm_gains(Arm.RIGHT, gripper_effort=0.2)],
+                  trajectory="grasp_lift")
+    rig.step(gains=[gs])
+    out = rig.step(tasks=[task_command(1, "grasp_lift")])
+    assert out.status.task == "grasp_lift"
+    # left: 0 = the controller default; right: the gain set's (database) effort, below the config cap
+    outs = [out, *rig.run(200)]
+    assert all(o.command.gripper_effort_max == [cfg.gripper_effort_max, 0.2] for o in outs)
+    # a gain-set effort above the configured cap is clipped to the cap (never raises the squeeze)
+    rig2 = Rig(model, cfg)
+    rig2.step()
+    rig2.step(gains=[gain_set(1, [arm_gains(Arm.RIGHT, gripper_effort=1.5)], trajectory="grasp_lift")])
+    out = rig2.step(tasks=[task_command(1, "grasp_lift")])
+    assert out.command.gripper_effort_max == [cfg.gripper_effort_max, cfg.gripper_effort_max]
+
+
 # ------------------------------------------------------------------------------- gain switching
 def test_gain_set_arriving_mid_segment_waits_for_the_task_boundary(model: ArmModel) -> None:
     rig = Rig(model)

@@ -23,6 +23,9 @@ def test_valid_gain_set_is_typed() -> None:
     gs = validate_gain_set(gain_set(3, [arm_gains(1, (2, 3, 4), (1, 1.5, 2))]), CFG, last_seq=2, last_utime=0)
     assert gs.seq == 3 and gs.trajectory == "follow_surface"
     np.testing.assert_array_equal(gs.arms[1].K, [2, 3, 4])
+    assert gs.arms[1].gripper_effort == 0.0
+    gs = validate_gain_set(gain_set(3, [arm_gains(1, gripper_effort=0.2)]), CFG, last_seq=2, last_utime=0)
+    assert gs.arms[1].gripper_effort == 0.2
 
 
 @pytest.mark.parametrize(
@@ -42,6 +45,9 @@ def test_valid_gain_set_is_typed() -> None:
         (lambda: gain_set(5, utime=0), "stale utime"),
         (lambda: gain_set(5, trajectory="juggle"), "unknown trajectory"),
         (lambda: gain_set(5, [arm_gains(1, gripper_close=9.0)]), "gripper_close_rad"),
+        (lambda: gain_set(5, [arm_gains(1, gripper_effort=float("nan"))]), "gripper_effort_max_nm"),
+        (lambda: gain_set(5, [arm_gains(1, gripper_effort=-0.1)]), "gripper_effort_max_nm"),
+        (lambda: gain_set(5, [arm_gains(1, gripper_effort=2.5)]), "gripper_effort_max_nm"),
         (lambda: gain_set(5, out_of_distribution=True), "out_of_distribution"),
         (lambda: gain_set(5, is_default=True), "is_default"),
     ],

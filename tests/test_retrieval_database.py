@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from g1_description.gripper import GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture
+from g1_description.gripper import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture
 from lcm_types.joints import Arm
 from retrieval.database import (
     DEFAULT_GRIPPER_DB,
@@ -22,6 +22,7 @@ from retrieval.database import (
 )
 from retrieval.errors import DatabaseError, RetrievalError
 from retrieval.schema import OPEN_CLEARANCE_M, SQUEEZE_MARGIN_RAD
+from rt_controller.config import ControllerConfig
 
 TASK_IDS = [
     "follow_surface",
@@ -97,9 +98,20 @@ def test_gripper_angles_follow_the_sim_convention_and_object_width() -> None:
         assert g.close_rad == pytest.approx(contact + SQUEEZE_MARGIN_RAD[g.category], abs=0.0006), g.id
         assert g.provenance == "project_default_unvalidated"
         margins[g.id] = g.close_rad - contact
-    assert margins["egg"] == pytest.approx(min(margins.values()), abs=1e-3)  # the fragile egg only just past contact
-    assert margins["egg"] <= 0.04
+    assert margins["egg"] == pytest.approx(min(margins.values()), abs=1e-3)
     assert SQUEEZE_MARGIN_RAD["fragile"] == min(SQUEEZE_MARGIN_RAD.values())
+
+
+def test_gripper_efforts_are_within_the_gripper_and_gentlest_on_the_egg() -> None:
+    db = load_gripper_db()
+    cap = ControllerConfig().gripper_effort_max
+    for g in db.entries:
+        assert 0.0 < g.effort_max_nm <= GRIPPER_EFFORT_MAX, g.id
+        assert g.effort_max_nm <= cap, g.id  # the controller would clip a larger one anyway
+    efforts = {g.id: g.effort_max_nm for g in db.entries}
+    # the squeeze is set by the effort, not the close angle: the fragile egg gets the gentlest one
+    assert efforts["egg"] == min(efforts.values()) and efforts["egg"] < cap
+    assert all(e == cap for k, e in efforts.items() if k != "egg")
 
 
 # --- bad databases --------------------------------------------------------------------------------
@@ -192,6 +204,12 @@ GRIPPER_CASES = [
     ("negative angle", lambda d: _entry(d, "cup").update(open_rad=-0.1), "cup", "open_rad"),
     ("NaN angle", lambda d: _entry(d, "cup").update(close_rad=math.nan), "cup", "close_rad"),
     ("unknown category", lambda d: _entry(d, "cup").update(category="liquid"), "cup", "category"),
+    ("missing effort", lambda d: _entry(d, "egg").pop("effort_max_nm"), "egg", "effort_max_nm"),
+    ("zero effort", lambda d: _entry(d, "egg").update(effort_max_nm=0.0), "egg", "effort_max_nm"),
+    ("negative effort", lambda d: _entry(d, "cup").update(effort_max_nm=-0.2), "cup", "effort_max_nm"),
+    ("effort above the gripper's", lambda d: _entry(d, "cup").update(effort_max_nm=2.5), "cup", "effort_max_nm"),
+    ("NaN effort", lambda d: _entry(d, "cup").update(effort_max_nm=math.nan), "cup", "effort_max_nm"),
+    ("boolean effort", lambda d: _entry(d, "cup").update(effort_max_nm=True), "cup", "effort_max_nm"),
     ("duplicate id", lambda d: d["entries"].append(copy.deepcopy(_entry(d, "sponge"))), "sponge", "id"),
 ]
 

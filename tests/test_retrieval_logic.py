@@ -223,6 +223,7 @@ def test_gain_set_message_round_trips_through_the_contract(retriever: Retriever)
     assert [(a.arm, a.gripper_id) for a in msg.arms] == [(0, "sauce_bottle"), (1, "egg")]
     assert list(msg.arms[0].K) == [6.0, 6.0, 6.0] and list(msg.arms[1].D) == [1.0, 1.0, 1.0]
     assert msg.arms[1].gripper_close_rad == load_gripper_db().by_id("egg").close_rad
+    assert msg.arms[1].gripper_effort_max_nm == load_gripper_db().by_id("egg").effort_max_nm
 
 
 def test_default_gain_set_message(retriever: Retriever) -> None:

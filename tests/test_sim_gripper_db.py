@@ -7,7 +7,11 @@ gripper is closed to the database's ``close_rad`` (and approached open at its ``
 * objects the scenes put in a hand stay in the jaws alone once the start weld is dropped (and the
   right-hand ones are lifted 10 cm); the fork (held by its weld only) stays held;
 * the egg never breaks, with its peak squeeze well below the break threshold, on the table and in
-  the hand, while a hard squeeze (q = 1.2 rad) still breaks it.
+  the hand, even when closed far past contact, while a hard squeeze (q = 1.2 rad at the gripper's
+  full effort) still breaks it.
+
+Every scripted grasp sends the gripper effort limit the controller sends for the entry:
+min(ControllerConfig.gripper_effort_max, the entry's effort_max_nm).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from retrieval.schema import GripperEntry
 from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
 from sim_bridge.scenes import SCENES
 from sim_bridge.sim import G1Sim
-from tests.helpers.sim_grasp import LIFT_M, approach, close_and_lift, line, move, seed_with_target
+from tests.helpers.sim_grasp import EFFORT, LIFT_M, approach, close_and_lift, line, move, seed_with_target
 
 pytestmark = pytest.mark.slow
 
@@ -44,6 +48,11 @@ def _entry(gripper_id: str) -> GripperEntry:
     return DB.by_id(gripper_id)
 
 
+def _effort(g: GripperEntry) -> float:
+    """[N m] The gripper effort limit the controller sends for entry ``g``."""
+    return min(EFFORT, g.effort_max_nm)
+
+
 def test_every_entry_is_a_sim_object_of_the_same_width_and_category() -> None:
     for g in DB.entries:
         spec = CATALOGUE[g.id]
@@ -57,7 +66,7 @@ def test_db_close_angle_lifts_the_table_object_10cm_and_holds(gripper_id: str) -
     g = _entry(gripper_id)
     scene = TABLE_SCENE[gripper_id]
     sim = G1Sim(scene, seed_with_target(scene, gripper_id))
-    out = close_and_lift(sim, gripper_id, g.close_rad, open_q=g.open_rad)
+    out = close_and_lift(sim, gripper_id, g.close_rad, open_q=g.open_rad, effort=_effort(g))
     assert out.jaw_q_closed < g.close_rad - 0.01, "the jaws must stop on the object, not at the set point"
     assert out.rise_m > LIFT_M - 0.02, f"rose only {out.rise_m:.3f} m"
     assert out.held_by_right == gripper_id
@@ -68,11 +77,23 @@ def test_db_close_angle_lifts_the_table_object_10cm_and_holds(gripper_id: str) -
 def test_db_egg_setting_lifts_the_egg_from_the_table_without_breaking_it(seed: int) -> None:
     egg = _entry("egg")
     sim = G1Sim("grasp_fragile", seed)
-    out = close_and_lift(sim, "egg", egg.close_rad, open_q=egg.open_rad, dz=EGG_TABLE_DZ)
+    out = close_and_lift(sim, "egg", egg.close_rad, open_q=egg.open_rad, dz=EGG_TABLE_DZ, effort=_effort(egg))
     print(f"egg from the table, seed {seed}: peak {out.egg_peak_force_n:.1f} N (break {EGG_BREAK_FORCE_N} N)")
     assert not sim.egg_broken and not sim.ground_truth().egg_broken
     assert out.egg_peak_force_n < EGG_FORCE_FRACTION * EGG_BREAK_FORCE_N, f"peak {out.egg_peak_force_n:.1f} N"
     assert out.egg_peak_force_n > 0.5, "the jaws must actually touch the egg"
+    assert out.rise_m > LIFT_M - 0.02 and out.held_by_right == "egg"
+
+
+@pytest.mark.parametrize("close_q", [1.0, 1.15])
+def test_db_egg_effort_keeps_the_squeeze_gentle_far_past_contact(close_q: float) -> None:
+    egg = _entry("egg")
+    assert close_q > egg.close_rad + 0.2
+    sim = G1Sim("grasp_fragile", 0)
+    out = close_and_lift(sim, "egg", close_q, open_q=egg.open_rad, dz=EGG_TABLE_DZ, effort=_effort(egg))
+    print(f"egg closed to {close_q} rad at {_effort(egg)} N m: peak {out.egg_peak_force_n:.1f} N")
+    assert not sim.egg_broken
+    assert out.egg_peak_force_n < EGG_FORCE_FRACTION * EGG_BREAK_FORCE_N, f"peak {out.egg_peak_force_n:.1f} N"
     assert out.rise_m > LIFT_M - 0.02 and out.held_by_right == "egg"
 
 
@@ -93,17 +114,20 @@ def test_db_close_angle_holds_start_held_objects_in_the_jaws_alone(scene: str) -
     sim = G1Sim(scene, 0)
     held = {o.held_by: o.kind for o in sim.variation.objects if o.held_by is not None}
     close = {arm: _entry(kind).close_rad for arm, kind in held.items()}
+    effort = {arm: _effort(_entry(kind)) for arm, kind in held.items()}
     grip_left, grip_right = close.get(Arm.LEFT, 0.0), close.get(Arm.RIGHT, 0.0)
+    efforts = {"effort": effort.get(Arm.RIGHT, EFFORT), "effort_left": effort.get(Arm.LEFT, EFFORT)}
     q = np.array(sim.variation.arm_q_start)
-    move(sim, q, q, grip_right, 25, grip_left=grip_left)  # settle on the database setting, still welded
+    move(sim, q, q, grip_right, 25, grip_left=grip_left, **efforts)  # settle on the database setting, still welded
     z0 = {kind: sim.object_position(kind)[2] for kind in held.values()}
     for arm in held:
         _drop_weld(sim, arm)
-    move(sim, q, q, grip_right, 25, grip_left=grip_left)
+    move(sim, q, q, grip_right, 25, grip_left=grip_left, **efforts)
     if Arm.RIGHT in held:  # lift the right hand 10 cm (the left one, if holding, keeps its pose)
         p = sim.tcp_position(Arm.RIGHT)
-        q = line(sim, q, p, p + np.array([0.0, 0.0, LIFT_M]), grip_right=grip_right, periods=60, grip_left=grip_left)
-        move(sim, q, q, grip_right, 25, grip_left=grip_left)
+        q = line(sim, q, p, p + np.array([0.0, 0.0, LIFT_M]), grip_right=grip_right, periods=60, grip_left=grip_left,
+                 **efforts)
+        move(sim, q, q, grip_right, 25, grip_left=grip_left, **efforts)
     assert sim.holding() == {arm: kind for arm, kind in held.items()}
     for arm, kind in held.items():
         rise = sim.object_position(kind)[2] - z0[kind]
@@ -121,6 +145,6 @@ def test_db_fork_setting_keeps_the_fork_held() -> None:
     sim = G1Sim(scene, 0)
     q = np.array(sim.variation.arm_q_start)
     z0 = sim.object_position("fork")[2]
-    move(sim, q, q, fork.close_rad, 50)
+    move(sim, q, q, fork.close_rad, 50, effort=_effort(fork))
     assert arm == Arm.RIGHT and sim.holding().get(Arm.RIGHT) == "fork"
     assert abs(sim.object_position("fork")[2] - z0) < 0.01

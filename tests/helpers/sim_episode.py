@@ -73,6 +73,7 @@ def database_gain_set(scene: str, sim: G1Sim, *, seq: int = 1, utime: int = 1000
             entry = grip[held.kind if held is not None else sim.variation.target]
             a.gripper_id, a.gripper_score = entry.id, 1.0
             a.gripper_open_rad, a.gripper_close_rad = float(entry.open_rad), float(entry.close_rad)
+            a.gripper_effort_max_nm = float(entry.effort_max_nm)
         msg.arms.append(a)
     msg.num_arms = len(msg.arms)
     return msg

@@ -48,7 +48,8 @@ GRASP_MAT = np.array([[np.cos(PITCH), 0.0, np.sin(PITCH)], [0.0, 1.0, 0.0], [-np
 # clear the table), the tall bottle a bit below its centre (it tips less).
 GRASP_DZ = {"egg": 0.014, "sauce_bottle": -0.03}
 LIFT_M = 0.11  # [m] the TCP goes this far up after closing (the object must rise > 9 cm)
-# [N m] Gripper effort limit: the controller's (what the database angles are used with).
+# [N m] Gripper effort limit: the controller's default (what it sends for an entry without a lower
+# effort_max_nm; the controller sends min(this, the entry's effort_max_nm)).
 EFFORT = ControllerConfig().gripper_effort_max
 
 
@@ -94,28 +95,33 @@ def gravity(sim: G1Sim, q: np.ndarray) -> np.ndarray:
     return d.qfrc_bias[sim._arm_dadr].copy()
 
 
-def command(sim: G1Sim, q: np.ndarray, grip_right: float, effort: float = EFFORT, *, grip_left: float = 0.0) -> MotorCommand:
-    """Hold ``q`` at the default hold gains; grippers at ``grip_left`` (default open) and ``grip_right``."""
+def command(sim: G1Sim, q: np.ndarray, grip_right: float, effort: float = EFFORT, *, grip_left: float = 0.0,
+            effort_left: float | None = None) -> MotorCommand:
+    """Hold ``q`` at the default hold gains; grippers at ``grip_left`` (default open) and ``grip_right``.
+
+    ``effort`` [N m] is the right gripper's effort limit, ``effort_left`` the left's (default: ``effort``).
+    """
+    left = effort if effort_left is None else effort_left
     return MotorCommand(q_des=q, dq_des=np.zeros(14), kp=DEFAULT_HOLD_KP, kd=DEFAULT_HOLD_KD, tau_ff=gravity(sim, q),
-                        gripper_q_des=np.array([grip_left, grip_right]), gripper_effort_max=np.array([effort, effort]), seq=0)
+                        gripper_q_des=np.array([grip_left, grip_right]), gripper_effort_max=np.array([left, effort]), seq=0)
 
 
 def move(sim: G1Sim, q_from: np.ndarray, q_to: np.ndarray, grip_right: float, periods: int, *, effort: float = EFFORT,
-         grip_left: float = 0.0) -> None:
+         grip_left: float = 0.0, effort_left: float | None = None) -> None:
     """Ramp the arm set point from ``q_from`` to ``q_to`` over 80 % of ``periods`` control periods, then hold."""
     for k in range(1, periods + 1):
         q = q_from + (q_to - q_from) * min(1.0, k / (0.8 * periods))
-        sim.write_command(command(sim, q, grip_right, effort, grip_left=grip_left))
+        sim.write_command(command(sim, q, grip_right, effort, grip_left=grip_left, effort_left=effort_left))
         sim.advance()
 
 
 def line(sim: G1Sim, q: np.ndarray, p_from: np.ndarray, p_to: np.ndarray, *, grip_right: float, periods: int,
-         grip_left: float = 0.0) -> np.ndarray:
+         grip_left: float = 0.0, effort: float = EFFORT, effort_left: float | None = None) -> np.ndarray:
     """Move the right TCP along a straight line at GRASP_MAT orientation (IK waypoints, each seeded by the last)."""
     n_way = 10
     for i in range(1, n_way + 1):
         q_next = ik(sim, q, p_from + (p_to - p_from) * i / n_way, GRASP_MAT)
-        move(sim, q, q_next, grip_right, periods // n_way, grip_left=grip_left)
+        move(sim, q, q_next, grip_right, periods // n_way, grip_left=grip_left, effort=effort, effort_left=effort_left)
         q = q_next
     return q
 
@@ -154,16 +160,17 @@ class GraspOutcome:
 
 
 def close_and_lift(sim: G1Sim, target: str, close_q: float, *, open_q: float | None = None, dz: float | None = None,
-                   close_periods: int = 25, hold_periods: int = 50) -> GraspOutcome:
+                   close_periods: int = 25, hold_periods: int = 50, effort: float = EFFORT) -> GraspOutcome:
     """Approach ``target`` (open at ``open_q``, ``dz`` above its centre, default GRASP_DZ), close to
-    ``close_q``, lift the TCP LIFT_M and hold ``hold_periods`` control periods."""
+    ``close_q`` with gripper effort limit ``effort`` [N m], lift the TCP LIFT_M and hold ``hold_periods``
+    control periods."""
     z0 = sim.object_position(target)[2]
     q_at = approach(sim, target, dz=GRASP_DZ.get(target, 0.0) if dz is None else dz, open_q=open_q)
-    move(sim, q_at, q_at, close_q, close_periods)
+    move(sim, q_at, q_at, close_q, close_periods, effort=effort)
     jaw_q = float(sim.data.qpos[sim._grip_qadr[Arm.RIGHT]])
     p_tcp = sim.tcp_position(Arm.RIGHT)
-    q_up = line(sim, q_at, p_tcp, p_tcp + np.array([0.0, 0.0, LIFT_M]), grip_right=close_q, periods=60)
-    move(sim, q_up, q_up, close_q, hold_periods)
+    q_up = line(sim, q_at, p_tcp, p_tcp + np.array([0.0, 0.0, LIFT_M]), grip_right=close_q, periods=60, effort=effort)
+    move(sim, q_up, q_up, close_q, hold_periods, effort=effort)
     return GraspOutcome(float(sim.object_position(target)[2] - z0), jaw_q, sim.holding().get(Arm.RIGHT),
                         float(sim.egg_peak_force))
 
