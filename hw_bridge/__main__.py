@@ -10,7 +10,10 @@ from pathlib import Path
 
 from hw_bridge.can_frames import GripperFrameLayout
 from hw_bridge.config import BridgeConfig
-from hw_bridge.errors import HwBridgeError, NoLowStateError, SingleWriterError
+from hw_bridge.dex1_link import Dex1Config
+from hw_bridge.dex1_mapping import DEX1_Q_OPEN, DEX1_STEP_MAX, DEX1_STROKE_M, Dex1Mapping
+from hw_bridge.errors import HwBridgeError, NoGripperStateError, NoLowStateError, SingleWriterError
+from hw_bridge.gripper_backend import GRIPPER_BACKENDS
 from hw_bridge.gripper_bus import GripperCanConfig
 
 __all__ = ["build_parser", "main"]
@@ -58,9 +61,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit-margin", type=float, default=BridgeConfig.limit_margin, help="[rad] kept inside the joint range")
     p.add_argument("--startup-window-s", type=float, default=BridgeConfig.startup_window_s)
     p.add_argument("--max-ticks", type=int, default=0, help="ramp down and exit after this many ticks (0: run until stopped)")
-    g = p.add_argument_group("grippers (python-can)")
+    p.add_argument("--gripper", choices=GRIPPER_BACKENDS, default=None,
+                   help="gripper backend: dex1 = a stock G1's Dex1-1 grippers over DDS (rt/dex1/left|right/cmd + state); "
+                        "can = our CAN frames (--can-*); none = no grippers. Default: dex1, or can when --can-interface "
+                        "is given")
+    d = p.add_argument_group("grippers: Dex1-1 over DDS (--gripper dex1)")
+    d.add_argument("--dex1-startup-timeout-s", type=float, default=Dex1Config.startup_timeout_s,
+                   help="[s] refuse to start (exit 5) when rt/dex1/left|right/state stay silent this long")
+    d.add_argument("--dex1-q-open", type=float, default=DEX1_Q_OPEN, help="[rad motor] Dex1 position fully open (0 = closed)")
+    d.add_argument("--dex1-stroke-m", type=float, default=DEX1_STROKE_M, help="[m] jaw opening at --dex1-q-open")
+    d.add_argument("--dex1-step-max", type=float, default=DEX1_STEP_MAX,
+                   help="[rad motor] a command stays this close to the measured position")
+    g = p.add_argument_group("grippers: our CAN frames through python-can (--gripper can)")
     g.add_argument("--can-interface",
-                   help="python-can interface: socketcan, udp_multicast, virtual, pcan, ... (omit: no grippers)")
+                   help="python-can interface: socketcan, udp_multicast, virtual, pcan, ... (selects --gripper can)")
     g.add_argument("--can-channel", help="python-can channel: can0; a multicast group for udp_multicast (239.74.163.2)")
     g.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE",
                    help="extra can.Bus keyword (JSON value), e.g. port=43113 or bitrate=1000000; repeatable")
@@ -82,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns:
         0 stopped and released normally; 1 released after an emergency; 2 refused by the
-        single-writer check; 3 no ``rt/lowstate``; 4 a bad setting or the DDS/CAN set-up failed.
+        single-writer check; 3 no ``rt/lowstate``; 4 a bad setting or the DDS/CAN set-up failed;
+        5 no gripper state (``--gripper dex1``: no ``rt/dex1/*/state``).
     """
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -93,8 +108,17 @@ def main(argv: list[str] | None = None) -> int:
                               emergency_ramp_s=args.emergency_ramp_s, lowstate_timeout_s=args.lowstate_timeout_s,
                               command_hold_s=args.command_hold_s, command_release_s=args.command_release_s,
                               limit_margin=args.limit_margin, startup_window_s=args.startup_window_s)
-        grippers = None
-        if args.can_interface:
+        backend = args.gripper or ("can" if args.can_interface else "dex1")
+        grippers: Dex1Config | GripperCanConfig | None = None
+        if args.can_interface and backend != "can":
+            raise HwBridgeError(f"--can-interface is for --gripper can, not --gripper {backend}")
+        if backend == "dex1":
+            grippers = Dex1Config(startup_timeout_s=args.dex1_startup_timeout_s,
+                                  mapping=Dex1Mapping(q_open=args.dex1_q_open, stroke_m=args.dex1_stroke_m,
+                                                      step_max=args.dex1_step_max))
+        elif backend == "can":
+            if not args.can_interface:
+                raise HwBridgeError("--gripper can needs --can-interface (and --can-channel)")
             layout = GripperFrameLayout(cmd_ids=tuple(args.can_cmd_ids), state_ids=tuple(args.can_state_ids),
                                         extended_id=args.can_extended_id, q_scale=args.can_q_scale,
                                         dq_scale=args.can_dq_scale, effort_scale=args.can_effort_scale)
@@ -111,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     except NoLowStateError as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 3
+    except NoGripperStateError as exc:
+        logging.getLogger("hw_bridge").error("%s", exc)
+        return 5
     except HwBridgeError as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 4

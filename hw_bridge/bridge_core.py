@@ -112,8 +112,9 @@ class BridgeCore:
         limits: the model's arm joint limits.
         gripper_limits: admissible gripper targets.
         source: ``robot_state_t.SOURCE_HARDWARE`` or ``SOURCE_EMULATED_G1`` (what the state reports).
-        gripper_timeout_ticks: ticks without a gripper state frame before it is reported stale;
-            0 when no gripper bus is configured (no staleness reported, zeros published).
+        gripper_timeout_ticks: ticks without a gripper state sample before it is reported stale;
+            0 when no gripper backend is configured (no staleness reported, zeros published).
+        gripper_state_label: what a state sample is called in the stale reason (backend's ``state_label``).
     """
 
     config: BridgeConfig
@@ -121,6 +122,7 @@ class BridgeCore:
     gripper_limits: GripperLimits
     source: int = robot_state_t.SOURCE_HARDWARE
     gripper_timeout_ticks: int = 0
+    gripper_state_label: str = "CAN state frame"
     counters: Counter[str] = field(default_factory=Counter)
 
     def __post_init__(self) -> None:
@@ -278,7 +280,7 @@ class BridgeCore:
         for i, g in enumerate(self._gripper_state):
             side = ("left", "right")[i]
             if g is None or t - self._gripper_tick[i] > self.gripper_timeout_ticks:
-                reasons.append(f"{side} gripper: no CAN state frame for > {self.gripper_timeout_ticks} ticks")
+                reasons.append(f"{side} gripper: no {self.gripper_state_label} for > {self.gripper_timeout_ticks} ticks")
             elif g.fault:
                 reasons.append(f"{side} gripper reports a fault (status 0x{g.status:02x})")
             q.append(g.q if g is not None else 0.0)

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "DdsUnavailableError", "HwBridgeError", "NoLowStateError", "SingleWriterError"]
+__all__ = [
+    "ConfigError",
+    "DdsUnavailableError",
+    "HwBridgeError",
+    "NoGripperStateError",
+    "NoLowStateError",
+    "SingleWriterError",
+]
 
 
 class HwBridgeError(RuntimeError):
@@ -19,6 +26,10 @@ class DdsUnavailableError(HwBridgeError):
 
 class NoLowStateError(HwBridgeError):
     """No ``rt/lowstate`` arrived on the chosen interface / domain within the start-up window."""
+
+
+class NoGripperStateError(HwBridgeError):
+    """The chosen gripper backend gave no state within its start-up timeout (e.g. no ``rt/dex1/*/state``)."""
 
 
 class SingleWriterError(HwBridgeError):

@@ -9,6 +9,8 @@ from lcm_types.joints import NUM_ARM_JOINTS, UNITREE_ARM_MOTOR_OFFSET
 __all__ = [
     "ARM_MOTORS",
     "ARM_SDK_TOPIC",
+    "DEX1_CMD_TOPICS",
+    "DEX1_STATE_TOPICS",
     "EMULATED_G1_MARK",
     "LEG_MOTORS",
     "LOWCMD_TOPIC",
@@ -29,6 +31,10 @@ WAIST_MOTORS: Final = (12, 13, 14)
 WEIGHT_MOTOR: Final = 29
 ARM_SDK_TOPIC: Final = "rt/arm_sdk"
 LOWSTATE_TOPIC: Final = "rt/lowstate"
+# Dex1-1 grippers (left, right), as Unitree's xr_teleoperate names them: unitree_go MotorCmds_ in,
+# MotorStates_ out, one motor per message.
+DEX1_CMD_TOPICS: Final = ("rt/dex1/left/cmd", "rt/dex1/right/cmd")
+DEX1_STATE_TOPICS: Final = ("rt/dex1/left/state", "rt/dex1/right/state")
 LOWCMD_TOPIC: Final = "rt/lowcmd"  # the full low-level command; a writer here fights arm_sdk (warned about)
 
 # The emulated G1 writes this into LowState_.reserve[0] (covered by the CRC); the bridge then reports

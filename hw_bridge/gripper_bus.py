@@ -42,7 +42,7 @@ class GripperCanConfig:
 
 
 class GripperBus:
-    """Sends target frames and collects state frames of the two grippers.
+    """Sends target frames and collects state frames of the two grippers (a :class:`GripperBackend`).
 
     Raises:
         HwBridgeError: the bus cannot be opened (the message names interface and channel).
@@ -58,17 +58,30 @@ class GripperBus:
         except Exception as exc:  # python-can raises CanError, OSError, ImportError, ... by backend
             raise HwBridgeError(f"cannot open CAN bus {config.interface}:{config.channel}: {exc!r}") from exc
 
-    def send_targets(self, q_des: list[float], effort_max: list[float], enable: bool = True) -> None:
+    @property
+    def description(self) -> str:
+        """Backend and bus, for the log."""
+        return f"grippers on CAN {self.config.interface}:{self.config.channel}"
+
+    @property
+    def state_label(self) -> str:
+        """What a missing state sample is called in a fault reason."""
+        return "CAN state frame"
+
+    def send_targets(self, q_des: list[float], effort_max: list[float], enable: bool = True) -> list[str]:
         """One command frame per gripper: [rad] ``q_des``, [N m] ``effort_max`` (index 0 left, 1 right)."""
         import can
 
         layout = self.config.layout
+        sent = []
         for i in range(2):
             data = layout.encode_target(GripperTarget(q_des=q_des[i], effort_max=effort_max[i], enable=enable,
                                                       counter=self._counter))
             self._bus.send(can.Message(arbitration_id=layout.cmd_ids[i], data=data, is_extended_id=layout.extended_id,
                                        is_fd=False))
+            sent.append(f"CAN 0x{layout.cmd_ids[i]:X} {data.hex()}")
         self._counter = (self._counter + 1) & 0xFF
+        return sent
 
     def poll(self) -> list[GripperState | None]:
         """The newest state frame per gripper received since the last poll (``None`` where none came)."""

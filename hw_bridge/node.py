@@ -4,8 +4,12 @@ The loop is read -> update -> write on **absolute deadlines** of the bridge peri
 counted, never caught up by bursts)::
 
     start-up window: listen for other writers/publishers (single-writer rule), wait for rt/lowstate
-    every tick:  newest rt/lowstate (SDK CRC checked) + newest G1_COMMAND + gripper CAN frames
-                 -> BridgeCore.tick -> rt/arm_sdk LowCmd_ (SDK CRC) + gripper frames + G1_STATE
+    then:        the gripper backend's first state (Dex1-1: both rt/dex1/*/state, else refuse to start)
+    every tick:  newest rt/lowstate (SDK CRC checked) + newest G1_COMMAND + gripper state
+                 -> BridgeCore.tick -> rt/arm_sdk LowCmd_ (SDK CRC) + gripper commands + G1_STATE
+
+Gripper backends (:mod:`hw_bridge.gripper_backend`): Dex1-1 over DDS (a stock G1), our CAN frames,
+or none.
 
 SIGINT/SIGTERM: the first one ramps the arms down (2 s) and exits when released; a second one
 switches to the emergency ramp (0.5 s). The process never just stops sending at weight > 0.
@@ -29,8 +33,10 @@ from hw_bridge.bridge_core import BridgeCore, TickInputs
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
 from hw_bridge.dds_link import DdsLink
-from hw_bridge.errors import NoLowStateError, SingleWriterError
-from hw_bridge.g1_motors import ARM_SDK_TOPIC, EMULATED_G1_MARK, LOWCMD_TOPIC
+from hw_bridge.dex1_link import Dex1Config, Dex1Grippers
+from hw_bridge.errors import HwBridgeError, NoLowStateError, SingleWriterError
+from hw_bridge.g1_motors import ARM_SDK_TOPIC, DEX1_CMD_TOPICS, EMULATED_G1_MARK, LOWCMD_TOPIC
+from hw_bridge.gripper_backend import GripperBackend
 from hw_bridge.gripper_bus import GripperBus, GripperCanConfig
 from hw_bridge.limits import arm_limits_from_model
 from hw_bridge.sanitiser import GripperLimits
@@ -57,7 +63,7 @@ class BridgeOptions:
         network_interface: interface the G1 is on (``lo`` for the emulated G1).
         domain_id: DDS domain (0 on a real G1).
         config: safety and timing settings.
-        grippers: the gripper CAN bus, or ``None`` to run without grippers.
+        grippers: the gripper backend: Dex1-1 over DDS, our CAN frames, or ``None`` (no grippers).
         lowstate_wait_s: [s] how long to wait for the first ``rt/lowstate`` after the start-up window.
         max_ticks: stop (ramp down) after this many ticks; 0 = run until signalled.
         record_path: JSONL file with one line per command the bridge sent (or would send in a dry run).
@@ -68,7 +74,7 @@ class BridgeOptions:
     network_interface: str
     domain_id: int = 0
     config: BridgeConfig = field(default_factory=BridgeConfig)
-    grippers: GripperCanConfig | None = None
+    grippers: Dex1Config | GripperCanConfig | None = None
     lowstate_wait_s: float = 3.0
     max_ticks: int = 0
     record_path: Path | None = None
@@ -107,6 +113,7 @@ def run_bridge(opts: BridgeOptions) -> int:
     Raises:
         SingleWriterError: the single-writer check refused to start (nothing was sent).
         NoLowStateError: no ``rt/lowstate`` arrived (nothing was sent).
+        NoGripperStateError: the Dex1-1 backend got no ``rt/dex1/*/state`` (nothing was sent).
         DdsUnavailableError: the DDS domain could not be opened.
     """
     cfg = opts.config
@@ -140,7 +147,11 @@ def run_bridge(opts: BridgeOptions) -> int:
     state_sub = lc.subscribe(channels.ROBOT_STATE, on_state)
     dds = DdsLink(opts.domain_id, opts.network_interface)
     reader = dds.lowstate_reader(depth=4)
-    grippers = GripperBus(opts.grippers) if opts.grippers is not None else None
+    grippers: GripperBackend | None = None
+    if isinstance(opts.grippers, GripperCanConfig):
+        grippers = GripperBus(opts.grippers)
+    elif isinstance(opts.grippers, Dex1Config):
+        grippers = Dex1Grippers(dds, opts.grippers, dry_run=cfg.dry_run)
     record = opts.record_path.open("w") if opts.record_path else None
 
     def drain_lcm(timeout_s: float) -> None:
@@ -185,6 +196,10 @@ def run_bridge(opts: BridgeOptions) -> int:
     for warning in obs.warnings():
         log.warning(warning)
     verdict = obs.verdict()
+    if isinstance(grippers, Dex1Grippers) and not verdict:
+        dex1_writers = [w for t in DEX1_CMD_TOPICS for w in dds.foreign_writers(t)]
+        if dex1_writers:  # e.g. xr_teleoperate still running: two writers would fight over the grippers
+            verdict = f"another writer of rt/dex1/*/cmd: {', '.join(sorted(set(dex1_writers)))}"
     if verdict:
         summary.update(exit="single_writer", reason=verdict)
         _write_summary(opts.summary_path, summary)
@@ -200,14 +215,22 @@ def run_bridge(opts: BridgeOptions) -> int:
         summary.update(exit="no_lowstate", reason=reason)
         _write_summary(opts.summary_path, summary)
         raise NoLowStateError(reason)
+    if isinstance(grippers, Dex1Grippers):
+        try:
+            grippers.wait_for_state()
+        except HwBridgeError as exc:
+            summary.update(exit="no_gripper_state", reason=str(exc))
+            _write_summary(opts.summary_path, summary)
+            raise
     emulated = int(newest_low[0].reserve[0]) == EMULATED_G1_MARK
     source = robot_state_t.SOURCE_EMULATED_G1 if emulated else robot_state_t.SOURCE_HARDWARE
     core = BridgeCore(config=cfg, limits=arm_limits_from_model(), gripper_limits=_gripper_limits(), source=source,
-                      gripper_timeout_ticks=opts.grippers.state_timeout_ticks if opts.grippers else 0)
+                      gripper_timeout_ticks=opts.grippers.state_timeout_ticks if grippers is not None and opts.grippers else 0,
+                      gripper_state_label=grippers.state_label if grippers is not None else "")
     writer = None if cfg.dry_run else dds.arm_sdk_writer()
     log.info("%s; %s G1; speed scale %g; %s", "DRY RUN: rt/arm_sdk writer NOT created, nothing is sent" if cfg.dry_run
              else "rt/arm_sdk writer created", "emulated" if emulated else "real", cfg.speed_scale,
-             f"grippers on {opts.grippers.interface}:{opts.grippers.channel}" if opts.grippers else "no grippers")
+             grippers.description if grippers is not None else "no grippers (--gripper none)")
     signals = _Signals()
     period = cfg.period_s
     t0 = time.monotonic()
@@ -248,17 +271,23 @@ def run_bridge(opts: BridgeOptions) -> int:
                 msg = arm_sdk_lowcmd(out.command, out.weight, newest_low[0].mode_machine, out.waist)
                 max_weight_step = max(max_weight_step, abs(out.weight - last_weight))
                 last_weight = out.weight
+                level = logging.INFO if loops % opts.log_every_ticks == 0 else logging.DEBUG
                 if writer is not None:
                     writer.write(msg)
-                    _send_grippers(grippers, out.command)
+                    gripper_lines = _send_grippers(grippers, out.command)
                 else:
-                    level = logging.INFO if loops % opts.log_every_ticks == 0 else logging.DEBUG
                     log.log(level, "DRY RUN would send rt/arm_sdk: %s",
                             _describe(out.command, out.weight, core.ramp.state.value, msg.crc))
+                    # Only the Dex1 backend describes itself without sending (its writers do not exist).
+                    gripper_lines = _send_grippers(grippers, out.command) if isinstance(grippers, Dex1Grippers) else []
+                    for line in gripper_lines:
+                        log.log(level, "DRY RUN would send %s", line)
                 if record is not None:
                     record.write(json.dumps({"tick": k, "state": core.ramp.state.value, "weight": out.weight, "crc": int(msg.crc),
                                              "seq": out.command.seq, "q_des": out.command.q_des.tolist(),
-                                             "dry_run": cfg.dry_run}) + "\n")
+                                             "gripper_q_des": out.command.gripper_q_des.tolist(),
+                                             "gripper_effort_max": out.command.gripper_effort_max.tolist(),
+                                             "gripper": gripper_lines, "dry_run": cfg.dry_run}) + "\n")
             if out.state is not None:
                 lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, out.state))
             if loops % opts.log_every_ticks == 0:
@@ -299,31 +328,40 @@ def run_bridge(opts: BridgeOptions) -> int:
     summary.update(exit="released" if exit_code == 0 else "emergency", ticks=k, overruns=overruns,
                    final_state=core.ramp.state.value, latched_reason=core.ramp.latched_reason,
                    counters=dict(core.counters), last_refusal=core.last_refusal, lowstate_crc_bad=crc_bad,
-                   contract_errors=contract_errors, max_weight_step=max_weight_step, source=source)
+                   contract_errors=contract_errors, max_weight_step=max_weight_step, source=source,
+                   gripper=_gripper_kind(grippers),
+                   gripper_samples=list(grippers.samples) if isinstance(grippers, Dex1Grippers) else None)
     _write_summary(opts.summary_path, summary)
     log.info("exit: %s", json.dumps(summary))
     return exit_code
 
 
-def _poll_grippers(grippers: GripperBus | None) -> tuple[Any, Any]:
-    # A CAN error (adapter unplugged, bus-off) must not stop the arm loop: the grippers then go
+def _poll_grippers(grippers: GripperBackend | None) -> tuple[Any, Any]:
+    # A CAN/DDS error (adapter unplugged, bus-off) must not stop the arm loop: the grippers then go
     # stale and robot_state_t reports it.
     if grippers is None:
         return (None, None)
     try:
         return tuple(grippers.poll())  # type: ignore[return-value]
     except Exception as exc:  # python-can raises CanError/OSError subclasses per backend
-        log.warning("gripper CAN receive failed: %r", exc)
+        log.warning("gripper receive failed: %r", exc)
         return (None, None)
 
 
-def _send_grippers(grippers: GripperBus | None, cmd: ArmCommand) -> None:
+def _send_grippers(grippers: GripperBackend | None, cmd: ArmCommand) -> list[str]:
     if grippers is None:
-        return
+        return []
     try:
-        grippers.send_targets(cmd.gripper_q_des.tolist(), cmd.gripper_effort_max.tolist())
+        return grippers.send_targets(cmd.gripper_q_des.tolist(), cmd.gripper_effort_max.tolist())
     except Exception as exc:
-        log.warning("gripper CAN send failed: %r", exc)
+        log.warning("gripper send failed: %r", exc)
+        return [f"send failed: {exc!r}"]
+
+
+def _gripper_kind(grippers: GripperBackend | None) -> str:
+    if isinstance(grippers, Dex1Grippers):
+        return "dex1"
+    return "can" if isinstance(grippers, GripperBus) else "none"
 
 
 def _write_summary(path: Path | None, summary: dict[str, Any]) -> None:

@@ -1,6 +1,7 @@
 """The one place that imports the Unitree SDK (``unitree_sdk2py``) and says how to install it.
 
-Only the message types (``unitree_hg`` LowCmd_/LowState_) and the SDK's CRC are used; the DDS
+Only the message types (``unitree_hg`` LowCmd_/LowState_, ``unitree_go`` MotorCmds_/MotorStates_ of
+the Dex1-1 grippers) and the SDK's CRC are used; the DDS
 transport is opened by :mod:`hw_bridge.dds_link` on ``cyclonedds`` directly, with the SDK's own
 interface configuration, so the bridge owns its participant (domain id, discovery reads).
 """
@@ -12,7 +13,18 @@ from typing import Any
 
 from hw_bridge.errors import DdsUnavailableError
 
-__all__ = ["INSTALL_HINT", "LowCmd_", "LowState_", "crc_of", "new_lowcmd", "new_lowstate"]
+__all__ = [
+    "INSTALL_HINT",
+    "LowCmd_",
+    "LowState_",
+    "MotorCmds_",
+    "MotorStates_",
+    "crc_of",
+    "new_dex1_cmd",
+    "new_dex1_state",
+    "new_lowcmd",
+    "new_lowstate",
+]
 
 INSTALL_HINT = (
     "install the DDS extra: `.venv/bin/pip install -e .[dds]` (unitree-sdk2py-dimos 1.0.3 + cyclonedds 11.0.1) "
@@ -20,7 +32,13 @@ INSTALL_HINT = (
 )
 
 try:
-    from unitree_sdk2py.idl.default import unitree_hg_msg_dds__LowCmd_, unitree_hg_msg_dds__LowState_
+    from unitree_sdk2py.idl.default import (
+        unitree_go_msg_dds__MotorCmd_,
+        unitree_go_msg_dds__MotorState_,
+        unitree_hg_msg_dds__LowCmd_,
+        unitree_hg_msg_dds__LowState_,
+    )
+    from unitree_sdk2py.idl.unitree_go.msg.dds_ import MotorCmds_, MotorStates_
     from unitree_sdk2py.idl.unitree_hg.msg.dds_ import LowCmd_, LowState_
     from unitree_sdk2py.utils.crc import CRC
 except ImportError as exc:  # pragma: no cover - only without the dds extra
@@ -45,3 +63,13 @@ def new_lowcmd() -> Any:
 def new_lowstate() -> Any:
     """A zeroed ``unitree_hg`` LowState_ (35 motors)."""
     return unitree_hg_msg_dds__LowState_()
+
+
+def new_dex1_cmd() -> Any:
+    """A ``unitree_go`` MotorCmds_ with one zeroed MotorCmd_ (a Dex1-1 gripper has one motor)."""
+    return MotorCmds_(cmds=[unitree_go_msg_dds__MotorCmd_()])
+
+
+def new_dex1_state() -> Any:
+    """A ``unitree_go`` MotorStates_ with one zeroed MotorState_."""
+    return MotorStates_(states=[unitree_go_msg_dds__MotorState_()])

@@ -21,6 +21,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--domain-id", type=int, default=0)
     p.add_argument("--lowstate-hz", type=float, default=250.0)
     p.add_argument("--duration-s", type=float, default=0.0, help="exit after this long (0: until stopped)")
+    p.add_argument("--gripper", choices=("dex1", "can", "none"), default=None,
+                   help="emulated grippers: dex1 = the Dex1-1 service's DDS topics (a stock G1); can = our CAN frames; "
+                        "none. Default: dex1, or can when --can-interface is given")
+    p.add_argument("--scene", help="sim_bridge scene with table and objects, e.g. grasp_rigid (default: the robot alone)")
+    p.add_argument("--seed", type=int, default=0, help="scene variation")
     p.add_argument("--can-interface", help="python-can interface of the emulated grippers (udp_multicast)")
     p.add_argument("--can-channel", default="239.74.163.2")
     p.add_argument("--can-option", action="append", default=[], metavar="KEY=VALUE")
@@ -33,11 +38,15 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from hw_bridge.emulated_g1.node import EmulatorOptions, run_emulator
 
+    backend = args.gripper or ("can" if args.can_interface else "dex1")
     grippers = None
-    if args.can_interface:
+    if backend == "can":
+        if not args.can_interface:
+            p.error("--gripper can needs --can-interface")
         grippers = GripperCanConfig(interface=args.can_interface, channel=args.can_channel, options=_options(args.can_option))
     return run_emulator(EmulatorOptions(network_interface=args.network_interface, domain_id=args.domain_id,
-                                        lowstate_hz=args.lowstate_hz, grippers=grippers, duration_s=args.duration_s,
+                                        lowstate_hz=args.lowstate_hz, grippers=grippers,
+                                        dex1=backend == "dex1", scene=args.scene, seed=args.seed, duration_s=args.duration_s,
                                         record_path=args.record, summary_path=args.summary,
                                         stale_after_active_s=args.stale_after_active_s,
                                         fault_after_active_s=args.fault_after_active_s))

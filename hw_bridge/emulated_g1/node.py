@@ -1,5 +1,8 @@
-"""The emulated G1 process: speaks DDS exactly like the robot (rt/lowstate out, rt/arm_sdk in) and
-the grippers' CAN frames, around :class:`hw_bridge.emulated_g1.physics.EmulatedG1Physics`.
+"""The emulated G1 process: speaks DDS exactly like the robot (rt/lowstate out, rt/arm_sdk in), the
+Dex1-1 service's topics (rt/dex1/left|right/cmd in, .../state out, ``unitree_go`` MotorCmds_ /
+MotorStates_, same domain) or the grippers' CAN frames, around
+:class:`hw_bridge.emulated_g1.physics.EmulatedG1Physics` (optionally with a ``sim_bridge`` scene:
+table and objects, and the target object's lift in the summary).
 
 Real-time loop on absolute deadlines of the lowstate period (default 250 Hz; the robot sends
 500 Hz): physics steps, then one ``unitree_hg`` LowState_ with the SDK's CRC, then every arm_sdk
@@ -26,10 +29,19 @@ import numpy as np
 from hw_bridge.dds_link import DdsLink
 from hw_bridge.emulated_g1.arm_sdk_blend import targets_from_lowcmd, untouched_motor_fields, waist_fields
 from hw_bridge.emulated_g1.physics import EmulatedG1Physics
-from hw_bridge.g1_motors import ARM_MOTORS, ARM_SDK_TOPIC, EMULATED_G1_MARK, LOWSTATE_TOPIC, WAIST_MOTORS
+from hw_bridge.dex1_mapping import Dex1Command
+from hw_bridge.g1_motors import (
+    ARM_MOTORS,
+    ARM_SDK_TOPIC,
+    DEX1_CMD_TOPICS,
+    DEX1_STATE_TOPICS,
+    EMULATED_G1_MARK,
+    LOWSTATE_TOPIC,
+    WAIST_MOTORS,
+)
 from hw_bridge.gripper_bus import GripperCanConfig
 from hw_bridge.limits import arm_limits_from_model
-from hw_bridge.sdk import LowCmd_, LowState_, crc_of, new_lowstate
+from hw_bridge.sdk import LowCmd_, LowState_, MotorCmds_, MotorStates_, crc_of, new_dex1_state, new_lowstate
 
 __all__ = ["EmulatorOptions", "run_emulator"]
 
@@ -48,6 +60,9 @@ class EmulatorOptions:
         domain_id: DDS domain.
         lowstate_hz: [Hz] rt/lowstate rate.
         grippers: the gripper CAN bus, or ``None``.
+        dex1: serve the Dex1-1 topics (a stock G1); exclusive with ``grippers``.
+        scene: ``sim_bridge`` scene name for table and objects (``None``: the robot alone).
+        seed: the scene variation.
         duration_s: [s] exit after this long (0: until SIGINT/SIGTERM).
         record_path: JSONL with one line per received rt/arm_sdk sample.
         summary_path: JSON written at exit.
@@ -59,6 +74,9 @@ class EmulatorOptions:
     domain_id: int = 0
     lowstate_hz: float = 250.0
     grippers: GripperCanConfig | None = None
+    dex1: bool = False
+    scene: str | None = None
+    seed: int = 0
     duration_s: float = 0.0
     record_path: Path | None = None
     summary_path: Path | None = None
@@ -85,7 +103,7 @@ def _fill_lowstate(msg: Any, phys: EmulatedG1Physics, tick_ms: int, fault: bool)
 
 def run_emulator(opts: EmulatorOptions) -> int:
     """Run until the duration ends or a signal arrives; returns 0."""
-    phys = EmulatedG1Physics()
+    phys = EmulatedG1Physics(scene=opts.scene, seed=opts.seed)
     limits = arm_limits_from_model()
     dds = DdsLink(opts.domain_id, opts.network_interface)
     writer = dds.writer(LOWSTATE_TOPIC, LowState_)
@@ -96,6 +114,9 @@ def run_emulator(opts: EmulatorOptions) -> int:
 
         layout = opts.grippers.layout
         can_bus = can.Bus(interface=opts.grippers.interface, channel=opts.grippers.channel, **opts.grippers.options)
+    dex1_readers = [dds.reader(t, MotorCmds_, depth=16) for t in DEX1_CMD_TOPICS] if opts.dex1 else []
+    dex1_writers = [dds.writer(t, MotorStates_) for t in DEX1_STATE_TOPICS] if opts.dex1 else []
+    dex1_msgs = [new_dex1_state(), new_dex1_state()]
     record = opts.record_path.open("w") if opts.record_path else None
     stop = [False]
 
@@ -107,7 +128,9 @@ def run_emulator(opts: EmulatorOptions) -> int:
     period = 1.0 / opts.lowstate_hz
     steps_per_period = max(1, round(period / phys.dt))
     period = steps_per_period * phys.dt
-    counts = {"received": 0, "crc_bad": 0, "legs_touched": 0, "waist_changed": 0, "lowstate_sent": 0, "gripper_frames": 0}
+    counts = {"received": 0, "crc_bad": 0, "legs_touched": 0, "waist_changed": 0, "lowstate_sent": 0, "gripper_frames": 0,
+              "dex1_cmds": 0}
+    max_lift = 0.0
     first_waist: list[list[float]] | None = None
     active_at: float | None = None
     max_limit_violation = 0.0
@@ -116,8 +139,9 @@ def run_emulator(opts: EmulatorOptions) -> int:
     k = 0
     next_gripper = 0.0
     msg = new_lowstate()
-    log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz", opts.domain_id, opts.network_interface,
-             1.0 / period)
+    log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz; grippers: %s; scene: %s", opts.domain_id,
+             opts.network_interface, 1.0 / period,
+             "Dex1-1 service (rt/dex1/*)" if opts.dex1 else ("CAN" if opts.grippers else "none"), opts.scene or "none")
     while not stop[0]:
         sim_t = k * period
         if opts.duration_s and sim_t >= opts.duration_s:
@@ -150,10 +174,14 @@ def run_emulator(opts: EmulatorOptions) -> int:
             max_weight = max(max_weight, weight)
             if active_at is None and weight >= 0.999:
                 active_at = sim_t
+        send_gripper_state = sim_t >= next_gripper
+        if send_gripper_state:
+            next_gripper = sim_t + _GRIPPER_STATE_EVERY_S
         if can_bus is not None and layout is not None:
-            _serve_grippers(can_bus, layout, phys, sim_t >= next_gripper, counts)
-            if sim_t >= next_gripper:
-                next_gripper = sim_t + _GRIPPER_STATE_EVERY_S
+            _serve_grippers(can_bus, layout, phys, send_gripper_state, counts)
+        if opts.dex1:
+            _serve_dex1(dex1_readers, dex1_writers, dex1_msgs, phys, send_gripper_state, counts)
+        max_lift = max(max_lift, phys.target_lift())
         q = phys.q
         max_limit_violation = max(max_limit_violation, float(np.max(np.maximum(limits.q_min - q, q - limits.q_max))))
         k += 1
@@ -166,7 +194,9 @@ def run_emulator(opts: EmulatorOptions) -> int:
         can_bus.shutdown()
     summary = {**counts, "sim_time_s": round(k * period, 3), "max_weight": max_weight, "final_weight": phys.weight,
                "max_joint_limit_violation_rad": max_limit_violation, "final_q": phys.q.tolist(),
-               "final_gripper_q": phys.gripper_q.tolist()}
+               "final_gripper_q": phys.gripper_q.tolist(), "scene": opts.scene, "seed": opts.seed,
+               "target": phys.variation.target if opts.scene else None,
+               "final_target_lift_m": round(phys.target_lift(), 4), "max_target_lift_m": round(max_lift, 4)}
     if opts.summary_path is not None:
         opts.summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     log.info("emulated G1 exit: %s", json.dumps(summary))
@@ -192,3 +222,24 @@ def _serve_grippers(bus: Any, layout: Any, phys: EmulatedG1Physics, send_state: 
         for i in range(2):
             data = layout.encode_state(GripperState(q=float(q[i]), dq=float(dq[i]), effort=float(eff[i]), status=STATUS_ENABLED))
             bus.send(can.Message(arbitration_id=layout.state_ids[i], data=data, is_extended_id=layout.extended_id, is_fd=False))
+
+
+def _serve_dex1(readers: list[Any], writers: list[Any], msgs: list[Any], phys: EmulatedG1Physics, send_state: bool,
+                counts: dict[str, int]) -> None:
+    # Like the Dex1 service: the newest MotorCmds_ per gripper drives its motor; MotorStates_ out.
+    for i, reader in enumerate(readers):
+        samples = DdsLink.take_valid(reader, 16)
+        counts["dex1_cmds"] += len(samples)
+        if samples and samples[-1].cmds:
+            c = samples[-1].cmds[0]
+            phys.set_gripper_motor(i, Dex1Command(q=float(c.q), dq=float(c.dq), tau=float(c.tau), kp=float(c.kp),
+                                                  kd=float(c.kd), mode=int(c.mode)))
+    if send_state:
+        q_m, dq_m = phys.dex1_motor_q, phys.dex1_motor_dq
+        for i, writer in enumerate(writers):
+            s = msgs[i].states[0]
+            s.q = s.q_raw = float(q_m[i])
+            s.dq = s.dq_raw = float(dq_m[i])
+            s.tau_est = float(phys.dex1_tau[i])
+            s.temperature = 30
+            writer.write(msgs[i])

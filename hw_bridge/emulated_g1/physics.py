@@ -7,6 +7,16 @@ blended command, as the robot's motor drivers do; nothing is held from one comma
 
 The robot's own arm controller (weight 0) is emulated as a PD hold of :data:`HOME_Q` with gravity
 feed-forward: the arms stay where the robot put them until a bridge takes them over.
+
+With a ``scene`` (a ``sim_bridge`` scene name, e.g. ``grasp_rigid``) the model is that scene's
+(table, objects: ``sim_bridge.scene_model.build_scene_model``) and the robot's own hold is the
+scene's arm start pose, as if the operator had put the hands above the table before starting.
+
+Grippers, two ways: a CAN command latches (q_des, effort) for the simulator's pincer servo
+(``sim_bridge.motor_law.gripper_torque``); a Dex1-1 command (:meth:`EmulatedG1Physics.set_gripper_motor`)
+drives the same pincer joint as the Dex1 motor would: the motor PD law ``kp (q - q_m) + kd (dq - dq_m)
++ tau`` in motor coordinates (:mod:`hw_bridge.dex1_mapping`), clipped to :data:`DEX1_MOTOR_TAU_MAX`,
+through the mapping's transmission onto the hinge.
 """
 
 from __future__ import annotations
@@ -18,27 +28,53 @@ import numpy as np
 
 from g1_description import GRIPPER_EFFORT_MAX, GRIPPER_JOINT, GRIPPER_Q_MAX, robot_mjcf_path
 from g1_description.gripper import GRIPPER_KD, GRIPPER_KP
+from hw_bridge.dex1_mapping import Dex1Command, Dex1Mapping
 from hw_bridge.emulated_g1.arm_sdk_blend import MotorTargets, blend
+from hw_bridge.errors import ConfigError
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from sim_bridge.motor_law import gripper_torque, motor_torque
 
-__all__ = ["HOME_Q", "ROBOT_HOLD_KD", "ROBOT_HOLD_KP", "EmulatedG1Physics"]
+__all__ = ["DEX1_MOTOR_TAU_MAX", "HOME_Q", "ROBOT_HOLD_KD", "ROBOT_HOLD_KP", "EmulatedG1Physics"]
 
 # [rad] Arms hanging beside the body, elbows slightly bent (same pose as rt_controller's fake robot).
 HOME_Q: Final = np.array([0.0, 0.2, 0.0, -0.3, 0.0, 0.0, 0.0, 0.0, -0.2, 0.0, -0.3, 0.0, 0.0, 0.0])
 ROBOT_HOLD_KP: Final = np.array([60.0] * 4 + [30.0] * 3 + [60.0] * 4 + [30.0] * 3)  # [N m/rad]
 ROBOT_HOLD_KD: Final = np.array([2.0] * 4 + [1.0] * 3 + [2.0] * 4 + [1.0] * 3)  # [N m s/rad]
+# [N m motor] torque limit of the emulated Dex1 motor (an assumption: above the 0.9 N m that
+# xr_teleoperate's kp 5 x 0.18 rad window can ask for, so the window, not this, bounds the squeeze).
+DEX1_MOTOR_TAU_MAX: Final = 1.0
 
 
 class EmulatedG1Physics:
     """MuJoCo G1 arms obeying the arm_sdk blend; advance with :meth:`step`.
 
     Args:
-        q0: [rad] shape (14,) initial arm joint positions (default :data:`HOME_Q`).
+        q0: [rad] shape (14,) initial arm joint positions (default :data:`HOME_Q`, or the scene's start pose).
+        scene: a ``sim_bridge`` scene name (table and objects), or ``None`` for the robot alone.
+        seed: the scene variation.
+
+    Raises:
+        ConfigError: an unknown scene, or one whose hands start holding an object (not emulated here).
     """
 
-    def __init__(self, q0: np.ndarray | None = None) -> None:
-        self.model = mujoco.MjModel.from_xml_path(str(robot_mjcf_path()))
+    def __init__(self, q0: np.ndarray | None = None, scene: str | None = None, seed: int = 0) -> None:
+        self.scene = scene
+        self._target_body: int | None = None
+        self._target_z0 = 0.0
+        if scene is None:
+            self.model = mujoco.MjModel.from_xml_path(str(robot_mjcf_path()))
+        else:
+            from sim_bridge.scene_model import build_scene_model
+            from sim_bridge.scenes import sample_variation, scene_names
+
+            if scene not in scene_names():
+                raise ConfigError(f"emulated G1: unknown scene {scene!r} (known: {', '.join(scene_names())})")
+            var = sample_variation(scene, seed)
+            if any(var.held_by(a) is not None for a in Arm):
+                raise ConfigError(f"emulated G1: scene {scene!r} starts with a held object, which is not emulated")
+            self.variation = var
+            self.model = build_scene_model(var)
+            q0 = var.arm_q_start if q0 is None else q0
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
         jids = [self.model.joint(n).id for n in ARM_JOINT_NAMES]
@@ -52,6 +88,12 @@ class EmulatedG1Physics:
         self._gact = np.array([self.model.actuator(GRIPPER_JOINT[a]).id for a in Arm])
         self.data.qpos[self._qadr] = HOME_Q if q0 is None else q0
         mujoco.mj_forward(self.model, self.data)
+        if scene is not None:
+            self._target_body = self.model.body(self.variation.target).id
+            self._target_z0 = float(self.data.xpos[self._target_body][2])
+        self.dex1 = Dex1Mapping()
+        self._dex1_cmd: list[Dex1Command | None] = [None, None]
+        self.dex1_tau = np.zeros(2)  # [N m motor] last emulated Dex1 motor torques
         self.home_q = np.array(self.data.qpos[self._qadr])
         self.sdk = MotorTargets(q=self.home_q.copy(), dq=np.zeros(14), kp=np.zeros(14), kd=np.zeros(14), tau=np.zeros(14))
         self.weight = 0.0
@@ -89,6 +131,39 @@ class EmulatedG1Physics:
         """Latch the newest valid ``rt/arm_sdk`` command (it stays in effect until the next one)."""
         self.sdk, self.weight = targets, weight
 
+    def target_lift(self) -> float:
+        """[m] how far the scene's target object is above its start height (0 without a scene)."""
+        if self._target_body is None:
+            return 0.0
+        return float(self.data.xpos[self._target_body][2]) - self._target_z0
+
+    @property
+    def dex1_motor_q(self) -> np.ndarray:
+        """[rad motor] the grippers as the Dex1 motor sees them (0 closed ... 5.4 open), shape (2,)."""
+        return np.array([self.dex1.motor_q(a) for a in self.gripper_q])
+
+    @property
+    def dex1_motor_dq(self) -> np.ndarray:
+        """[rad/s motor] motor velocities (closing is negative), shape (2,)."""
+        return np.array([-self.dex1.transmission(a) * v for a, v in zip(self.gripper_q, self.gripper_dq, strict=True)])
+
+    def set_gripper_motor(self, index: int, cmd: Dex1Command) -> None:
+        """Latch a Dex1-1 ``MotorCmd_`` for gripper ``index``: from now on the motor law drives that pincer."""
+        self._dex1_cmd[index] = cmd
+
+    def _dex1_torques(self, tau: np.ndarray) -> np.ndarray:
+        # Motor PD in motor coordinates, onto the hinge by virtual work: tau_hinge = -n(a) tau_motor.
+        q_m, dq_m = self.dex1_motor_q, self.dex1_motor_dq
+        out = tau.copy()
+        for i, cmd in enumerate(self._dex1_cmd):
+            if cmd is None:
+                continue
+            tau_m = cmd.kp * (cmd.q - q_m[i]) + cmd.kd * (cmd.dq - dq_m[i]) + cmd.tau
+            tau_m = min(max(tau_m, -DEX1_MOTOR_TAU_MAX), DEX1_MOTOR_TAU_MAX)
+            self.dex1_tau[i] = tau_m
+            out[i] = min(max(-self.dex1.transmission(self.gripper_q[i]) * tau_m, -GRIPPER_EFFORT_MAX), GRIPPER_EFFORT_MAX)
+        return out
+
     def set_gripper(self, index: int, q_des: float, effort_max: float, enable: bool) -> None:
         """Latch a gripper command frame (disabled: zero effort)."""
         self.gripper_q_des[index] = min(max(q_des, 0.0), GRIPPER_Q_MAX)
@@ -105,7 +180,8 @@ class EmulatedG1Physics:
             cmd = blend(self._robot_targets(), self.sdk, self.weight)
             self.tau_applied = motor_torque(self.q, self.dq, cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau, self.tau_limit)
             self.data.ctrl[self._act] = self.tau_applied
-            self.data.ctrl[self._gact] = gripper_torque(self.gripper_q, self.gripper_dq, self.gripper_q_des,
-                                                        self.gripper_effort_max, GRIPPER_KP, GRIPPER_KD, GRIPPER_EFFORT_MAX)
+            tau_g = gripper_torque(self.gripper_q, self.gripper_dq, self.gripper_q_des, self.gripper_effort_max,
+                                   GRIPPER_KP, GRIPPER_KD, GRIPPER_EFFORT_MAX)
+            self.data.ctrl[self._gact] = self._dex1_torques(tau_g)
             mujoco.mj_step(self.model, self.data)
             self.time += self.dt
