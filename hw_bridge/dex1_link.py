@@ -60,7 +60,8 @@ class Dex1Config:
 def fill_dex1_cmd(msg: Any, cmd: Dex1Command) -> Any:
     """Write ``cmd`` into ``msg.cmds[0]`` of a ``unitree_go`` MotorCmds_ and return ``msg``."""
     m = msg.cmds[0]
-    m.mode, m.q, m.dq, m.tau, m.kp, m.kd = int(cmd.mode), float(cmd.q), float(cmd.dq), float(cmd.tau), float(cmd.kp), float(cmd.kd)
+    m.mode, m.q, m.dq, m.tau = int(cmd.mode), float(cmd.q), float(cmd.dq), float(cmd.tau)
+    m.kp, m.kd = float(cmd.kp), float(cmd.kd)
     return msg
 
 

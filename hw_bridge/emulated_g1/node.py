@@ -11,7 +11,9 @@ received command is recorded (``--record``: JSONL) so tests can check what reach
 
 Fault injection for the rehearsal tests, timed from the first command with weight >= 0.999 (the
 bridge reached ACTIVE): ``--stale-after-active S`` stops publishing rt/lowstate S seconds later;
-``--fault-after-active S`` sets ``motorstate`` of motor 18 (left elbow) to 1.
+``--fault-after-active S`` sets ``motorstate`` of motor 18 (left elbow) to 1. SIGUSR1 notes the
+scene target's lift at that moment (``marked_target_lift_m`` in the summary): ``make hil-sim`` sends
+it when the task ends.
 """
 
 from __future__ import annotations
@@ -27,9 +29,9 @@ from typing import Any
 import numpy as np
 
 from hw_bridge.dds_link import DdsLink
+from hw_bridge.dex1_mapping import Dex1Command
 from hw_bridge.emulated_g1.arm_sdk_blend import targets_from_lowcmd, untouched_motor_fields, waist_fields
 from hw_bridge.emulated_g1.physics import EmulatedG1Physics
-from hw_bridge.dex1_mapping import Dex1Command
 from hw_bridge.g1_motors import (
     ARM_MOTORS,
     ARM_SDK_TOPIC,
@@ -123,14 +125,22 @@ def run_emulator(opts: EmulatorOptions) -> int:
     def on_signal(_signum: int, _frame: Any) -> None:
         stop[0] = True
 
+    mark = [False]
+
+    def on_mark(_signum: int, _frame: Any) -> None:
+        mark[0] = True
+
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    signal.signal(signal.SIGUSR1, on_mark)  # the operator's "task ended now": note the target's lift
+    marked_lift: float | None = None
     period = 1.0 / opts.lowstate_hz
     steps_per_period = max(1, round(period / phys.dt))
     period = steps_per_period * phys.dt
     counts = {"received": 0, "crc_bad": 0, "legs_touched": 0, "waist_changed": 0, "lowstate_sent": 0, "gripper_frames": 0,
               "dex1_cmds": 0}
     max_lift = 0.0
+    max_lag = 0.0  # [s] largest lag of the simulated time behind the wall clock
     first_waist: list[list[float]] | None = None
     active_at: float | None = None
     max_limit_violation = 0.0
@@ -180,12 +190,16 @@ def run_emulator(opts: EmulatorOptions) -> int:
         if can_bus is not None and layout is not None:
             _serve_grippers(can_bus, layout, phys, send_gripper_state, counts)
         if opts.dex1:
-            _serve_dex1(dex1_readers, dex1_writers, dex1_msgs, phys, send_gripper_state, counts)
+            _serve_dex1(dex1_readers, dex1_writers, dex1_msgs, phys, send_state=send_gripper_state, counts=counts)
         max_lift = max(max_lift, phys.target_lift())
+        if mark[0]:
+            mark[0], marked_lift = False, round(phys.target_lift(), 4)
+            log.info("SIGUSR1: target lift %.4f m", marked_lift)
         q = phys.q
         max_limit_violation = max(max_limit_violation, float(np.max(np.maximum(limits.q_min - q, q - limits.q_max))))
         k += 1
         delay = t0 + k * period - time.monotonic()
+        max_lag = max(max_lag, -delay)
         if delay > 0:
             time.sleep(delay)
     if record is not None:
@@ -196,7 +210,8 @@ def run_emulator(opts: EmulatorOptions) -> int:
                "max_joint_limit_violation_rad": max_limit_violation, "final_q": phys.q.tolist(),
                "final_gripper_q": phys.gripper_q.tolist(), "scene": opts.scene, "seed": opts.seed,
                "target": phys.variation.target if opts.scene else None,
-               "final_target_lift_m": round(phys.target_lift(), 4), "max_target_lift_m": round(max_lift, 4)}
+               "final_target_lift_m": round(phys.target_lift(), 4), "max_target_lift_m": round(max_lift, 4),
+               "marked_target_lift_m": marked_lift, "max_realtime_lag_s": round(max_lag, 4)}
     if opts.summary_path is not None:
         opts.summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     log.info("emulated G1 exit: %s", json.dumps(summary))
@@ -224,7 +239,7 @@ def _serve_grippers(bus: Any, layout: Any, phys: EmulatedG1Physics, send_state: 
             bus.send(can.Message(arbitration_id=layout.state_ids[i], data=data, is_extended_id=layout.extended_id, is_fd=False))
 
 
-def _serve_dex1(readers: list[Any], writers: list[Any], msgs: list[Any], phys: EmulatedG1Physics, send_state: bool,
+def _serve_dex1(readers: list[Any], writers: list[Any], msgs: list[Any], phys: EmulatedG1Physics, *, send_state: bool,
                 counts: dict[str, int]) -> None:
     # Like the Dex1 service: the newest MotorCmds_ per gripper drives its motor; MotorStates_ out.
     for i, reader in enumerate(readers):

@@ -153,15 +153,20 @@ class EmulatedG1Physics:
 
     def _dex1_torques(self, tau: np.ndarray) -> np.ndarray:
         # Motor PD in motor coordinates, onto the hinge by virtual work: tau_hinge = -n(a) tau_motor.
-        q_m, dq_m = self.dex1_motor_q, self.dex1_motor_dq
+        # Scalar code on purpose: this runs every 2 ms physics step, in real time.
+        if self._dex1_cmd[0] is None and self._dex1_cmd[1] is None:
+            return tau
         out = tau.copy()
+        qpos, qvel, m = self.data.qpos, self.data.qvel, self.dex1
         for i, cmd in enumerate(self._dex1_cmd):
             if cmd is None:
                 continue
-            tau_m = cmd.kp * (cmd.q - q_m[i]) + cmd.kd * (cmd.dq - dq_m[i]) + cmd.tau
+            a = float(qpos[self._gq[i]])
+            n = m.transmission(a)
+            tau_m = cmd.kp * (cmd.q - m.motor_q(a)) + cmd.kd * (cmd.dq + n * float(qvel[self._gd[i]])) + cmd.tau
             tau_m = min(max(tau_m, -DEX1_MOTOR_TAU_MAX), DEX1_MOTOR_TAU_MAX)
             self.dex1_tau[i] = tau_m
-            out[i] = min(max(-self.dex1.transmission(self.gripper_q[i]) * tau_m, -GRIPPER_EFFORT_MAX), GRIPPER_EFFORT_MAX)
+            out[i] = min(max(-n * tau_m, -GRIPPER_EFFORT_MAX), GRIPPER_EFFORT_MAX)
         return out
 
     def set_gripper(self, index: int, q_des: float, effort_max: float, enable: bool) -> None:
