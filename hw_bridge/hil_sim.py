@@ -319,7 +319,7 @@ def _rehearse(task: HilTask, out: Path, gripper: str, seed: int, timeout_s: floa
               f"{np.round(e.mean(axis=0), 4).tolist()} m, max {np.round(e.max(axis=0), 4).tolist()} m (x, y, z)")
     keys = ("exit", "gripper", "counters", "overruns", "max_weight_step")
     print(f"hil-sim: task {task.task_id}: bridge {json.dumps({k: bridge_sum.get(k) for k in keys})}")
-    emu_keys = ("received", "dex1_cmds", "gripper_frames", "crc_bad", "legs_touched", "waist_changed",
+    emu_keys: tuple[str, ...] = ("received", "dex1_cmds", "gripper_frames", "crc_bad", "legs_touched", "waist_changed",
                 "max_joint_limit_violation_rad", "max_realtime_lag_s")
     if task.scene:
         emu_keys += ("target", "marked_target_lift_m", "max_target_lift_m")
