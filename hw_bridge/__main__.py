@@ -39,7 +39,8 @@ def _options(pairs: list[str]) -> dict[str, object]:
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(prog="python -m hw_bridge", description=(
-        "G1 hardware bridge: G1_COMMAND (LCM) -> rt/arm_sdk (DDS) with a safe weight ramp; rt/lowstate -> G1_STATE. "
+        "G1 hardware bridge: G1_COMMAND (LCM) -> rt/arm_sdk (DDS) with a safe weight ramp; rt/lowstate -> G1_STATE; "
+        "grippers: Dex1-1 over DDS (default), our CAN frames, or none (--gripper). "
         "Ctrl-C once: ramp down (2 s) and exit; twice: emergency ramp (0.5 s)."))
     p.add_argument("--network-interface", required=True, help="interface the G1 is on (e.g. eth0; lo for the emulated G1)")
     p.add_argument("--domain-id", type=int, default=0, help="DDS domain id (0 on a real G1)")

@@ -15,6 +15,21 @@ def test_help_and_defaults() -> None:
     assert args.domain_id == 0 and not args.dry_run and args.speed_scale == 1.0 and args.can_interface is None
 
 
+def test_help_lists_the_gripper_backends(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--gripper {dex1,can,none}" in text and "Default: dex1, or can when --can-interface is given" in text
+    assert build_parser().parse_args(["--network-interface", "eth0"]).gripper is None  # = dex1 (a stock G1)
+    assert build_parser().parse_args(["--network-interface", "eth0", "--gripper", "none"]).gripper == "none"
+
+
+def test_contradictory_gripper_options_are_refused_before_any_io() -> None:
+    assert main(["--network-interface", "lo", "--gripper", "dex1", "--can-interface", "virtual"]) == 4
+    assert main(["--network-interface", "lo", "--gripper", "can"]) == 4  # CAN without an interface
+    assert main(["--network-interface", "lo", "--dex1-stroke-m", "0"]) == 4  # a bad Dex1 mapping
+
+
 def test_bad_speed_scale_or_can_layout_is_refused_before_any_io() -> None:
     assert main(["--network-interface", "lo", "--speed-scale", "2"]) == 4
     assert main(["--network-interface", "lo", "--can-interface", "virtual", "--can-channel", "x",

@@ -36,10 +36,15 @@ CFG = BridgeConfig()
 
 
 class Procs:
-    """Start the emulator / bridge as child processes with private DDS domain and CAN port."""
+    """Start the emulator / bridge as child processes with private DDS domain and CAN port.
 
-    def __init__(self, tmp: Path) -> None:
+    ``gripper`` picks the gripper path of both: ``"can"`` (python-can udp_multicast, the default
+    here) or ``"dex1"`` (the emulated Dex1-1 service on the same DDS domain).
+    """
+
+    def __init__(self, tmp: Path, gripper: str = "can") -> None:
         self.tmp = tmp
+        self.gripper = gripper
         self.domain = _RNG.randint(1, 230)
         self.can_port = _RNG.randint(20000, 60000)
         self.procs: list[subprocess.Popen[bytes]] = []
@@ -51,12 +56,15 @@ class Procs:
         return proc
 
     def can_args(self) -> list[str]:
+        if self.gripper != "can":
+            return ["--gripper", self.gripper]
         return ["--can-interface", "udp_multicast", "--can-channel", "239.74.163.2", "--can-option", f"port={self.can_port}"]
 
-    def emulator(self, *extra: str) -> subprocess.Popen[bytes]:
+    def emulator(self, *extra: str, gripper: str | None = None) -> subprocess.Popen[bytes]:
+        grip = ["--gripper", gripper] if gripper else self.can_args()
         proc = self._start("emu", ["-m", "hw_bridge.emulated_g1", "--network-interface", "lo", "--domain-id", str(self.domain),
                                    "--record", str(self.tmp / "emu.jsonl"), "--summary", str(self.tmp / "emu.json"),
-                                   *self.can_args(), *extra])
+                                   *grip, *extra])
         self.wait_log("emu", "emulated G1 up")
         return proc
 
@@ -250,3 +258,55 @@ def test_refuses_to_start_next_to_another_writer_or_robot_side(procs: Procs) -> 
     assert "another rt/arm_sdk writer" in reason and "G1_STATE" in reason
     assert procs.records() == []
     del other_writer
+
+
+@pytest.fixture
+def dex1_procs(tmp_path: Path) -> Iterator[Procs]:
+    p = Procs(tmp_path, gripper="dex1")
+    yield p
+    p.close()
+
+
+def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> None:
+    procs = dex1_procs
+    emu = procs.emulator()
+    bridge = procs.bridge()
+    lc = open_lcm()
+    _publish_commands(lc, 210, lambda i, _s: _command(i, HOME_Q, gripper=0.8))
+    state_seen: list[object] = []
+    lc.subscribe(channels.ROBOT_STATE, lambda ch, data: state_seen.append(decode(ch, data)))
+    lc.handle_timeout(200)
+    assert procs.stop(bridge) == 0
+    procs.stop(emu)
+    bsum, esum = procs.summary("bridge"), procs.summary("emu")
+    assert bsum["gripper"] == "dex1" and min(bsum["gripper_samples"]) > 100 and bsum["exit"] == "released"
+    assert esum["dex1_cmds"] == 2 * bsum["counters"]["sent"] and esum["gripper_frames"] == 0
+    # The contract's 0.8 rad reached the pincer through rt/dex1/*/cmd, and came back in G1_STATE.
+    assert np.allclose(esum["final_gripper_q"], 0.8, atol=0.03)
+    assert state_seen and np.allclose(state_seen[-1].gripper_q, 0.8, atol=0.03)  # type: ignore[attr-defined]
+    assert not any(s.fault for s in state_seen)  # type: ignore[attr-defined]
+    sent = [json.loads(line) for line in (procs.tmp / "bridge.jsonl").read_text().splitlines()]
+    assert all(len(r["gripper"]) == 2 and r["gripper"][0].startswith("rt/dex1/left/cmd q=") for r in sent)
+    assert "Dex1-1 grippers over DDS" in (procs.tmp / "bridge.log").read_text()
+
+
+def test_dex1_dry_run_prints_what_it_would_send_and_sends_nothing(dex1_procs: Procs) -> None:
+    procs = dex1_procs
+    emu = procs.emulator()
+    bridge = procs.bridge("--dry-run", "--max-ticks", "40")
+    assert bridge.wait(timeout=60) == 0
+    procs.stop(emu)
+    assert procs.summary("emu")["received"] == 0 and procs.summary("emu")["dex1_cmds"] == 0
+    log = (procs.tmp / "bridge.log").read_text()
+    assert "DRY RUN would send rt/dex1/left/cmd q=" in log and "DRY RUN would send rt/dex1/right/cmd q=" in log
+
+
+def test_dex1_without_the_dex1_topics_refuses_to_start(dex1_procs: Procs) -> None:
+    procs = dex1_procs
+    emu = procs.emulator(gripper="none")  # a G1 without Dex1-1 grippers (or the service not running)
+    bridge = procs.bridge("--dex1-startup-timeout-s", "1")
+    assert bridge.wait(timeout=60) == 5
+    procs.stop(emu)
+    log = (procs.tmp / "bridge.log").read_text()
+    assert "no rt/dex1/left/state / rt/dex1/right/state (unitree_go MotorStates_)" in log and "--gripper none" in log
+    assert procs.summary("bridge")["exit"] == "no_gripper_state" and procs.summary("emu")["received"] == 0
