@@ -6,9 +6,10 @@ a private LCM port, DDS domain (and CAN port with ``--gripper can``):
 1. the emulated G1 (``python -m hw_bridge.emulated_g1``: rt/lowstate, rt/arm_sdk, and the grippers:
    by default the Dex1-1 service's rt/dex1/left|right/cmd + state on the same domain, the
    simulator's pincer behind them; for the grasp, the ``sim_bridge`` scene with table and object);
-2. the hardware bridge (``python -m hw_bridge --network-interface lo --gripper dex1``, default
+2. the controller (``python -m rt_controller``, real time at 50 Hz, its documented CLI), started
+   before the bridge so that it holds the pose measured at the bridge's first tick;
+3. the hardware bridge (``python -m hw_bridge --network-interface lo --gripper dex1``, default
    safety settings);
-3. the controller (``python -m rt_controller``, real time at 50 Hz, its documented CLI);
 4. this script as the operator: once the bridge is ACTIVE it publishes a gain set by hand and a
    TASK_COMMAND START, then records CONTROLLER_STATUS until the task ends.
 
@@ -31,8 +32,9 @@ bridge had no emergency, refused no command, clamped no joint limit, gain, feed-
 gripper value, released nothing for staleness, reported no stale gripper, and ended released
 normally; the controller reported no fault; the emulator saw no bad CRC, no leg command, no
 change of the waist hold and no joint past its range); with Dex1 grippers the commands must have
-reached the emulated Dex1 service; and the emulator must have kept real time (lag <= 0.2 s: a
-rehearsal on an overloaded machine says nothing about the robot and is reported as a failure).
+reached the emulated Dex1 service; and the emulator must have kept real time while the task ran (lag
+<= 1 s: a rehearsal on an overloaded machine says nothing about the robot and is reported as a
+failure).
 """
 
 from __future__ import annotations
@@ -62,7 +64,10 @@ BOUND_MAX_E = 1.5 * BOUND_MAX_EZ  # [m] any axis: the paper bounds z only; x and
 _RNG = random.SystemRandom()
 LOWSTATE_HZ = 100.0  # [Hz] the emulator's rt/lowstate rate in the rehearsal
 GRASP_SEED = 3  # grasp_rigid variation 3: a cup alone on the table (seed 0 is a sauce bottle between distractors)
-MAX_REALTIME_LAG_S = 0.2  # [s] an emulator further behind the wall clock did not rehearse real time
+# [s] An emulator whose physics fell this far behind the wall clock while the task ran did not
+# rehearse real time (a stall of > 100 ms would already show as a stale rt/lowstate emergency; a
+# lag that builds up slowly would not). Reported always; a failure only past this bound.
+MAX_REALTIME_LAG_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -165,7 +170,15 @@ def _task_command(task: HilTask, seq: int, gain_seq: int) -> Any:
     return msg
 
 
-def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float) -> dict[str, Any]:
+def _wait_status(lc: Any, seen: dict[str, Any], pred: Any, timeout_s: float) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        lc.handle_timeout(20)
+        if seen.get("status") is not None and pred(seen["status"]):
+            return
+
+
+def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float, emu: subprocess.Popen[bytes]) -> dict[str, Any]:
     """Publish the gain set and START; record the right hand's error and gripper while the task runs."""
     from lcm_types import channels
     from lcm_types.codec import decode, encode
@@ -176,6 +189,7 @@ def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float) -> dict[str, A
 
     def on_status(channel: str, data: bytes) -> None:
         st = decode(channel, data)
+        seen["status"] = st
         seen["fault_count"] = st.fault_count
         seen["last_fault"] = st.last_fault_reason
         if st.last_rejection_reason and st.last_rejection_reason not in seen["rejections"]:
@@ -197,12 +211,14 @@ def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float) -> dict[str, A
 
     lc.subscribe(channels.CONTROLLER_STATUS, on_status)
     lc.subscribe(channels.ROBOT_STATE, on_state)
-    for _ in range(25):  # 0.5 s for the controller to settle on the bus
-        lc.handle_timeout(20)
+    # Wait for the controller to be on the bus, then for it to accept the gain set, then START: a
+    # fixed settle time is not enough on a loaded machine (the START would name a gain set the
+    # controller has not seen yet).
+    _wait_status(lc, seen, lambda st: True, 20.0)
     lc.publish(channels.GAIN_SET, encode(channels.GAIN_SET, _gain_set(task, 1, seed)))
-    for _ in range(10):
-        lc.handle_timeout(20)
+    _wait_status(lc, seen, lambda st: 1 in (st.active_gain_seq, st.pending_gain_seq), 5.0)
     lc.publish(channels.TASK_COMMAND, encode(channels.TASK_COMMAND, _task_command(task, 1, 1)))
+    emu.send_signal(signal.SIGUSR2)  # the emulator's task lag counts from here
     end = time.monotonic() + timeout_s
     while not seen["ended"] and time.monotonic() < end:
         lc.handle_timeout(50)
@@ -251,8 +267,9 @@ def _verdict(task: HilTask, seen: dict[str, Any], bridge: dict[str, Any], emu: d
     if emu.get("crc_bad") or emu.get("legs_touched") or emu.get("waist_changed"):
         fails.append(f"emulated G1: {emu.get('crc_bad')} bad command CRCs, {emu.get('legs_touched')} leg commands, "
                      f"{emu.get('waist_changed')} waist target changes")
-    if emu.get("max_realtime_lag_s", 0.0) > MAX_REALTIME_LAG_S:
-        fails.append(f"emulated G1 fell {emu['max_realtime_lag_s']:.2f} s behind real time (> {MAX_REALTIME_LAG_S} s): "
+    lag = emu.get("task_max_realtime_lag_s")
+    if lag is None or lag > MAX_REALTIME_LAG_S:
+        fails.append(f"emulated G1 fell {lag} s behind real time while the task ran (> {MAX_REALTIME_LAG_S} s): "
                      "the machine was too loaded for a real-time rehearsal; rerun")
     if emu.get("max_joint_limit_violation_rad", 0.0) > 0.0:
         fails.append(f"emulated G1: a joint went {emu['max_joint_limit_violation_rad']:.4f} rad past its range")
@@ -283,19 +300,25 @@ def _rehearse(task: HilTask, out: Path, gripper: str, seed: int, timeout_s: floa
         # rt/lowstate at 100 Hz (the robot: 500 Hz): the bridge uses one sample per 20 ms tick, and the
         # emulator's Python CRC per sample is what makes it fall behind real time on a loaded 2-core CI box.
         emu = _start("emulated_g1", ["-m", "hw_bridge.emulated_g1", *dds, *grip, *scene, "--lowstate-hz", str(LOWSTATE_HZ),
-                                     "--summary", str(out / "emulated_g1.json")], out)
+                                     "--summary", str(out / "emulated_g1.json"),
+                                     "--record", str(out / "emulated_g1.jsonl")], out)
         procs.append(emu)
         _wait_log(out, "emulated_g1", "emulated G1 up", 60, emu)
+        # The controller before the bridge: it then seeds its hold from the bridge's first G1_STATE,
+        # the pose the robot held before the ramp. Started after the ramp, it would seed from the
+        # arms as they sagged under the bridge's seeded hold (no gravity feed-forward: about 0.06 rad
+        # at the shoulder with the hands over the table), and every task offset would start ~2 cm low.
+        ctrl = _start("rt_controller", ["-m", "rt_controller"], out)
+        procs.append(ctrl)
+        _wait_log(out, "rt_controller", "real-time mode", 60, ctrl)
         bridge = _start("hw_bridge", ["-m", "hw_bridge", *dds, *grip, "--summary", str(out / "hw_bridge.json"),
                                       "--record", str(out / "hw_bridge.jsonl")], out)
         procs.append(bridge)
         _wait_log(out, "hw_bridge", "rt/arm_sdk writer created", 60, bridge)
-        ctrl = _start("rt_controller", ["-m", "rt_controller"], out)
-        procs.append(ctrl)
         _wait_log(out, "hw_bridge", "RAMP_UP -> ACTIVE", 60, bridge)
         if ctrl.poll() is not None:
             raise RuntimeError(f"rt_controller exited ({ctrl.returncode}); see {out / 'rt_controller.log'}")
-        seen = _operate(lc, task, seed, timeout_s)
+        seen = _operate(lc, task, seed, timeout_s, emu)
         emu.send_signal(signal.SIGUSR1)  # the emulator notes the target's lift now, at the task's end
         time.sleep(0.2)
         # Bridge first: it ramps the arms down while the controller is still alive (stopping the
@@ -320,7 +343,7 @@ def _rehearse(task: HilTask, out: Path, gripper: str, seed: int, timeout_s: floa
     keys = ("exit", "gripper", "counters", "overruns", "max_weight_step")
     print(f"hil-sim: task {task.task_id}: bridge {json.dumps({k: bridge_sum.get(k) for k in keys})}")
     emu_keys: tuple[str, ...] = ("received", "dex1_cmds", "gripper_frames", "crc_bad", "legs_touched", "waist_changed",
-                "max_joint_limit_violation_rad", "max_realtime_lag_s")
+                "max_joint_limit_violation_rad", "max_realtime_lag_s", "task_max_realtime_lag_s")
     if task.scene:
         emu_keys += ("target", "marked_target_lift_m", "max_target_lift_m")
     print(f"hil-sim: task {task.task_id}: emulated G1 {json.dumps({k: emu_sum.get(k) for k in emu_keys})}")

@@ -13,7 +13,8 @@ Fault injection for the rehearsal tests, timed from the first command with weigh
 bridge reached ACTIVE): ``--stale-after-active S`` stops publishing rt/lowstate S seconds later;
 ``--fault-after-active S`` sets ``motorstate`` of motor 18 (left elbow) to 1. SIGUSR1 notes the
 scene target's lift at that moment (``marked_target_lift_m`` in the summary): ``make hil-sim`` sends
-it when the task ends.
+it when the task ends; SIGUSR2 (sent at the task's START) starts ``task_max_realtime_lag_s``, the
+largest lag of the simulated time behind the wall clock while the task ran.
 """
 
 from __future__ import annotations
@@ -126,13 +127,20 @@ def run_emulator(opts: EmulatorOptions) -> int:
         stop[0] = True
 
     mark = [False]
+    task_running = [False]
 
     def on_mark(_signum: int, _frame: Any) -> None:
         mark[0] = True
+        task_running[0] = False
+
+    def on_task_start(_signum: int, _frame: Any) -> None:
+        task_running[0] = True
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
     signal.signal(signal.SIGUSR1, on_mark)  # the operator's "task ended now": note the target's lift
+    signal.signal(signal.SIGUSR2, on_task_start)  # "task started": from now on the lag counts as task lag
+    task_lag: float | None = None
     marked_lift: float | None = None
     period = 1.0 / opts.lowstate_hz
     steps_per_period = max(1, round(period / phys.dt))
@@ -176,7 +184,9 @@ def run_emulator(opts: EmulatorOptions) -> int:
                 record.write(json.dumps({"t": round(sim_t, 4), "weight": weight, "crc": int(sample.crc), "crc_ok": crc_ok,
                                          "touched": touched, "waist": waist, "q_des": targets.q.tolist(),
                                          "kp": targets.kp.tolist(),
-                                         "q": phys.q.tolist()}) + "\n")
+                                         "q": phys.q.tolist(), "gripper_q": phys.gripper_q.tolist(),
+                                         "lift": round(phys.target_lift(), 4),
+                                         "lag": round(time.monotonic() - t0 - sim_t, 4)}) + "\n")
             if not crc_ok:
                 counts["crc_bad"] += 1
                 continue
@@ -200,6 +210,8 @@ def run_emulator(opts: EmulatorOptions) -> int:
         k += 1
         delay = t0 + k * period - time.monotonic()
         max_lag = max(max_lag, -delay)
+        if task_running[0]:
+            task_lag = max(task_lag or 0.0, -delay)
         if delay > 0:
             time.sleep(delay)
     if record is not None:
@@ -211,7 +223,8 @@ def run_emulator(opts: EmulatorOptions) -> int:
                "final_gripper_q": phys.gripper_q.tolist(), "scene": opts.scene, "seed": opts.seed,
                "target": phys.variation.target if opts.scene else None,
                "final_target_lift_m": round(phys.target_lift(), 4), "max_target_lift_m": round(max_lift, 4),
-               "marked_target_lift_m": marked_lift, "max_realtime_lag_s": round(max_lag, 4)}
+               "marked_target_lift_m": marked_lift, "max_realtime_lag_s": round(max_lag, 4),
+               "task_max_realtime_lag_s": None if task_lag is None else round(task_lag, 4)}
     if opts.summary_path is not None:
         opts.summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     log.info("emulated G1 exit: %s", json.dumps(summary))
