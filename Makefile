@@ -39,8 +39,9 @@ spy: setup
 spy-check: setup
 	$(PY) -m lcm_types.spy --check
 
-# controller -> LCM -> hw_bridge -> DDS -> emulated G1 for one paper task (follow_surface); exit 0
-# only if it completes within the paper's error bounds and no safety limit was hit.
+# controller -> LCM -> hw_bridge -> DDS -> emulated G1 + its emulated Dex1-1 grippers, for two paper
+# tasks (follow_surface, grasp_rigid); exit 0 only if follow_surface stays within the paper's error
+# bounds, grasp_rigid lifts the cup, and no safety limit was hit. ~1 min.
 hil-sim: setup
 	$(PY) -m hw_bridge.hil_sim
 
