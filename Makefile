@@ -20,14 +20,16 @@ test: setup
 
 # The main job: one full sim episode (image -> task -> gains -> controller -> MuJoCo) as separate
 # processes. Pick the task scene and variation with SCENE=... SEED=..., the perception backend
-# with BACKEND=oracle|molmo|local:DIR.
+# with BACKEND=oracle|molmo|local:DIR. VIEW=1 also records it live to results/demo.rrd (Rerun).
 SCENE ?= follow_surface
 SEED ?= 0
 BACKEND ?= oracle
+VIEW ?=
 demo: setup
-	$(PY) -m launcher.demo --scene $(SCENE) --seed $(SEED) --backend $(BACKEND)
+	$(PY) -m launcher.demo --scene $(SCENE) --seed $(SEED) --backend $(BACKEND) $(if $(VIEW),--record results/demo.rrd)
 
-# The paper's evaluation in simulation: results/eval.json, results/eval.md, results/*.png.
+# The paper's evaluation in simulation: results/eval.json, results/eval.md, results/*.png, and a
+# Rerun recording of each task's seed-0 episode, results/<task>_seed0.rrd (git-ignored).
 eval: setup
 	$(PY) -m launcher.evaluate --out results --backend $(BACKEND) --table-seeds 5 --retrieval-seeds 5
 

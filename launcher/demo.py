@@ -4,7 +4,10 @@ sim bridge (lockstep, head camera) -> perception (one image -> task label) -> re
 gain set) -> controller (lockstep, 50 Hz of sim time) -> sim bridge, with the episode operator
 (:mod:`launcher.episode`) as the ``main`` process that starts the task and prints the summary.
 
-    python -m launcher.demo [--scene follow_surface] [--seed 0] [--backend oracle|molmo|local:PATH]
+    python -m launcher.demo [--scene follow_surface] [--seed 0] [--backend oracle|molmo|local:PATH] [--record RUN.rrd]
+
+``--record`` (``make demo VIEW=1``) adds the live recorder (:mod:`launcher.record`), a process that
+listens to the bus and writes the episode as a Rerun recording while it runs.
 
 The default perception backend is the scene oracle (answers from simulator ground truth, flagged
 as such everywhere): no VLM can run on a CPU-only machine. ``--backend molmo`` needs a CUDA GPU
@@ -25,14 +28,18 @@ __all__ = ["demo_stack"]
 
 
 def demo_stack(scene: str, seed: int, backend: str, *, json_out: Path | None = None, progress: bool = True,
-               python: str = sys.executable) -> StackSpec:
-    """The processes of one episode, in start order."""
+               python: str = sys.executable, record: Path | None = None) -> StackSpec:
+    """The processes of one episode, in start order (with ``record``: the live recorder first, writing that .rrd)."""
     episode = [python, "-m", "launcher.episode", "--scene", scene]
     if json_out is not None:
         episode += ["--json-out", str(json_out)]
     if not progress:
         episode.append("--no-progress")
+    recorder = () if record is None else (
+        ProcessSpec(name="recorder", argv=(python, "-m", "launcher.record", "--out", str(record)),
+                    ready_line="recorder: listening"),)
     return StackSpec(processes=(
+        *recorder,
         ProcessSpec(name="controller", argv=(python, "-m", "rt_controller", "--lockstep")),
         # Each process below starts once the one before it has subscribed (ready_line), so no
         # one-shot message (the label, the gain set) is published before its subscriber exists.
@@ -54,10 +61,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", default="oracle", help="perception backend: oracle | molmo[:DIR] | local:DIR")
     parser.add_argument("--json-out", type=Path, help="write the episode result as JSON")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--record", type=Path, metavar="RRD", help="record the episode live as a Rerun recording (.rrd)")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
-    return run_stack(demo_stack(args.scene, args.seed, args.backend, json_out=args.json_out, progress=not args.no_progress))
+    return run_stack(demo_stack(args.scene, args.seed, args.backend, json_out=args.json_out, progress=not args.no_progress,
+                                record=args.record))
 
 
 if __name__ == "__main__":

@@ -269,9 +269,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task-timeout", type=float, default=180.0, help="[s] wall time for the task itself")
     parser.add_argument("--json-out", type=Path, help="write the result (with time series) as JSON")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--record", type=Path, metavar="RRD",
+                        help="also record the run live as a Rerun recording (a launcher.record process)")
     args = parser.parse_args(argv)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: _STOP.set())
+    recorder = None
+    if args.record is not None:
+        from launcher.record import start_recorder
+
+        recorder = start_recorder(args.record)
     try:
         res = run_episode(args.scene, args.timeout, args.task_timeout, progress=not args.no_progress)
     except TimeoutError as exc:
@@ -280,6 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("episode: stopped before the end", file=sys.stderr)
         return 130
+    finally:
+        if recorder is not None:
+            from launcher.record import stop_recorder
+
+            print(stop_recorder(recorder).strip(), file=sys.stderr)
     if args.json_out:
         args.json_out.parent.mkdir(parents=True, exist_ok=True)
         args.json_out.write_text(json.dumps(asdict(res), indent=1, default=float))

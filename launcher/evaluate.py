@@ -13,8 +13,11 @@
 3. Plots: the Fig. 4 analogue (desired vs measured x, y, z over time, surface following) and the
    Fig. 3 analogue (correct / incorrect per task).
 
-Writes ``results/eval.json`` (``table1``: rows; ``retrieval``: accuracy), ``results/eval.md`` and
-``results/*.png``. Exit code 1 if any episode failed or any retrieval was wrong.
+Writes ``results/eval.json`` (``table1``: rows; ``retrieval``: accuracy), ``results/eval.md``,
+``results/*.png`` and, unless ``--no-recordings``, one Rerun recording per task of its seed-0
+episode, ``results/<task>_seed0.rrd`` (recorded live by :mod:`launcher.record`; git-ignored, open
+with ``.venv/bin/rerun results/<task>_seed0.rrd``). Exit code 1 if any episode failed or any
+retrieval was wrong.
 """
 
 from __future__ import annotations
@@ -64,8 +67,12 @@ def expected_grippers(scene_description: str) -> dict[str, str | None]:
 
 
 # -- Table 1 -------------------------------------------------------------------------------------
-def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, log: Any) -> tuple[list[dict[str, Any]], dict]:
-    """One full-pipeline episode per (scene, seed). Returns the rows and the raw episode results."""
+def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, log: Any,
+               record_dir: Path | None = None) -> tuple[list[dict[str, Any]], dict]:
+    """One full-pipeline episode per (scene, seed). Returns the rows and the raw episode results.
+
+    With ``record_dir``, each scene's seed-0 episode is also recorded live to ``<scene>_seed0.rrd`` there.
+    """
     rows: list[dict[str, Any]] = []
     episodes: dict[str, Any] = {}
     for scene in scenes:
@@ -73,7 +80,8 @@ def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, lo
             out_json = work / f"episode_{scene}_{seed}.json"
             t0 = time.monotonic()
             buf = io.StringIO()
-            rc = run_stack(demo_stack(scene, seed, backend, json_out=out_json, progress=False), out=buf,
+            record = record_dir / f"{scene}_seed0.rrd" if record_dir is not None and seed == 0 else None
+            rc = run_stack(demo_stack(scene, seed, backend, json_out=out_json, progress=False, record=record), out=buf,
                            install_signal_handlers=False)
             wall = time.monotonic() - t0
             if not out_json.exists():
@@ -258,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--table-seeds", type=int, default=1, help="episodes per scene for Table 1 (seeds 0..N-1)")
     parser.add_argument("--retrieval-seeds", type=int, default=5, help="image variations per scene (seeds 0..N-1)")
     parser.add_argument("--backend", default="oracle", help="perception backend: oracle | molmo[:DIR] | local:DIR")
+    parser.add_argument("--no-recordings", action="store_true", help="no Rerun recording of each task's seed-0 episode")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -267,12 +276,14 @@ def main(argv: list[str] | None = None) -> int:
     log = sys.stdout
     with tempfile.TemporaryDirectory(prefix="hvlm-eval-") as tmp:
         print(f"Table 1: {len(scenes)} scenes x {args.table_seeds} seed(s), full pipeline as processes", file=log)
-        rows, episodes = run_table1(scenes, list(range(args.table_seeds)), args.backend, Path(tmp), log)
+        rows, episodes = run_table1(scenes, list(range(args.table_seeds)), args.backend, Path(tmp), log,
+                                    record_dir=None if args.no_recordings else args.out)
         failed_logs = {p.name: p.read_text()[-4000:] for p in Path(tmp).glob("*.log")}
     print(f"Retrieval: {len(scenes)} scenes x {args.retrieval_seeds} image variations", file=log)
     retrieval = run_retrieval_eval(scenes, list(range(args.retrieval_seeds)), args.backend, log)
     meta = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
-            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs}
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs,
+            "recordings": [] if args.no_recordings else [f"{s}_seed0.rrd" for s in scenes if (args.out / f"{s}_seed0.rrd").exists()]}
     write_report(args.out, rows, retrieval, episodes, meta)
     n_ok = sum(r["success"] for r in rows)
     print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "
