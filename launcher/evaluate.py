@@ -67,7 +67,7 @@ def expected_grippers(scene_description: str) -> dict[str, str | None]:
 
 
 # -- Table 1 -------------------------------------------------------------------------------------
-def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, log: Any,
+def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, log: Any, *,
                record_dir: Path | None = None) -> tuple[list[dict[str, Any]], dict]:
     """One full-pipeline episode per (scene, seed). Returns the rows and the raw episode results.
 
@@ -283,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     retrieval = run_retrieval_eval(scenes, list(range(args.retrieval_seeds)), args.backend, log)
     meta = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs,
-            "recordings": [] if args.no_recordings else [f"{s}_seed0.rrd" for s in scenes if (args.out / f"{s}_seed0.rrd").exists()]}
+            "recordings": [] if args.no_recordings else sorted(p.name for p in args.out.glob("*_seed0.rrd"))}
     write_report(args.out, rows, retrieval, episodes, meta)
     n_ok = sum(r["success"] for r in rows)
     print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "

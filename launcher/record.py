@@ -60,7 +60,7 @@ def start_recorder(out: Path, *, python: str = sys.executable, timeout_s: float 
         RuntimeError: it exited or did not print :data:`READY_LINE` within ``timeout_s``.
     """
     proc = subprocess.Popen([python, "-m", "launcher.record", "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True)  # same process group: stopped with its parent
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True)  # same group: stopped with its parent
     assert proc.stdout is not None
     end = time.monotonic() + timeout_s
     lines = []

@@ -163,7 +163,7 @@ class RunRecorder:
         todo, self._pending = self._pending[:n], self._pending[n:]
         if not todo:
             return
-        batch = [ent.StatusSample(t, st, self._gt_by_state.pop(st.state_seq, None)) for t, st in todo]
+        batch = [ent.StatusSample(t, st, self._gt_by_state.get(st.state_seq)) for t, st in todo]
         for cols in (*ent.status_columns(batch), *ent.path_columns(self._paths, batch), *ent.ground_truth_columns(batch)):
             self._send(cols)
         self.ticks += len(batch)
