@@ -283,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     retrieval = run_retrieval_eval(scenes, list(range(args.retrieval_seeds)), args.backend, log)
     meta = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs,
-            "recordings": [] if args.no_recordings else sorted(p.name for p in args.out.glob("*_seed0.rrd"))}
+            "recordings": [] if args.no_recordings else [name for s in scenes
+                                                         if (args.out / (name := f"{s}_seed0.rrd")).exists()]}
     write_report(args.out, rows, retrieval, episodes, meta)
     n_ok = sum(r["success"] for r in rows)
     print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "
