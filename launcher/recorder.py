@@ -36,8 +36,8 @@ _GT_KEEP = 200  # ground truths waiting for their status (the status follows wit
 _PAIR_LAG = 3
 
 
-def open_recording(path: Path | None, *, name: str, spawn: bool = False) -> rr.RecordingStream:
-    """A recording stream that writes ``path`` (an ``.rrd``) or streams to a spawned viewer.
+def open_recording(path: Path, *, name: str) -> rr.RecordingStream:
+    """A recording stream that writes ``path`` (an ``.rrd``, streamed: readable while it is written).
 
     Rerun's own ``log_time`` / ``log_tick`` timelines are off: the recording's clocks are the
     log's (``lcm_log_time``) and the controller's (``tick``).
@@ -45,12 +45,8 @@ def open_recording(path: Path | None, *, name: str, spawn: bool = False) -> rr.R
     rec = rr.RecordingStream(APPLICATION_ID)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    if spawn:
-        rec.spawn(default_blueprint=ent.blueprint())
-    else:
-        assert path is not None
-        path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(path, default_blueprint=ent.blueprint())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec.save(path, default_blueprint=ent.blueprint())
     rec.send_recording_name(name)
     return rec
 

@@ -166,7 +166,8 @@ def status_columns(samples: Sequence[StatusSample]) -> list[Columns]:
         per = [samples[i].status.arms[j] for i in keep]
         for kind in HAND_KINDS:
             pos = np.array([getattr(a, kind) for a in per], dtype=np.float64)
-            points = rr.Points3D.columns(positions=pos).partition([1] * len(per))
+            n = len(per)
+            points = rr.Points3D.columns(positions=pos, radii=[0.01] * n, colors=[_HAND_COLORS[kind]] * n).partition([1] * n)
             out.append(Columns(f"world/hands/{name}/{kind}", kt, kk, points))
         for field in _SERIES_3:
             if not hasattr(per[0], field):
@@ -202,7 +203,7 @@ def path_columns(history: dict[tuple[str, str], list[list[float]]], samples: Seq
                     if a is not None:
                         pts.append([float(v) for v in getattr(a, kind)])
             strip = [*pts, [float(v) for v in getattr(arm_status, kind)]]
-            cols = rr.LineStrips3D.columns(strips=[strip], colors=[_HAND_COLORS[kind]], radii=[0.002])
+            cols = rr.LineStrips3D.columns(strips=[strip], colors=[_HAND_COLORS[kind]], radii=[0.003])
             out.append(Columns(f"world/paths/{name}/{kind}", np.array([last.log_time_s]), np.array([last.status.tick]), cols))
     return out
 
@@ -227,8 +228,7 @@ def ground_truth_columns(samples: Sequence[StatusSample]) -> list[Columns]:
     if contacts:
         origins = np.array([c.position for c in contacts], dtype=np.float64)
         vectors = np.array([c.force for c in contacts], dtype=np.float64) * 0.01  # 1 cm per N
-        labels = [f"{c.body_a}<-{c.body_b} {c.normal_force:.1f} N" for c in contacts]
-        cols = rr.Arrows3D.columns(origins=origins, vectors=vectors, labels=labels).partition(lengths)
+        cols = rr.Arrows3D.columns(origins=origins, vectors=vectors, colors=[(230, 40, 40)] * len(contacts)).partition(lengths)
         out.append(Columns("world/contacts", log_t, ticks, cols))
     return out
 
@@ -339,41 +339,51 @@ def table_row(gt: Any) -> Row | None:
     from sim_bridge.scenes import TABLE_CENTER_XY, TABLE_HALF_SIZE, TABLE_TOP_Z
 
     box = rr.Boxes3D(centers=[[TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], TABLE_TOP_Z - 0.02]],
-                     half_sizes=[[TABLE_HALF_SIZE[0], TABLE_HALF_SIZE[1], 0.02]], colors=[(150, 110, 70)],
-                     labels=[f"table ({gt.scene}, seed {gt.seed})"])
+                     half_sizes=[[TABLE_HALF_SIZE[0], TABLE_HALF_SIZE[1], 0.02]], colors=[(150, 110, 70)])
     return Row("world/table", box, static=True)
 
 
 def series_style_rows(arms: Sequence[int], *, has_f_ext: bool = False) -> list[Row]:
     """Static series names and colours for the plots of ``arms`` (``F_ext`` only when the status carries it)."""
     rows = []
-    xyz = rr.SeriesLines(names=["x", "y", "z"], colors=[(230, 80, 80), (80, 190, 80), (80, 120, 240)])
     fields = [f for f in _SERIES_3 if f != "F_ext" or has_f_ext]
     for arm in arms:
         name = arm_name(arm)
-        rows += [Row(f"plots/{name}/{field}", xyz, static=True) for field in fields]
-        rows.append(Row(f"plots/{name}/contact_force", rr.SeriesLines(names=["true contact [N]"], colors=[(0, 0, 0)]),
-                        static=True))
+        # the right arm in strong colours, the left in pale ones
+        colors = [(230, 60, 60), (60, 190, 60), (70, 110, 250)] if arm else [(250, 170, 170), (170, 230, 170), (170, 190, 250)]
+        for field in fields:
+            lines = rr.SeriesLines(names=[f"{name} {field} {axis}" for axis in "xyz"], colors=colors)
+            rows.append(Row(f"plots/{name}/{field}", lines, static=True))
+        contact_color = (255, 255, 255) if arm else (150, 150, 150)
+        rows.append(Row(f"plots/{name}/contact_force", rr.SeriesLines(names=[f"{name} true contact [N]"],
+                                                                       colors=[contact_color]), static=True))
     rows.append(Row("plots/controller/segment_index", rr.SeriesLines(names=["segment index"]), static=True))
     rows.append(Row("plots/controller/mode", rr.SeriesLines(names=["mode (0 wait, 1 idle, 2 run, 3/4 hold)"]), static=True))
     return rows
 
 
+def _per_arm(*fields: str) -> list[str]:
+    return [f"plots/{arm}/{field}" for arm in ("left", "right") for field in fields]
+
+
 def blueprint() -> rrb.Blueprint:
-    """The default layout: 3D world and camera on the left, plots in the middle, text on the right."""
+    """The default layout: 3D world and camera on the left, plots in the middle, label and events on the right."""
+    # Looking at the table from behind and above the robot's right shoulder (world: x forward, z up).
+    eye = rrb.EyeControls3D(position=[0.1, -0.6, 1.15], look_target=[0.5, -0.15, 0.8], eye_up=[0.0, 0.0, 1.0])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin="world", name="world (hand ref / cmd / measured, objects, contacts)"),
+                rrb.Spatial3DView(origin="world", name="world: hand x_ref (blue) / x_cmd (orange) / x (green), objects, contacts",
+                                  eye_controls=eye),
                 rrb.Spatial2DView(origin="camera", name="head camera"),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin="plots", contents=["plots/*/e", "plots/*/e/**"], name="e [m]"),
-                rrb.TimeSeriesView(origin="plots", contents=["plots/*/F_virt", "plots/*/F_ext", "plots/*/contact_force"],
+                rrb.TimeSeriesView(origin="plots", contents=_per_arm("e"), name="e = x_ref - x [m]"),
+                rrb.TimeSeriesView(origin="plots", contents=_per_arm("F_virt", "F_ext", "contact_force"),
                                    name="F_virt [virtual N], F_ext, true contact [N]"),
-                rrb.TimeSeriesView(origin="plots", contents=["plots/*/K", "plots/*/D"], name="K, D applied"),
-                rrb.TimeSeriesView(origin="plots", contents=["plots/*/de", "plots/controller/**"],
+                rrb.TimeSeriesView(origin="plots", contents=_per_arm("K", "D"), name="K, D applied"),
+                rrb.TimeSeriesView(origin="plots", contents=[*_per_arm("de"), "plots/controller/**"],
                                    name="de [m/s], segment, mode"),
             ),
             rrb.Vertical(
@@ -383,5 +393,7 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[4, 4, 3],
         ),
-        collapse_panels=False,
+        rrb.BlueprintPanel(state="hidden"),
+        rrb.SelectionPanel(state="hidden"),
+        rrb.TimePanel(state="collapsed", timeline=TICK),
     )

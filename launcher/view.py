@@ -7,8 +7,8 @@ the ``lcm_log_time`` timeline) and writes a recording of the head-camera frames,
 trace and label, the gain sets and switches, the controller's mode / segment / rejection events,
 the hand reference, command and measurement as 3D points and paths over the table and objects, and
 e, de, F_virt (F_ext where the status carries it), K, D and the true contact force as time series
-(entity tree: :mod:`launcher.rerun_entities`). Without ``--out`` it opens the Rerun viewer when a
-display exists; otherwise it writes ``LOG.rrd`` next to the log and says how to open it.
+(entity tree: :mod:`launcher.rerun_entities`). Without ``--out`` it writes ``LOG.rrd`` next to the
+log and opens it in the Rerun viewer when a display exists, or says how to open it otherwise.
 
 Open a recording with ``.venv/bin/rerun RUN.rrd`` (native viewer) or ``.venv/bin/rerun
 --web-viewer RUN.rrd`` (in a browser; the viewer is inside the rerun-sdk wheel, nothing is
@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -28,7 +30,7 @@ import lcm
 
 from launcher.recorder import RunRecorder, open_recording
 
-__all__ = ["ConversionSummary", "convert_log", "has_display"]
+__all__ = ["ConversionSummary", "convert_log", "has_display", "viewer_executable"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,7 @@ class ConversionSummary:
         per_channel: events per channel.
         rejected: events that failed to decode, per channel.
         ticks: controller statuses logged (start markers excluded).
-        out: the ``.rrd`` written (None when streamed to a viewer).
+        out: the ``.rrd`` written.
         wall_s: [s] conversion time.
     """
 
@@ -48,7 +50,7 @@ class ConversionSummary:
     per_channel: dict[str, int]
     rejected: dict[str, int]
     ticks: int
-    out: Path | None
+    out: Path
     wall_s: float
 
 
@@ -57,14 +59,20 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def convert_log(log_path: Path, out: Path | None, *, spawn: bool = False) -> ConversionSummary:
-    """Convert the lcm-logger log ``log_path`` into the recording ``out`` (or a spawned viewer).
+def viewer_executable() -> str | None:
+    """The Rerun viewer that ships in the rerun-sdk wheel (next to this interpreter), else one on PATH."""
+    beside = Path(sys.executable).parent / "rerun"
+    return str(beside) if beside.is_file() else shutil.which("rerun")
+
+
+def convert_log(log_path: Path, out: Path) -> ConversionSummary:
+    """Convert the lcm-logger log ``log_path`` into the recording ``out`` (.rrd).
 
     Raises:
         OSError: the log cannot be read.
     """
     t0 = time.monotonic()
-    rec = open_recording(out, name=log_path.name, spawn=spawn)
+    rec = open_recording(out, name=log_path.name)
     recorder = RunRecorder(rec)
     events = 0
     log = lcm.EventLog(str(log_path), "r")
@@ -75,8 +83,8 @@ def convert_log(log_path: Path, out: Path | None, *, spawn: bool = False) -> Con
     finally:
         log.close()
     recorder.close()
-    return ConversionSummary(events, dict(recorder.received), dict(recorder.rejected), recorder.ticks,
-                             None if spawn else out, time.monotonic() - t0)
+    return ConversionSummary(events, dict(recorder.received), dict(recorder.rejected), recorder.ticks, out,
+                             time.monotonic() - t0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,10 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.log.is_file():
         print(f"view: no such log: {args.log}", file=sys.stderr)
         return 2
-    spawn = args.out is None and has_display()
-    out = args.out if args.out is not None else (None if spawn else args.log.with_suffix(".rrd"))
+    out = args.out if args.out is not None else args.log.with_suffix(".rrd")
     try:
-        summary = convert_log(args.log, out, spawn=spawn)
+        summary = convert_log(args.log, out)
     except OSError as exc:
         print(f"view: cannot read {args.log}: {exc}", file=sys.stderr)
         return 2
@@ -99,15 +106,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"view: {summary.events} events ({channels}); {summary.ticks} controller ticks; {summary.wall_s:.1f} s")
     if summary.rejected:
         print(f"view: undecodable messages skipped: {summary.rejected}")
-    if spawn:
-        print("view: streamed to the Rerun viewer")
+    print(f"view: wrote {out} ({out.stat().st_size / 1024:.0f} kB)")
+    if args.out is not None:
+        return 0
+    viewer = viewer_executable()
+    if has_display() and viewer is not None:
+        subprocess.Popen([viewer, str(out)], start_new_session=True, stdin=subprocess.DEVNULL)  # outlives this command
+        print(f"view: opened it in the Rerun viewer ({viewer})")
     else:
-        assert out is not None
-        size_kb = out.stat().st_size / 1024
-        print(f"view: wrote {out} ({size_kb:.0f} kB)")
-        if args.out is None:
-            print("view: no display here; open it where there is one with `.venv/bin/rerun "
-                  f"{out}`, or in a browser with `.venv/bin/rerun --web-viewer {out}`")
+        why = "no display here" if viewer is not None else "no Rerun viewer found (pip install rerun-sdk)"
+        print(f"view: {why}; open it where there is a display with `.venv/bin/rerun {out}`, or in a browser "
+              f"with `.venv/bin/rerun --web-viewer {out}`")
     return 0
 
 
