@@ -22,11 +22,16 @@ import time
 from pathlib import Path
 
 from launcher.recorder import RECORDED_CHANNELS, RunRecorder, open_recording
+from lcm_types import channels
 from lcm_types.bus import open_lcm
 
 __all__ = ["READY_LINE", "record", "start_recorder", "stop_recorder"]
 
 READY_LINE = "recorder: listening"
+# LCM drops a subscription's messages beyond its queue capacity (default 30) while the process is
+# not in handle(): a recorder descheduled for half a second on a busy machine would lose statuses.
+_QUEUE_CAPACITY = {channels.CAMERA_IMAGE: 20}
+_DEFAULT_QUEUE_CAPACITY = 5000
 
 
 def record(out: Path, stop: threading.Event, *, url: str | None = None, duration_s: float | None = None) -> RunRecorder:
@@ -38,7 +43,7 @@ def record(out: Path, stop: threading.Event, *, url: str | None = None, duration
         recorder.add(channel, data, time.time())
 
     for channel in RECORDED_CHANNELS:
-        lc.subscribe(channel, on_message)
+        lc.subscribe(channel, on_message).set_queue_capacity(_QUEUE_CAPACITY.get(channel, _DEFAULT_QUEUE_CAPACITY))
     print(f"{READY_LINE} on {', '.join(RECORDED_CHANNELS)}; writing {out}", flush=True)
     end = None if duration_s is None else time.monotonic() + duration_s
     while not stop.is_set() and (end is None or time.monotonic() < end):
@@ -98,12 +103,12 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), time.process_time()
     recorder = record(args.out, stop, url=args.url, duration_s=args.duration)
     counts = ", ".join(f"{k} {v}" for k, v in sorted(recorder.received.items()))
     size_kb = args.out.stat().st_size / 1024 if args.out.exists() else 0.0
     print(f"recorder: {recorder.ticks} controller ticks, messages: {counts or 'none'}; wrote {args.out} "
-          f"({size_kb:.0f} kB) in {time.monotonic() - t0:.0f} s", flush=True)
+          f"({size_kb:.0f} kB) in {time.monotonic() - t0:.0f} s, {time.process_time() - cpu0:.1f} s CPU", flush=True)
     if recorder.rejected:
         print(f"recorder: undecodable messages skipped: {dict(recorder.rejected)}", file=sys.stderr)
     return 0
