@@ -11,8 +11,8 @@ e, de, F_virt (F_ext where the status carries it), K, D and the true contact for
 log and opens it in the Rerun viewer when a display exists, or says how to open it otherwise.
 
 Open a recording with ``.venv/bin/rerun RUN.rrd`` (native viewer) or ``.venv/bin/rerun
---web-viewer RUN.rrd`` (in a browser; the viewer is inside the rerun-sdk wheel, nothing is
-downloaded).
+--web-viewer --bind 127.0.0.1 RUN.rrd`` (in a browser; the viewer is inside the rerun-sdk wheel,
+nothing is downloaded).
 """
 
 from __future__ import annotations
@@ -111,12 +111,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     viewer = viewer_executable()
     if has_display() and viewer is not None:
-        subprocess.Popen([viewer, str(out)], start_new_session=True, stdin=subprocess.DEVNULL)  # outlives this command
-        print(f"view: opened it in the Rerun viewer ({viewer})")
+        proc = subprocess.Popen([viewer, str(out)], start_new_session=True, stdin=subprocess.DEVNULL,  # outlives this command
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        print(f"view: opened it in the Rerun viewer ({viewer}, pid {proc.pid})")
     else:
         why = "no display here" if viewer is not None else "no Rerun viewer found (pip install rerun-sdk)"
         print(f"view: {why}; open it where there is a display with `.venv/bin/rerun {out}`, or in a browser "
-              f"with `.venv/bin/rerun --web-viewer {out}`")
+              f"with `.venv/bin/rerun --web-viewer --bind 127.0.0.1 {out}` (http://127.0.0.1:9090)")
     return 0
 
 
