@@ -5,23 +5,22 @@ Every function here turns decoded contract messages into plain descriptions of w
 once). :class:`launcher.recorder.RunRecorder` sends them to a recording; the tests check them
 directly. Entity tree (``ARM`` is ``left`` / ``right``, every vector in the world frame):
 
-=================================  ================================================================
-``camera/head``                    head-camera frames (``EncodedImage``: JPEG/PNG)
-``perception/trace``               one ``TextLog`` per question asked, then the label
-``perception/label``               the label and its whole question trace (``TextDocument``)
-``events/gains``                   gain sets received, gain switches and transitions (``TextLog``)
-``events/controller``              mode, task, segment, rejection, fault events (``TextLog``)
-``events/task_command``            START / STOP commands (``TextLog``)
-``world/table``                    the sim's table top (``Boxes3D``, static; sim logs only)
-``world/objects/NAME``             scene object positions from ``SIM_GROUND_TRUTH`` (``Points3D``)
-``world/contacts``                 contact forces on the hands and objects (``Arrows3D``)
-``world/hands/ARM/{x_ref,x_cmd,x}`` reference / command / measured hand position (``Points3D``)
-``world/paths/ARM/{x_ref,x_cmd,x}`` the same as paths so far (``LineStrips3D``)
-``plots/ARM/{e,de,F_virt,K,D}``    impedance telemetry, 3 series each (``Scalars``)
-``plots/ARM/F_ext``                estimated external force, where ``arm_status_t`` carries it
-``plots/ARM/contact_force``        the simulator's true hand contact force [N]
-``plots/controller/{segment_index,mode}``  as numbers, to line events up with the plots
-=================================  ================================================================
+- ``camera/head``: head-camera frames (``EncodedImage``: JPEG/PNG)
+- ``perception/trace``: one ``TextLog`` per question asked, then the label
+- ``perception/label``: the label and its whole question trace (``TextDocument``)
+- ``events/gains``: gain sets received, gain switches and transitions (``TextLog``)
+- ``events/controller``: mode, task, segment, rejection, fault events (``TextLog``)
+- ``events/task_command``: START / STOP commands (``TextLog``)
+- ``events/recorder``: messages that failed to decode (``TextLog``, from :mod:`launcher.recorder`)
+- ``world/table``: the sim's table top (``Boxes3D``, static; sim logs only)
+- ``world/objects/NAME``: scene object positions from ``SIM_GROUND_TRUTH`` (``Points3D``)
+- ``world/contacts``: contact forces at the contact points, 1 cm per N (``Arrows3D``)
+- ``world/hands/ARM/{x_ref,x_cmd,x}``: reference / command / measured hand position (``Points3D``)
+- ``world/paths/ARM/{x_ref,x_cmd,x}``: the same as paths so far (``LineStrips3D``)
+- ``plots/ARM/{e,de,F_virt,K,D}``: impedance telemetry, 3 series each (``Scalars``)
+- ``plots/ARM/F_ext``: estimated external force, where ``arm_status_t`` carries it
+- ``plots/ARM/contact_force``: the simulator's true hand contact force [N]
+- ``plots/controller/{segment_index,mode}``: as numbers, to line events up with the plots
 
 Timelines: ``lcm_log_time`` (the time the message was logged: lcm-logger's receive time, or the
 live recorder's) and ``tick`` (the controller tick; messages between ticks get the last tick seen,
