@@ -71,8 +71,8 @@ class _Listener:
         self.status: Any = None
         self.gt: Any = None
         self.recording = False
-        self.samples: list[tuple[Any, Any]] = []  # (status, gt of the same state)
-        self._gt_by_state: dict[int, Any] = {}
+        self._statuses: list[Any] = []  # every status while recording
+        self._gt_by_state: dict[int, Any] = {}  # ground truth by the state it describes
         self.contract_errors: list[str] = []
         for ch in (channels.TASK_LABEL, channels.GAIN_SET, channels.CONTROLLER_STATUS, channels.SIM_GROUND_TRUTH):
             lc.subscribe(ch, self._on)
@@ -90,13 +90,22 @@ class _Listener:
         elif channel == channels.SIM_GROUND_TRUTH:
             self.gt = msg
             self._gt_by_state[msg.state_seq] = msg
-            if len(self._gt_by_state) > 200:
+            if not self.recording and len(self._gt_by_state) > 200:
                 for k in sorted(self._gt_by_state)[:100]:
                     del self._gt_by_state[k]
         else:
             self.status = msg
             if self.recording and msg.tick >= 0:
-                self.samples.append((msg, self._gt_by_state.get(msg.state_seq)))
+                self._statuses.append(msg)
+
+    @property
+    def samples(self) -> list[tuple[Any, Any]]:
+        """(status, ground truth of the same state or None) for every recorded status.
+
+        Paired by ``state_seq`` when asked, not when the status arrives: on a loaded machine a
+        status can reach this process before the ground truth of the state it answered.
+        """
+        return [(st, self._gt_by_state.get(st.state_seq)) for st in self._statuses]
 
 
 _STOP = threading.Event()
@@ -216,6 +225,8 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
         bar.refresh()
     bar.close()
     ls.recording = False
+    for _ in range(5):  # the ground truth of the last recorded states may still be on its way
+        _handle(lc, 20)
     end_status = ls.status
     if end_status.mode in (controller_status_t.MODE_HOLD_FAULT, controller_status_t.MODE_HOLD_STALE):
         res.faults.append(end_status.fault_reason)
