@@ -103,6 +103,12 @@ def _print_eval(rep: dict[str, Any]) -> None:
     print("PASSED" if rep["passed"] else f"FAILED thresholds {rep['thresholds']}")
 
 
+def _gripper_line(cal: dict[str, Any], in_use: float) -> str:
+    return (f"stage 2: known objects min {cal['gripper_known_min']:.3f}, unknown objects max {cal['gripper_unknown_max']:.3f};"
+            f" separable {cal['gripper_separable']}; suggested gripper floor {cal['gripper_suggested_floor']:.2f}"
+            f" (in use: {in_use:.2f})")
+
+
 def _serve(args: argparse.Namespace, config: RetrieverConfig) -> int:
     from lcm_types.bus import open_lcm  # only the process needs LCM
     from retrieval.node import GainSetPublisher, run_forever
@@ -167,7 +173,11 @@ def main(argv: list[str] | None = None) -> int:
             cal = calibrate(retriever, cases)
             if args.json:
                 print(json.dumps(cal))
+            elif cal["separable"] is None:
+                print(_gripper_line(cal, retriever.gripper_floor))
             else:
+                if cal["gripper_separable"] is not None:
+                    print(_gripper_line(cal, retriever.gripper_floor))
                 print(
                     f"in-distribution: n {cal['n_in_distribution']}, min {cal['in_distribution_min']:.3f},"
                     f" median {cal['in_distribution_median']:.3f}"

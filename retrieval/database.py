@@ -54,7 +54,10 @@ DEFAULT_GRIPPER_DB = _DATA / "gripper_db.json"
 _TOP_KEYS = {"schema", "schema_version", "entries"}
 _TOP_OPTIONAL = {"comment"}
 _IMP_KEYS = {"id", "scenario_id", "scenario", "descriptions", "trajectory", "arms", "notes"}
+_IMP_OPTIONAL = frozenset({"aliases", "validation"})
 _ARM_KEYS = {"K", "D", "provenance", "gripper", "gripper_context"}
+_ARM_OPTIONAL = frozenset({"gripper_categories"})
+_GRIP_OPTIONAL = frozenset({"aliases"})
 _PROV_KEYS = {"K", "D"}
 _GRIP_KEYS = {
     "id",
@@ -124,6 +127,9 @@ class _Ctx:
             out.append(text)
         return tuple(out)
 
+    def optional_texts(self, obj: Mapping[str, Any], key: str) -> tuple[str, ...]:
+        return self.texts(obj, key) if key in obj else ()
+
     def vector3(self, value: Any, field: str) -> tuple[float, float, float]:
         if not isinstance(value, list) or len(value) != 3:
             n = len(value) if isinstance(value, list) else type(value).__name__
@@ -181,12 +187,18 @@ def _entry_ctx(file: str, raw: Any, index: int, seen: dict[str, int]) -> tuple[_
 
 def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
     field = f"arms.{name}"
-    ctx.keys(raw, field, _ARM_KEYS)
+    ctx.keys(raw, field, _ARM_KEYS, _ARM_OPTIONAL)
     prov = raw["provenance"]
     ctx.keys(prov, f"{field}.provenance", _PROV_KEYS)
     context = raw["gripper_context"]
     if context is not None and (not isinstance(context, str) or not context.strip()):
         raise ctx.error(f"{field}.gripper_context", f"expected null or a non-empty string, got {context!r}")
+    cats_raw = raw.get("gripper_categories")
+    cats: tuple[str, ...] | None = None
+    if cats_raw is not None:
+        if not isinstance(cats_raw, list) or not cats_raw:
+            raise ctx.error(f"{field}.gripper_categories", f"expected null or a non-empty list, got {cats_raw!r}")
+        cats = tuple(ctx.choice(c, f"{field}.gripper_categories[{i}]", CATEGORIES) for i, c in enumerate(cats_raw))
     return ArmGainSpec(
         arm=ARM_NAMES[name],
         K=ctx.vector3(raw["K"], f"{field}.K"),
@@ -195,7 +207,23 @@ def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
         provenance_D=ctx.provenance3(prov["D"], f"{field}.provenance.D"),
         gripper=ctx.choice(raw["gripper"], f"{field}.gripper", GRIPPER_MODES),
         gripper_context=context,
+        gripper_categories=cats,
     )
+
+
+_VALIDATION_KEYS = {"candidate_sha256", "accepted_utc", "code_version", "task", "n_trials", "best_score"}
+
+
+def _validation(ctx: _Ctx, raw: Any) -> tuple[dict, ...]:  # type: ignore[type-arg]
+    if not isinstance(raw, list):
+        raise ctx.error("validation", f"expected a list of records, got {type(raw).__name__}")
+    out = []
+    for i, rec in enumerate(raw):
+        ctx.keys(rec, f"validation[{i}]", _VALIDATION_KEYS, frozenset({"trials_file", "notes"}))
+        if not isinstance(rec["candidate_sha256"], str) or len(rec["candidate_sha256"]) != 64:
+            raise ctx.error(f"validation[{i}].candidate_sha256", "expected a 64-hex SHA-256")
+        out.append(dict(rec))
+    return tuple(out)
 
 
 def parse_impedance_db(doc: Any, source: str = "<impedance db>") -> ImpedanceDatabase:
@@ -216,7 +244,7 @@ def parse_impedance_db(doc: Any, source: str = "<impedance db>") -> ImpedanceDat
     entries = []
     for index, raw in enumerate(entries_raw):
         ctx, entry_id = _entry_ctx(source, raw, index, seen)
-        ctx.keys(raw, None, _IMP_KEYS)
+        ctx.keys(raw, None, _IMP_KEYS, _IMP_OPTIONAL)
         arms_raw = raw["arms"]
         if not isinstance(arms_raw, Mapping) or not arms_raw:
             raise ctx.error("arms", "expected a non-empty object keyed by arm name")
@@ -233,6 +261,8 @@ def parse_impedance_db(doc: Any, source: str = "<impedance db>") -> ImpedanceDat
                 trajectory=ctx.choice(raw["trajectory"], "trajectory", TRAJECTORIES),
                 arms=arms,
                 notes=ctx.string(raw, "notes", "notes", allow_empty=True),
+                aliases=ctx.optional_texts(raw, "aliases"),
+                validation=_validation(ctx, raw.get("validation", [])),
             )
         )
     return ImpedanceDatabase(entries=tuple(entries), content_sha256=_sha256(doc), source=source)
@@ -256,7 +286,7 @@ def parse_gripper_db(doc: Any, source: str = "<gripper db>") -> GripperDatabase:
     entries = []
     for index, raw in enumerate(entries_raw):
         ctx, entry_id = _entry_ctx(source, raw, index, seen)
-        ctx.keys(raw, None, _GRIP_KEYS)
+        ctx.keys(raw, None, _GRIP_KEYS, _GRIP_OPTIONAL)
         width = ctx.number(raw["nominal_width_m"], "nominal_width_m")
         if width <= 0.0:
             raise ctx.error("nominal_width_m", f"{width} m must be > 0")
@@ -297,6 +327,7 @@ def parse_gripper_db(doc: Any, source: str = "<gripper db>") -> GripperDatabase:
                 effort_max_nm=effort,
                 provenance=ctx.choice(raw["provenance"], "provenance", PROVENANCES),
                 notes=ctx.string(raw, "notes", "notes", allow_empty=True),
+                aliases=ctx.optional_texts(raw, "aliases"),
             )
         )
     return GripperDatabase(entries=tuple(entries), content_sha256=_sha256(doc), source=source)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -182,17 +182,21 @@ def evaluate(retriever: Retriever, cases: list[Case]) -> dict[str, Any]:
 
 
 def calibrate(retriever: Retriever, cases: list[Case]) -> dict[str, Any]:
-    """Stage-1 best-score distributions of in-distribution vs OOD cases, and a suggested floor.
+    """Stage-1 action-score distributions of in-distribution vs OOD cases, and a suggested floor.
 
     The suggestion is the midpoint between the highest OOD score and the lowest in-distribution
     score, rounded to 0.01 (``separable`` false when the two overlap: then no floor separates them
     and the descriptions or the case file need work).
     """
-    unbounded = Retriever(retriever.embedder, retriever.kb, ood_floor=-2.0)
-    ind = sorted(unbounded.query(c.text).task_score for c in cases if c.task_id is not None)
-    ood = sorted(unbounded.query(c.text).task_score for c in cases if c.task_id is None)
+    unbounded = Retriever(retriever.embedder, retriever.kb, options=replace(retriever.options, ood_floor=-9.0))
+    ind = sorted(unbounded.query(c.text).action_score for c in cases if c.task_id is not None)
+    ood = sorted(unbounded.query(c.text).action_score for c in cases if c.task_id is None)
+    grip = _gripper_calibration(retriever, cases)
     if not ind or not ood:
-        raise DatabaseError("calibration cases", None, None, "need both in-distribution and out-of-distribution cases")
+        if grip["gripper_separable"] is None:
+            raise DatabaseError("calibration cases", None, None,
+                                "need in-distribution and out-of-distribution cases, or known and unknown objects")
+        return {"n_in_distribution": len(ind), "n_ood": len(ood), "separable": None, "suggested_floor": None, **grip}
     lo, hi = ood[-1], ind[0]
     return {
         "n_in_distribution": len(ind),
@@ -205,4 +209,39 @@ def calibrate(retriever: Retriever, cases: list[Case]) -> dict[str, Any]:
         "suggested_floor": round((lo + hi) / 2.0, 2),
         "in_distribution_scores": ind,
         "ood_scores": ood,
+        **grip,
+    }
+
+
+def _gripper_calibration(retriever: Retriever, cases: list[Case]) -> dict[str, Any]:
+    """Stage-2 scores of arms expected to get an entry vs arms whose object the database lacks.
+
+    An in-distribution case whose ``gripper`` names an id for an arm counts as *known*; one that
+    gives ``null`` for an arm the matched task makes retrieve counts as *unknown* (e.g. "pick up the
+    stapler"): below the floor, that arm must get no gripper entry.
+    """
+    unbounded = Retriever(retriever.embedder, retriever.kb,
+                          options=replace(retriever.options, gripper_floor=-9.0, ood_floor=-9.0))
+    known: list[float] = []
+    unknown: list[float] = []
+    for c in cases:
+        if c.task_id is None or c.gripper is None:
+            continue
+        r = unbounded.query(c.text)
+        for arm in r.arms:
+            name = arm_name(arm.arm)
+            if name not in c.gripper or arm.gripper.score is None:
+                continue
+            (known if c.gripper[name] is not None else unknown).append(arm.gripper.score)
+    if not known or not unknown:
+        return {"gripper_separable": None, "gripper_suggested_floor": None}
+    known.sort()
+    unknown.sort()
+    return {
+        "gripper_known_min": known[0],
+        "gripper_unknown_max": unknown[-1],
+        "gripper_separable": known[0] > unknown[-1],
+        "gripper_suggested_floor": round((known[0] + unknown[-1]) / 2.0, 2),
+        "gripper_known_scores": known,
+        "gripper_unknown_scores": unknown,
     }

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from functools import cached_property
 
 from retrieval.embedder import Embedder
 from retrieval.index import EntryIndex
+from retrieval.lexical import LexicalIndex
 from retrieval.schema import SCHEMA_VERSION, GripperDatabase, ImpedanceDatabase
 
 __all__ = ["KnowledgeBase", "build_knowledge_base", "database_version", "index_key"]
@@ -52,6 +54,21 @@ class KnowledgeBase:
     gripper_index: EntryIndex
     embedder_identity: str
     key: str
+
+    @cached_property
+    def task_lexical(self) -> LexicalIndex:
+        """Stage-1 lexical index: every task's alias phrases (action verbs)."""
+        return LexicalIndex.build([e.aliases for e in self.impedance.entries])
+
+    @cached_property
+    def gripper_lexical(self) -> LexicalIndex:
+        """Stage-2 lexical index: every object's name, id words and aliases."""
+        return LexicalIndex.build([(e.name, e.id.replace("_", " "), *e.aliases) for e in self.gripper.entries])
+
+    @cached_property
+    def object_vocabulary(self) -> frozenset[str]:
+        """Every word stem of the objects' names and aliases (masked out of the action query)."""
+        return frozenset(stem for entry in self.gripper_lexical.phrases for phrase in entry for stem in phrase)
 
     @property
     def version(self) -> str:

@@ -29,6 +29,8 @@ class GripperMatch:
         category: object category; ``None`` when nothing is held.
         query: the stage-2 query text (scenario context + label); ``""`` when not retrieved.
         runner_up: ``(gripper_id, score)`` of the second-best entry, or ``None``.
+        below_floor: stage 2 ran but no entry reached the gripper floor: no gripper entry, the
+            gripper stays open and the controller refuses grasp tasks for this arm.
     """
 
     gripper_id: str | None
@@ -39,6 +41,7 @@ class GripperMatch:
     category: str | None
     query: str
     runner_up: tuple[str, float] | None
+    below_floor: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,6 +78,15 @@ class RetrievalResult:
         ood_floor: the similarity floor used.
         arms: per-arm gains, arm order (left before right).
         database_version: version + content hashes of the databases.
+        interpolated: the gains are blended from the nearest validated entries (no entry passed the
+            floor; only with interpolation enabled); ``is_default`` is false then, and
+            ``out_of_distribution`` stays true so a controller that does not know the flag refuses it.
+        sources: ``(task_id, weight)`` of the blended entries (weights sum to 1); empty otherwise.
+        k_range: [virtual N/m] ``(min, max)`` over every database K component: the clamp of a blend.
+        d_range: [virtual N s/m] ``(min, max)`` over every database D component.
+        gripper_floor: the stage-2 floor used.
+        action_score: best per-task action evidence (dense + lexical, no object term): what the
+            out-of-distribution floor is compared with (-1 when nothing was searched).
     """
 
     query: str
@@ -89,6 +101,12 @@ class RetrievalResult:
     ood_floor: float
     arms: tuple[ArmResult, ...]
     database_version: str
+    interpolated: bool = False
+    sources: tuple[tuple[str, float], ...] = ()
+    k_range: tuple[float, float] = (0.0, 0.0)
+    d_range: tuple[float, float] = (0.0, 0.0)
+    gripper_floor: float = 0.0
+    action_score: float = -1.0
 
     def arm(self, arm: Arm) -> ArmResult | None:
         """The result of ``arm``, or ``None`` if this task does not use it."""
@@ -119,10 +137,15 @@ class RetrievalResult:
                     "close_rad": a.gripper.close_rad,
                     "effort_max_nm": a.gripper.effort_max_nm,
                     "category": a.gripper.category,
+                    "below_floor": a.gripper.below_floor,
                 }
                 for a in self.arms
             },
             "K": {arm_name(a.arm): list(a.K) for a in self.arms},
             "D": {arm_name(a.arm): list(a.D) for a in self.arms},
             "database_version": self.database_version,
+            "interpolated": self.interpolated,
+            "sources": [{"task_id": t, "weight": w} for t, w in self.sources],
+            "gripper_floor": self.gripper_floor,
+            "action_score": self.action_score,
         }

@@ -1,15 +1,23 @@
 """Two-stage retrieval: task label -> impedance entry -> gripper entry per arm (the paper's RAG step).
 
-1. **Stage 1.** The label is embedded and searched in the impedance index; the entry with the best
-   description wins. If its cosine similarity is below the floor
-   (:data:`retrieval.defaults.OOD_FLOOR`), no task is chosen: the result is out of distribution and
-   carries the conservative default gain set, flagged ``is_default``. A label ``"unknown"`` (what
-   perception publishes when its question tree reaches no task) or an empty label gives the same
-   default without searching.
+0. **Distractors out.** Clauses that name an object the robot must not act on ("next to the cup",
+   "not the banana", "leave the sponge alone") are cut from the label first
+   (:func:`retrieval.text.strip_distractors`).
+1. **Stage 1.** Every task entry gets a fused score (:mod:`retrieval.scoring`): the best cosine of
+   the label against its descriptions (MiniLM + FAISS), plus its action aliases found in the label
+   (lexical), plus the object structure (the category of a named object against the categories
+   the entry's arms hold). Below the floor (:data:`retrieval.defaults.OOD_FLOOR`) no task is
+   chosen: the result is out of distribution and carries the conservative default gain set,
+   flagged ``is_default`` - or, with interpolation enabled and validated entries close enough, a
+   blend of them flagged ``interpolated`` (:mod:`retrieval.interpolate`). A label ``"unknown"`` or
+   an empty label gives the default without searching.
 2. **Stage 2.** For every arm of the entry that holds an object, the query is the arm's context
-   (its ``gripper_context``, or else the entry's scenario description) concatenated with the
-   label; it is searched in the gripper index and the best entry gives the open/close angles.
-   For bimanual tasks each arm has its own context, hence its own gripper entry.
+   (its ``gripper_context``, or else the entry's scenario) concatenated with the label; gripper
+   entries of the categories the arm can hold are scored (dense + the object's names, materials
+   and categories found in the label) and the best one gives the angles and the effort limit.
+   Below the gripper floor (:data:`retrieval.defaults.GRIPPER_FLOOR`) the arm gets **no** gripper
+   entry: the gripper stays open, the arm is flagged ``below_floor`` and the controller refuses
+   grasp tasks for it.
 
 Everything here is a deterministic function of the label, the knowledge base and the embedder; no
 I/O. See :mod:`retrieval.defaults` for how the controller must treat a default gain set.
@@ -17,18 +25,23 @@ I/O. See :mod:`retrieval.defaults` for how the controller must treat a default g
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field, replace
 from typing import Final
 
 import numpy as np
+import numpy.typing as npt
 
-from retrieval.defaults import OOD_FLOOR, default_arms
+from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR, default_arms
 from retrieval.embedder import Embedder
 from retrieval.errors import RetrievalError
+from retrieval.interpolate import blend, database_ranges
 from retrieval.knowledge_base import KnowledgeBase
 from retrieval.result import ArmResult, GripperMatch, RetrievalResult
 from retrieval.schema import ArmGainSpec, ImpedanceEntry
+from retrieval.scoring import ScoringParams, action_scores, object_signal, stage1_scores, stage2_scores
+from retrieval.text import mask_words, strip_distractors
 
-__all__ = ["UNKNOWN_LABELS", "Retriever", "normalize_label", "retrieve", "stage2_query"]
+__all__ = ["UNKNOWN_LABELS", "RetrievalOptions", "Retriever", "normalize_label", "retrieve", "stage2_query"]
 
 UNKNOWN_LABELS: Final = frozenset({"", "unknown"})
 N_CANDIDATES: Final = 3
@@ -44,13 +57,37 @@ def stage2_query(context: str, label: str) -> str:
     return f"{context.strip()} {label}"
 
 
-def _no_gripper() -> GripperMatch:
+@dataclass(frozen=True, kw_only=True)
+class RetrievalOptions:
+    """Floors, fusion weights and the interpolation switch.
+
+    Attributes:
+        ood_floor: fused stage-1 score below which the label is out of distribution.
+        gripper_floor: fused stage-2 score below which an arm gets no gripper entry.
+        interpolate: blend validated entries when no task passes ``ood_floor`` (off by default).
+        interp_floor: lowest fused stage-1 score that takes part in a blend.
+        scoring: the fusion weights.
+    """
+
+    ood_floor: float = OOD_FLOOR
+    gripper_floor: float = GRIPPER_FLOOR
+    interpolate: bool = False
+    interp_floor: float = INTERP_FLOOR
+    scoring: ScoringParams = field(default_factory=ScoringParams)
+
+
+def _no_gripper(*, below_floor: bool = False, query: str = "", score: float | None = None,
+                runner_up: tuple[str, float] | None = None) -> GripperMatch:
     return GripperMatch(
-        gripper_id=None, score=None, open_rad=0.0, close_rad=0.0, effort_max_nm=0.0, category=None, query="", runner_up=None
+        gripper_id=None, score=score, open_rad=0.0, close_rad=0.0, effort_max_nm=0.0, category=None, query=query,
+        runner_up=runner_up, below_floor=below_floor,
     )
 
 
-def _default(query: str, reason: str, kb: KnowledgeBase, *, floor: float, score: float, cands: tuple) -> RetrievalResult:  # type: ignore[type-arg]
+def _default(query: str, reason: str, kb: KnowledgeBase, opts: RetrievalOptions, *, score: float, cands: tuple,  # type: ignore[type-arg]
+             arms: tuple[ArmResult, ...] | None = None, sources: tuple[tuple[str, float], ...] = ()) -> RetrievalResult:
+    """The flagged result when no task is chosen: the default gains, or a blend (``arms`` given)."""
+    k_range, d_range = database_ranges(kb.impedance)
     return RetrievalResult(
         query=query,
         task_id=None,
@@ -59,35 +96,79 @@ def _default(query: str, reason: str, kb: KnowledgeBase, *, floor: float, score:
         task_score=score,
         candidates=cands,
         out_of_distribution=True,
-        is_default=True,
+        is_default=arms is None,
         reason=reason,
-        ood_floor=floor,
-        arms=default_arms(),
+        ood_floor=opts.ood_floor,
+        arms=default_arms() if arms is None else arms,
         database_version=kb.version,
+        interpolated=arms is not None,
+        sources=sources,
+        k_range=k_range,
+        d_range=d_range,
+        gripper_floor=opts.gripper_floor,
+        action_score=score,
     )
 
 
-def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: float = OOD_FLOOR) -> RetrievalResult:
+def _all_scores(index_hits: list[tuple[int, float]], n: int) -> npt.NDArray[np.float64]:
+    out = np.full(n, -1.0)
+    for i, score in index_hits:
+        out[i] = score
+    return out
+
+
+def _named_categories(query: str, kb: KnowledgeBase, opts: RetrievalOptions) -> frozenset[str]:
+    lex = kb.gripper_lexical.scores(query)
+    return frozenset(kb.gripper.entries[i].category for i in np.flatnonzero(lex >= opts.scoring.mention_min))
+
+
+def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: float | None = None,
+             options: RetrievalOptions | None = None) -> RetrievalResult:
     """Run both stages for one task label.
 
     Args:
         label: task label text from perception (or typed by hand).
         embedder: the model that built ``kb`` (same identity).
         kb: databases and indices.
-        ood_floor: stage-1 cosine similarity below which the label is out of distribution.
+        ood_floor: overrides ``options.ood_floor`` (kept for callers of the one-floor API).
+        options: floors, weights, interpolation; defaults: :class:`RetrievalOptions`.
 
     Returns:
         The result; ``is_default`` and ``out_of_distribution`` are set when no task was chosen.
     """
+    opts = options or RetrievalOptions()
+    if ood_floor is not None:
+        opts = replace(opts, ood_floor=ood_floor)
     query = normalize_label(label)
     if query.lower() in UNKNOWN_LABELS:
-        return _default(query, "label_unknown", kb, floor=ood_floor, score=-1.0, cands=())
-    hits = kb.task_index.search(embedder.embed([query])[0], k_entries=N_CANDIDATES)
-    cands = tuple((kb.impedance.entries[i].id, score) for i, score in hits)
-    best_index, best_score = hits[0]
-    if best_score < ood_floor:
-        return _default(query, "below_floor", kb, floor=ood_floor, score=best_score, cands=cands)
+        return _default(query, "label_unknown", kb, opts, score=-1.0, cands=())
+    clean, _removed = strip_distractors(query)
+    n = len(kb.impedance.entries)
+    masked = mask_words(clean, kb.object_vocabulary)
+    vectors = embedder.embed([clean, masked] if opts.scoring.mask_objects and masked != clean else [clean])
+    per_text = [_all_scores(kb.task_index.search(v, k_entries=n), n) for v in vectors]
+    # Ranking: the label as written, or its action with the named objects masked out, whichever
+    # fits better. The floor: the label as written only (masking makes any text look like a task).
+    dense, dense_as_written = np.max(per_text, axis=0), per_text[0]
+    lex = kb.task_lexical.scores(clean)
+    entries = kb.impedance.entries
+    obj = object_signal([e.categories() for e in entries], [any(a.gripper == "retrieve" for a in e.arms) for e in entries],
+                        _named_categories(clean, kb, opts))
+    fused = stage1_scores(dense, lex, obj, opts.scoring)
+    action = action_scores(dense_as_written, lex, opts.scoring)
+    order = [int(i) for i in np.argsort(-fused, kind="stable")]
+    cands = tuple((entries[i].id, float(fused[i])) for i in order[:N_CANDIDATES])
+    best_index, best_score = order[0], float(fused[order[0]])
+    if float(action.max()) < opts.ood_floor:
+        best_score = float(action.max())
+        if opts.interpolate:
+            blended = blend(kb.impedance, [(i, float(action[i])) for i in order], opts.interp_floor)
+            if blended is not None:
+                return _default(query, "interpolated", kb, opts, score=best_score, cands=cands, arms=blended[0],
+                                sources=blended[1])
+        return _default(query, "below_floor", kb, opts, score=best_score, cands=cands)
     entry = kb.impedance.entries[best_index]
+    k_range, d_range = database_ranges(kb.impedance)
     return RetrievalResult(
         query=query,
         task_id=entry.id,
@@ -98,24 +179,44 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
         out_of_distribution=False,
         is_default=False,
         reason="matched",
-        ood_floor=ood_floor,
-        arms=_stage2(entry, query, embedder, kb),
+        ood_floor=opts.ood_floor,
+        arms=_stage2(entry, clean, embedder, kb, opts),
         database_version=kb.version,
+        k_range=k_range,
+        d_range=d_range,
+        gripper_floor=opts.gripper_floor,
+        action_score=float(action.max()),
     )
 
 
-def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: KnowledgeBase) -> tuple[ArmResult, ...]:
+def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: KnowledgeBase,
+            opts: RetrievalOptions) -> tuple[ArmResult, ...]:
     wanted: list[ArmGainSpec] = [a for a in entry.arms if a.gripper == "retrieve"]
     texts = [stage2_query(a.gripper_context or entry.scenario, query) for a in wanted]
     matches: dict[int, GripperMatch] = {}
     vectors = embedder.embed(texts) if texts else np.zeros((0, kb.gripper_index.dim), dtype=np.float32)
+    n = len(kb.gripper.entries)
+    label_lex = kb.gripper_lexical.scores(query)
     for spec, text, vector in zip(wanted, texts, vectors, strict=True):
-        hits = kb.gripper_index.search(vector, k_entries=2)
-        g = kb.gripper.entries[hits[0][0]]
-        runner = (kb.gripper.entries[hits[1][0]].id, hits[1][1]) if len(hits) > 1 else None
+        dense = _all_scores(kb.gripper_index.search(vector, k_entries=n), n)
+        allowed = [i for i, g in enumerate(kb.gripper.entries)
+                   if spec.gripper_categories is None or g.category in spec.gripper_categories]
+        # An object the label names decides; a label that names none leaves it to the task's own
+        # context ("holds a massage ball"), whose object names then count as the lexical signal.
+        named = any(label_lex[i] >= opts.scoring.mention_min for i in allowed)
+        lex = label_lex if named else kb.gripper_lexical.scores(text)
+        fused = stage2_scores(dense, lex, opts.scoring)
+        ranked = sorted(allowed, key=lambda i: (-fused[i], i))
+        best = ranked[0]
+        runner = (kb.gripper.entries[ranked[1]].id, float(fused[ranked[1]])) if len(ranked) > 1 else None
+        if fused[best] < opts.gripper_floor:
+            matches[int(spec.arm)] = _no_gripper(below_floor=True, query=text, score=float(fused[best]),
+                                                 runner_up=(kb.gripper.entries[best].id, float(fused[best])))
+            continue
+        g = kb.gripper.entries[best]
         matches[int(spec.arm)] = GripperMatch(
             gripper_id=g.id,
-            score=hits[0][1],
+            score=float(fused[best]),
             open_rad=g.open_rad,
             close_rad=g.close_rad,
             effort_max_nm=g.effort_max_nm,
@@ -132,16 +233,29 @@ class Retriever:
     Args:
         embedder: the model.
         kb: databases and indices built with ``embedder``.
-        ood_floor: see :func:`retrieve`.
+        ood_floor: overrides ``options.ood_floor``.
+        options: see :class:`RetrievalOptions`.
     """
 
-    def __init__(self, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: float = OOD_FLOOR) -> None:
+    def __init__(self, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: float | None = None,
+                 options: RetrievalOptions | None = None) -> None:
         if embedder.identity != kb.embedder_identity:
             raise RetrievalError(f"knowledge base built with {kb.embedder_identity}, not {embedder.identity}")
         self.embedder = embedder
         self.kb = kb
-        self.ood_floor = ood_floor
+        opts = options or RetrievalOptions()
+        self.options = opts if ood_floor is None else replace(opts, ood_floor=ood_floor)
+
+    @property
+    def ood_floor(self) -> float:
+        """The stage-1 floor in use."""
+        return self.options.ood_floor
+
+    @property
+    def gripper_floor(self) -> float:
+        """The stage-2 floor in use."""
+        return self.options.gripper_floor
 
     def query(self, label: str) -> RetrievalResult:
         """:func:`retrieve` for ``label``."""
-        return retrieve(label, self.embedder, self.kb, ood_floor=self.ood_floor)
+        return retrieve(label, self.embedder, self.kb, options=self.options)

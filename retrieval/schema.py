@@ -42,8 +42,10 @@ GRIPPER_SCHEMA: Final = "hvlm.gripper_db"
 # Trajectories rt_controller implements; an impedance entry must name one of them.
 TRAJECTORIES: Final = frozenset({"follow_surface", "apply_pressure", "dual_placement", "tool_poke", "grasp_lift", "place_single"})
 # paper_table1: the value is the HumanoidVLM paper's Table 1. project_default_unvalidated: chosen
-# by this project, never validated on hardware.
-PROVENANCES: Final = frozenset({"paper_table1", "project_default_unvalidated"})
+# by this project, never validated on hardware. sim_validated: tuned by `python -m launcher.tune` over
+# simulator episodes and accepted with `python -m retrieval db accept` (the entry's `validation`
+# records the evidence); validated in the simulator, not on hardware.
+PROVENANCES: Final = frozenset({"paper_table1", "project_default_unvalidated", "sim_validated"})
 CATEGORIES: Final = frozenset({"rigid", "soft", "deformable", "fragile", "tool"})
 # "retrieve": stage 2 picks this arm's gripper entry; "none": the hand holds nothing (stays open).
 GRIPPER_MODES: Final = frozenset({"retrieve", "none"})
@@ -84,6 +86,8 @@ class ArmGainSpec:
         provenance_D: provenance of each D component.
         gripper: ``"retrieve"`` (stage 2 picks a gripper entry) or ``"none"`` (hand holds nothing).
         gripper_context: stage-2 context for this arm; ``None`` uses the entry's scenario.
+        gripper_categories: object categories this arm can hold in this task (stage 2 searches
+            only those; stage 1 uses them as the object signal); ``None`` = any.
     """
 
     arm: Arm
@@ -93,6 +97,7 @@ class ArmGainSpec:
     provenance_D: tuple[str, str, str]
     gripper: str
     gripper_context: str | None
+    gripper_categories: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +112,9 @@ class ImpedanceEntry:
         trajectory: trajectory the controller runs (one of :data:`TRAJECTORIES`).
         arms: gains per arm used, in arm order (left before right), each arm at most once.
         notes: free text (where the values come from).
+        aliases: short action phrases (verbs) of the task, the stage-1 lexical signal.
+        validation: accepted sim-validation records (``retrieval db accept``), oldest first; each a
+            JSON object (candidate hash, code version, trials summary, accepted time).
     """
 
     id: str
@@ -116,6 +124,13 @@ class ImpedanceEntry:
     trajectory: str
     arms: tuple[ArmGainSpec, ...]
     notes: str
+    aliases: tuple[str, ...] = ()
+    validation: tuple[dict, ...] = ()  # type: ignore[type-arg]
+
+    def categories(self) -> frozenset[str] | None:
+        """Union of the arms' ``gripper_categories``; ``None`` when no arm constrains them."""
+        cats = [c for a in self.arms if a.gripper_categories is not None for c in a.gripper_categories]
+        return frozenset(cats) if cats else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +153,7 @@ class GripperEntry:
             wherever the object sits along the jaws and however far close_rad is past contact.
         provenance: one of :data:`PROVENANCES`.
         notes: free text.
+        aliases: other names, materials and categories of the object (stage-2 lexical signal).
     """
 
     id: str
@@ -150,6 +166,7 @@ class GripperEntry:
     effort_max_nm: float
     provenance: str
     notes: str
+    aliases: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

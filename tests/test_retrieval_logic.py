@@ -106,7 +106,7 @@ def test_normalize_rows_rejects_zero_vectors() -> None:
 def test_stage1_and_stage2_on_a_database_description(retriever: Retriever) -> None:
     r = retriever.query("pick up an egg")
     assert (r.task_id, r.trajectory, r.out_of_distribution, r.is_default) == ("grasp_fragile", "grasp_lift", False, False)
-    assert r.task_score == pytest.approx(1.0, abs=1e-5)
+    assert r.task_score >= 1.0 - 1e-5  # an exact description: cosine 1, plus the lexical and object terms
     (arm,) = r.arms
     assert arm.arm == Arm.RIGHT and arm.K == (2.0, 2.0, 2.0)
     assert arm.gripper.gripper_id == "egg" and arm.gripper.close_rad == load_gripper_db().by_id("egg").close_rad

@@ -3,7 +3,8 @@
 * the paraphrase set meets the issue's thresholds (stage 1 >= 95 %, stage 2 >= 90 %, every unrelated
   scene flagged out of distribution);
 * two scenes that differ only by the object get different gripper entries through stage 2;
-* the floor in use is the one the calibration set suggests.
+* the floors in use are the ones the calibration sets suggest; an unknown object gets no gripper entry;
+* the generalisation dev set (the one the fusion weights were chosen on) meets the thresholds.
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lcm_types.joints import Arm
 from retrieval.database import load_gripper_db, load_impedance_db
-from retrieval.defaults import OOD_FLOOR
+from retrieval.defaults import GRIPPER_FLOOR, OOD_FLOOR
 from retrieval.evaluate import THRESHOLDS, calibrate, evaluate, load_cases
 from retrieval.retriever import Retriever
 from retrieval.st_embedder import SentenceTransformerEmbedder
@@ -88,6 +90,28 @@ def test_same_context_different_object_in_stage2_alone(retriever: Retriever) -> 
 
 
 def test_floor_in_use_is_the_calibrated_one(retriever: Retriever) -> None:
-    cal = calibrate(retriever, load_cases(DATA / "calibration.jsonl", *_known(retriever)))
+    # The stage-1 floor is calibrated on calibration.jsonl and the dev set together (never on the test set).
+    cases = [c for f in ("calibration.jsonl", "generalisation_dev.jsonl") for c in load_cases(DATA / f, *_known(retriever))]
+    cal = calibrate(retriever, cases)
     assert cal["separable"]
     assert cal["suggested_floor"] == pytest.approx(OOD_FLOOR, abs=0.005)
+
+
+def test_gripper_floor_in_use_is_the_calibrated_one(retriever: Retriever) -> None:
+    cal = calibrate(retriever, load_cases(DATA / "gripper_calibration.jsonl", *_known(retriever)))
+    assert cal["gripper_separable"]
+    assert cal["gripper_suggested_floor"] == pytest.approx(GRIPPER_FLOOR, abs=0.005)
+
+
+def test_unknown_object_gets_no_gripper_entry(retriever: Retriever) -> None:
+    r = retriever.query("pick up the stapler and lift it")
+    assert not r.out_of_distribution and r.trajectory == "grasp_lift"
+    right = r.arm(Arm.RIGHT)
+    assert right is not None and right.gripper.gripper_id is None and right.gripper.below_floor
+    assert right.gripper.close_rad == right.gripper.open_rad == 0.0
+
+
+def test_generalisation_dev_set_meets_the_thresholds(retriever: Retriever) -> None:
+    rep = evaluate(retriever, load_cases(DATA / "generalisation_dev.jsonl", *_known(retriever)))
+    assert rep["stage1_accuracy"] >= 0.95 and rep["stage2_accuracy"] >= 0.95
+    assert rep["ood_detected"] == rep["ood_total"] and rep["false_ood"] == 0
