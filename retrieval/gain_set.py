@@ -21,7 +21,10 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
         The message. Out-of-distribution / unknown results give ``task_id = ""``,
         ``trajectory = ""``, ``out_of_distribution`` and ``is_default`` true and the default gains for
         both arms; an arm that holds nothing has ``gripper_id = ""``, ``gripper_score = -1`` and
-        ``gripper_effort_max_nm = 0`` (controller default).
+        ``gripper_effort_max_nm = 0`` (controller default); an arm whose object is below the
+        stage-2 floor has ``gripper_below_floor`` true (and no entry). An interpolated result has
+        ``interpolated`` true with its ``source_ids`` / ``source_weights`` (``out_of_distribution``
+        stays true); ``k_range`` / ``d_range`` always carry the database's span.
     """
     msg = gain_set_t()
     msg.utime = int(utime)
@@ -35,6 +38,12 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
     msg.out_of_distribution = bool(result.out_of_distribution)
     msg.is_default = bool(result.is_default)
     msg.database_version = result.database_version
+    msg.interpolated = bool(result.interpolated)
+    msg.source_ids = [t for t, _ in result.sources]
+    msg.source_weights = [float(w) for _, w in result.sources]
+    msg.num_sources = len(msg.source_ids)
+    msg.k_range = [float(v) for v in result.k_range]
+    msg.d_range = [float(v) for v in result.d_range]
     msg.arms = []
     for arm in result.arms:
         g = arm_gains_t()
@@ -46,6 +55,7 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
         g.gripper_open_rad = float(arm.gripper.open_rad)
         g.gripper_close_rad = float(arm.gripper.close_rad)
         g.gripper_effort_max_nm = float(arm.gripper.effort_max_nm)
+        g.gripper_below_floor = bool(arm.gripper.below_floor)
         msg.arms.append(g)
     msg.num_arms = len(msg.arms)
     return msg

@@ -86,6 +86,9 @@ class ControllerConfig:
         trajectory_time_scale: multiplies every segment duration of the task trajectories.
         allow_default_gains_start: let a task start on the controller's default gains when no
             retrieved gain set was ever accepted (off: a task needs a retrieved gain set).
+        accept_interpolated: accept an ``interpolated`` gain set (gains blended by retrieval for an
+            unseen task) when it is within its own bounds (``k_range`` / ``d_range``) and the
+            configured ones; off (the default): it is rejected like an out-of-distribution set.
     """
 
     dt_nominal: float = 0.02
@@ -118,6 +121,7 @@ class ControllerConfig:
     gripper_default_close: float = 0.8
     trajectory_time_scale: float = 1.0
     allow_default_gains_start: bool = False
+    accept_interpolated: bool = False
     _alpha: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:

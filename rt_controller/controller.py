@@ -32,7 +32,10 @@ set in force when the task starts; they stay latched after the task ends (an obj
 jaws keeps its gentle limit) until the next task start.
 An out-of-distribution or default gain set is rejected, drops any pending set and blocks task
 starts until an in-distribution set is accepted; a task start also needs a retrieved gain set
-(active or pending) unless ``allow_default_gains_start``.
+(active or pending) unless ``allow_default_gains_start``. An interpolated set is accepted only
+with ``accept_interpolated`` (else it is treated as out of distribution). A start is refused, with
+the reason published, when the set flags an arm ``gripper_below_floor`` (unknown object) and the
+trajectory closes that arm's gripper.
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ from rt_controller.ik import DlsIk
 from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretise, impedance_step, virtual_force
 from rt_controller.model import ArmModel
 from rt_controller.safety import clip_workspace, first_non_finite, joint_target_bounds, slew_limit
-from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, plan
+from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, closes_gripper, plan
 
 __all__ = ["Controller", "TickInputs", "TickOutput"]
 
@@ -265,6 +268,12 @@ class Controller:
                 return f"gain set {want} was retrieved for {candidate.trajectory!r}"
         if candidate is None and not self.cfg.allow_default_gains_start:
             return "no retrieved gain set accepted yet (controller defaults do not start tasks)"
+        if candidate is not None:
+            traj = TRAJECTORIES[msg.trajectory]
+            for arm, entry in sorted(candidate.arms.items()):
+                if entry.gripper_below_floor and closes_gripper(traj, arm):
+                    return (f"{arm.name} arm has no gripper entry (object unknown to the gripper database, stage 2 "
+                            f"below its floor) and {msg.trajectory!r} closes that gripper")
         return None
 
     # ------------------------------------------------------------------------------ references

@@ -19,7 +19,14 @@ controller publishes in ``controller_status_t.last_rejection_reason``:
   ``ControllerConfig.pending_max_age_s`` of controller ticks (see :mod:`rt_controller.controller`);
 * not ``out_of_distribution`` and not ``is_default``: retrieval found no task for this scene, so
   the controller must not start a task on these gains (it also drops any pending set and refuses
-  task starts until an in-distribution set is accepted).
+  task starts until an in-distribution set is accepted);
+* ``interpolated`` (blended gains for an unseen task; ``out_of_distribution`` is true on them):
+  rejected like an out-of-distribution set unless ``ControllerConfig.accept_interpolated``; when
+  accepted it must name its sources (``num_sources`` >= 1, ids non-empty, weights finite, >= 0,
+  summing to 1 within 1e-6), not be ``is_default``, carry finite ``k_range`` / ``d_range`` with
+  ``min <= max`` inside the configured bounds, every K / D inside them, and no gripper entry;
+* an arm flagged ``gripper_below_floor`` (stage 2 knew no object) must have no gripper entry; it is
+  accepted, but the controller refuses to start a task that closes that arm's gripper.
 """
 
 from __future__ import annotations
@@ -58,6 +65,7 @@ class ArmGains:
         gripper_open: [rad] gripper "open" target.
         gripper_close: [rad] gripper "close" target.
         gripper_effort: [N m] gripper effort limit from the gain set; 0 = the controller's default.
+        gripper_below_floor: stage 2 found no gripper entry for this arm (grasp tasks are refused).
     """
 
     K: np.ndarray
@@ -66,6 +74,7 @@ class ArmGains:
     gripper_open: float
     gripper_close: float
     gripper_effort: float
+    gripper_below_floor: bool = False
 
 
 @dataclass(frozen=True)
@@ -78,6 +87,8 @@ class GainSet:
         task_id: impedance database entry id.
         trajectory: trajectory the set was retrieved for ("" if unspecified).
         arms: gains per arm present in the message (absent arms run the controller defaults).
+        interpolated: blended gains for an unseen task (accepted only with ``accept_interpolated``).
+        sources: ``(task_id, weight)`` of a blend; empty otherwise.
     """
 
     seq: int
@@ -85,6 +96,8 @@ class GainSet:
     task_id: str
     trajectory: str
     arms: dict[Arm, ArmGains]
+    interpolated: bool = False
+    sources: tuple[tuple[str, float], ...] = ()
 
 
 def _vec3(name: str, value: Any) -> np.ndarray:
@@ -116,7 +129,17 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
     """
     seq = int(msg.seq)
     where = f"gain set {seq}"
-    if msg.out_of_distribution or msg.is_default:
+    interpolated = bool(getattr(msg, "interpolated", False))
+    sources: tuple[tuple[str, float], ...] = ()
+    if interpolated:
+        if not cfg.accept_interpolated:
+            raise GainSetError(
+                f"{where}: interpolated (blended for an unseen task, score {msg.task_score:.3f}) and "
+                "accept_interpolated is off; no task starts on these gains",
+                out_of_distribution=True,
+            )
+        sources = _check_interpolation(where, msg, cfg)
+    elif msg.out_of_distribution or msg.is_default:
         what = "out_of_distribution" if msg.out_of_distribution else "is_default"
         raise GainSetError(
             f"{where}: {what} (retrieval matched no task, score {msg.task_score:.3f}); no task starts on these gains",
@@ -158,5 +181,40 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
             raise GainSetError(
                 f"{where}: {arm.name} gripper_effort_max_nm = {g_effort!r} outside [0, {cfg.gripper_effort_bound:g}]"
             )
-        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort)
-    return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out)
+        below = bool(getattr(entry, "gripper_below_floor", False))
+        if (below or interpolated) and str(entry.gripper_id):
+            raise GainSetError(f"{where}: {arm.name} has gripper_id {entry.gripper_id!r} but "
+                               f"{'gripper_below_floor' if below else 'interpolated'} (no gripper entry allowed)")
+        if interpolated:
+            for name, vec, (lo, hi) in (("K", K, _range(msg.k_range)), ("D", D, _range(msg.d_range))):
+                for i, v in enumerate(vec):
+                    if not lo <= v <= hi:
+                        raise GainSetError(f"{where}: interpolated {arm.name} {name}[{i}] = {v:g} outside its "
+                                           f"database range [{lo:g}, {hi:g}]")
+        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated)
+    return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out,
+                   interpolated=interpolated, sources=sources)
+
+
+def _range(value: Any) -> tuple[float, float]:
+    lo, hi = (float(v) for v in value)
+    return lo, hi
+
+
+def _check_interpolation(where: str, msg: Any, cfg: ControllerConfig) -> tuple[tuple[str, float], ...]:
+    """The rules for an interpolated set (module doc) other than the per-arm ones; its sources."""
+    if msg.is_default:
+        raise GainSetError(f"{where}: interpolated and is_default at once", out_of_distribution=True)
+    ids, weights = list(msg.source_ids), list(msg.source_weights)
+    if int(msg.num_sources) != len(ids) or len(ids) != len(weights) or not ids:
+        raise GainSetError(f"{where}: interpolated with {msg.num_sources} sources, {len(ids)} ids, {len(weights)} weights")
+    if any(not str(i) for i in ids):
+        raise GainSetError(f"{where}: interpolated source with an empty id")
+    w = np.asarray(weights, dtype=float)
+    if not (np.all(np.isfinite(w)) and np.all(w >= 0.0) and abs(float(w.sum()) - 1.0) <= 1e-6):
+        raise GainSetError(f"{where}: interpolated source weights {w.tolist()} are not >= 0 summing to 1")
+    for name, value, (lo_cfg, hi_cfg) in (("k_range", msg.k_range, cfg.k_bounds), ("d_range", msg.d_range, cfg.d_bounds)):
+        lo, hi = _range(value)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo_cfg <= lo <= hi <= hi_cfg):
+            raise GainSetError(f"{where}: interpolated {name} [{lo:g}, {hi:g}] not a range inside [{lo_cfg:g}, {hi_cfg:g}]")
+    return tuple((str(i), float(x)) for i, x in zip(ids, w, strict=True))

@@ -7,12 +7,12 @@ from collections.abc import Sequence
 from lcm_types import arm_gains_t, gain_set_t, task_command_t
 from lcm_types.joints import Arm
 
-__all__ = ["arm_gains", "gain_set", "task_command"]
+__all__ = ["arm_gains", "gain_set", "interpolated_gain_set", "task_command"]
 
 
 def arm_gains(arm: Arm | int = Arm.RIGHT, K: Sequence[float] = (3.0, 3.0, 3.0), D: Sequence[float] = (2.0, 2.0, 2.0),
               *, gripper_open: float = 0.1, gripper_close: float = 0.9, gripper_id: str = "",
-              gripper_effort: float = 0.0) -> arm_gains_t:
+              gripper_effort: float = 0.0, gripper_below_floor: bool = False) -> arm_gains_t:
     """One arm entry of a gain set."""
     a = arm_gains_t()
     a.arm = int(arm)
@@ -20,6 +20,7 @@ def arm_gains(arm: Arm | int = Arm.RIGHT, K: Sequence[float] = (3.0, 3.0, 3.0), 
     a.gripper_id, a.gripper_score = gripper_id, -1.0
     a.gripper_open_rad, a.gripper_close_rad = gripper_open, gripper_close
     a.gripper_effort_max_nm = gripper_effort
+    a.gripper_below_floor = gripper_below_floor
     return a
 
 
@@ -35,6 +36,25 @@ def gain_set(seq: int, arms: Sequence[arm_gains_t] | None = None, *, trajectory:
     m.database_version = "test"
     m.arms = list(arms) if arms is not None else [arm_gains()]
     m.num_arms = len(m.arms)
+    return m
+
+
+def interpolated_gain_set(seq: int, arms: Sequence[arm_gains_t] | None = None, *,
+                          sources: Sequence[tuple[str, float]] = (("follow_surface", 0.6), ("tool_poke", 0.4)),
+                          k_range: tuple[float, float] = (2.0, 6.0), d_range: tuple[float, float] = (1.0, 3.0),
+                          utime: int | None = None) -> gain_set_t:
+    """A gain set as retrieval publishes a blend for an unseen task (``out_of_distribution`` true,
+    ``interpolated`` true, no task / trajectory, grippers open with no entry)."""
+    m = gain_set(seq, arms if arms is not None else [arm_gains(Arm.RIGHT, (2.4, 2.4, 2.4), (1.8, 1.8, 1.8),
+                                                               gripper_open=0.0, gripper_close=0.0,
+                                                               gripper_below_floor=True)],
+                 trajectory="", utime=utime, out_of_distribution=True)
+    m.query, m.task_id, m.scenario_id = "an unseen task", "", ""
+    m.interpolated = True
+    m.source_ids = [t for t, _ in sources]
+    m.source_weights = [float(w) for _, w in sources]
+    m.num_sources = len(m.source_ids)
+    m.k_range, m.d_range = list(k_range), list(d_range)
     return m
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from lcm_types.joints import Arm
 
-__all__ = ["TRAJECTORIES", "RefSample", "Segment", "TaskPlan", "TaskTrajectory", "min_jerk", "plan", "sample"]
+__all__ = ["TRAJECTORIES", "RefSample", "Segment", "TaskPlan", "TaskTrajectory", "closes_gripper", "min_jerk", "plan", "sample"]
 
 Grip = Literal["open", "close"] | None
 _ZERO: Final = (0.0, 0.0, 0.0)
@@ -220,6 +220,11 @@ class TaskPlan:
         return RefSample(x=x0 + delta * s, v=delta * (ds / T), a=delta * (dds / (T * T)),
                          gripper=g0 + (self.g_to[index] - g0) * s, segment_index=index, progress=max(tau, 0.0),
                          done=False)
+
+
+def closes_gripper(traj: TaskTrajectory, arm: Arm) -> bool:
+    """Whether any segment of ``traj`` closes ``arm``'s gripper (a grasp, or holding an object)."""
+    return any(seg.gripper.get(arm) == "close" for seg in traj.segments)
 
 
 def plan(
