@@ -1,4 +1,5 @@
-"""``python -m retrieval build | query TEXT [--json] | eval CASES [--json] | calibrate CASES [--json] | serve``.
+"""``python -m retrieval build | query TEXT [--json] | eval CASES [--json] | calibrate CASES [--json] | serve |
+db accept CANDIDATE [--json]``.
 
 Exit codes: 0 success; 1 ``eval`` ran but missed the acceptance thresholds; 2 an error (bad
 database or case file, model or index problem, LCM bus), printed as one line on stderr.
@@ -11,6 +12,7 @@ import json
 import logging
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +54,11 @@ def _parser() -> argparse.ArgumentParser:
         e = sub.add_parser(name, parents=[common], help=what)
         e.add_argument("cases", type=Path, help="JSON-lines case file")
         e.add_argument("--json", action="store_true", help="print one JSON object")
+    db = sub.add_parser("db", help="database maintenance")
+    dbsub = db.add_subparsers(dest="db_command", required=True)
+    acc = dbsub.add_parser("accept", parents=[common], help="accept a launcher.tune candidate, then rebuild the index")
+    acc.add_argument("candidate", type=Path, help="candidate JSON written by python -m launcher.tune")
+    acc.add_argument("--json", action="store_true", help="print one JSON object")
     s = sub.add_parser("serve", parents=[common], help="subscribe TASK_LABEL, publish GAIN_SET")
     s.add_argument("--lcm-url", default=None, help="LCM URL (default $LCM_DEFAULT_URL or the stack default)")
     s.add_argument("--seq-start", type=int, default=None, help="first gain-set seq (default: now in us)")
@@ -109,6 +116,25 @@ def _gripper_line(cal: dict[str, Any], in_use: float) -> str:
             f" (in use: {in_use:.2f})")
 
 
+def _accept(args: argparse.Namespace, config: RetrieverConfig) -> int:
+    from retrieval.accept import accept_candidate
+
+    rep = accept_candidate(args.candidate, args.impedance_db)
+    _, load = load_retriever(replace(config, force_rebuild=True))
+    rep["index_rebuilt"] = load.rebuilt
+    if args.json:
+        print(json.dumps(rep))
+    else:
+        print(f"accepted {args.candidate} into {rep['impedance_db']} entry {rep['task']!r}"
+              f" (candidate {rep['candidate_sha256'][:12]})")
+        for arm in rep["after"]:
+            b, a = rep["before"][arm], rep["after"][arm]
+            print(f"  {arm}: K {b['K']} -> {a['K']}  D {b['D']} -> {a['D']}  provenance K {a['provenance']['K']}"
+                  f" D {a['provenance']['D']}")
+        print(f"  index rebuilt at {args.index_dir}")
+    return 0
+
+
 def _serve(args: argparse.Namespace, config: RetrieverConfig) -> int:
     from lcm_types.bus import open_lcm  # only the process needs LCM
     from retrieval.node import GainSetPublisher, run_forever
@@ -149,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "serve":
             return _serve(args, config)
+        if args.command == "db":
+            return _accept(args, config)
         retriever, report = load_retriever(config)
         kb = retriever.kb
         if args.command == "build":
