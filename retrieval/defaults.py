@@ -30,7 +30,7 @@ from retrieval.result import ArmResult, GripperMatch
 
 __all__ = ["DEFAULT_ARMS", "DEFAULT_D", "DEFAULT_K", "GRIPPER_FLOOR", "INTERP_FLOOR", "OOD_FLOOR", "default_arms"]
 
-OOD_FLOOR: Final = 0.59  # [fused score] see module doc for the calibration
+OOD_FLOOR: Final = 0.57  # [fused score] see module doc for the calibration
 GRIPPER_FLOOR: Final = 0.67  # [fused score] stage 2: below it no gripper entry (see module doc)
 INTERP_FLOOR: Final = 0.35  # [fused score] lowest stage-1 score that takes part in an interpolated blend
 DEFAULT_K: Final = (1.0, 1.0, 1.0)  # [virtual N/m]

@@ -48,7 +48,7 @@ class ScoringParams:
     w_obj: float = 0.2
     w_glex: float = 0.4
     mention_min: float = 0.3
-    w_lex_ood: float = 0.2
+    w_lex_ood: float = 0.15
     mask_objects: bool = True
 
 
