@@ -12,13 +12,29 @@ D = 2 virtual N s/m (critically damped for a virtual mass of 1, over-damped belo
 than any database entry relative to its stiffness), both arms, grippers open (open = close = 0 rad,
 so a "close" action cannot squeeze anything; gripper effort limit 0 = the controller's default).
 
-**The floor** (:data:`OOD_FLOOR`). The best stage-1 cosine similarity must be at least this for a
-task to be chosen. Calibrated with ``python -m retrieval calibrate retrieval/data/calibration.jsonl``
-(a case file kept separate from the evaluation set ``paraphrases.jsonl``): with all-MiniLM-L6-v2
-and schema-1 databases, in-distribution phrasings scored >= 0.63 and unrelated scenes <= 0.46; the
-floor is the midpoint of that gap, rounded to 0.01. Erring high is the safe side: a false OOD only
-makes the robot hold, a false match runs a task. Re-run the calibration after any change to the
-model or to the descriptions, and update this constant.
+**The floor** (:data:`OOD_FLOOR`). The best stage-1 *action score* (dense cosine of the label as
+written + 0.15 x the lexical action-alias score; :func:`retrieval.scoring.action_scores`) must be at
+least this for a task to be chosen. Calibrated with ``python -m retrieval calibrate`` on
+``calibration.jsonl`` and ``generalisation_dev.jsonl`` together (never on the evaluation files
+``paraphrases.jsonl`` / ``generalisation_test.jsonl``): with all-MiniLM-L6-v2 and the current
+databases, in-distribution texts scored >= 0.61 and unrelated ones (including requests that share a
+task verb: "press the elevator button", "follow me to the kitchen") <= 0.52; the floor is the
+midpoint, rounded to 0.01; the lexical weight 0.15 is the one that gives the widest gap. Erring high
+is the safe side: a false OOD only makes the robot hold, a false match runs a task.
+
+**The gripper floor** (:data:`GRIPPER_FLOOR`). The best fused stage-2 score of an arm must be at
+least this for the arm to get a gripper entry; below it the arm gets none (gripper open, flagged
+``below_floor`` / ``gripper_below_floor``) and the controller refuses tasks that close that
+gripper. Calibrated with ``python -m retrieval calibrate retrieval/data/gripper_calibration.jsonl``:
+objects the database knows (by name, material or category) scored >= 0.87, objects it does not
+(a stapler, a wine glass, a peach) <= 0.46; the floor is the midpoint, 0.67.
+
+**Interpolation** (:data:`INTERP_FLOOR`, off by default, ``RetrievalOptions.interpolate``): when
+no task passes the floor, validated entries whose action score is at least this are blended
+(:mod:`retrieval.interpolate`). Not calibrated on data (there is no set of "unseen but close"
+tasks); it only takes effect when interpolation is switched on and the controller is configured to
+accept interpolated sets. Re-run both calibrations after any change to the model, the descriptions,
+the aliases or the fusion weights, and update these constants.
 """
 
 from __future__ import annotations
