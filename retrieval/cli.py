@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB
-from retrieval.defaults import OOD_FLOOR
+from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR
 from retrieval.errors import RetrievalError
 from retrieval.evaluate import calibrate, evaluate, load_cases
 from retrieval.loader import RetrieverConfig, load_retriever
@@ -38,7 +38,11 @@ def _parser() -> argparse.ArgumentParser:
         "--model", type=Path, default=None, help="local sentence-transformers folder (default: offline all-MiniLM-L6-v2)"
     )
     common.add_argument("--index-dir", type=Path, default=DEFAULT_INDEX_DIR, help="persisted index folder")
-    common.add_argument("--ood-floor", type=float, default=OOD_FLOOR, help="stage-1 cosine floor (default %(default)s)")
+    common.add_argument("--ood-floor", type=float, default=OOD_FLOOR, help="stage-1 floor (default %(default)s)")
+    common.add_argument("--gripper-floor", type=float, default=GRIPPER_FLOOR, help="stage-2 floor (default %(default)s)")
+    common.add_argument("--interpolate", action="store_true",
+                        help="blend validated entries for an unseen task instead of the default (flagged interpolated)")
+    common.add_argument("--interp-floor", type=float, default=INTERP_FLOOR, help="lowest score blended (default %(default)s)")
     common.add_argument(
         "--threads", type=int, default=1, help="torch + FAISS CPU threads (default %(default)s; 0 = library default)"
     )
@@ -66,9 +70,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _print_result(r: RetrievalResult) -> None:
-    if r.is_default:
+    if r.interpolated:
+        print(f"INTERPOLATED (no task passed the floor {r.ood_floor:.2f}; best {r.action_score:.3f}): "
+              + ", ".join(f"{t} {w:.2f}" for t, w in r.sources))
+        print("  blended gains, no gripper entries; the controller accepts them only with accept_interpolated")
+    elif r.is_default:
         print(
-            f"OUT OF DISTRIBUTION ({r.reason}): best score {r.task_score:.3f} < floor {r.ood_floor:.2f}"
+            f"OUT OF DISTRIBUTION ({r.reason}): best action score {r.action_score:.3f} < floor {r.ood_floor:.2f}"
             if r.reason == "below_floor"
             else f"OUT OF DISTRIBUTION ({r.reason})"
         )
@@ -80,6 +88,8 @@ def _print_result(r: RetrievalResult) -> None:
     for a in r.arms:
         g = a.gripper
         grip = f"{g.gripper_id} ({g.category}, score {g.score:.3f})" if g.gripper_id else "none"
+        if g.below_floor:
+            grip = f"NONE: below the gripper floor {r.gripper_floor:.2f} (best {g.score:.3f}); grasps refused"
         print(
             f"  {a.arm.name.lower():5s} K {list(a.K)}  D {list(a.D)}  gripper {grip}"
             f"  open {g.open_rad:.2f} rad  close {g.close_rad:.2f} rad"
@@ -169,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
         model_path=args.model,
         index_dir=args.index_dir,
         ood_floor=args.ood_floor,
+        gripper_floor=args.gripper_floor,
+        interpolate=args.interpolate,
+        interp_floor=args.interp_floor,
         force_rebuild=args.command == "build",
         threads=args.threads or None,
     )

@@ -10,9 +10,9 @@ from pathlib import Path
 import faiss
 
 from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB, load_gripper_db, load_impedance_db
-from retrieval.defaults import OOD_FLOOR
+from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR
 from retrieval.embedder import Embedder
-from retrieval.retriever import Retriever
+from retrieval.retriever import RetrievalOptions, Retriever
 from retrieval.store import DEFAULT_INDEX_DIR, load_or_build
 
 __all__ = ["LoadReport", "RetrieverConfig", "load_retriever"]
@@ -29,7 +29,10 @@ class RetrieverConfig:
         gripper_db: gripper database file.
         model_path: sentence-transformers model folder; ``None`` = offline all-MiniLM-L6-v2.
         index_dir: persisted index folder.
-        ood_floor: stage-1 similarity floor [cosine].
+        ood_floor: stage-1 floor [fused action score].
+        gripper_floor: stage-2 floor [fused score]: below it an arm gets no gripper entry.
+        interpolate: blend validated entries when no task passes the floor (off by default).
+        interp_floor: lowest stage-1 score that takes part in a blend.
         force_rebuild: rebuild the index even if it is current.
         threads: CPU threads for torch (embedding) and FAISS (search), process-wide; ``None`` keeps
             the libraries' defaults. 1 by default: single queries gain little from more, and a
@@ -41,6 +44,9 @@ class RetrieverConfig:
     model_path: Path | None = None
     index_dir: Path = DEFAULT_INDEX_DIR
     ood_floor: float = OOD_FLOOR
+    gripper_floor: float = GRIPPER_FLOOR
+    interpolate: bool = False
+    interp_floor: float = INTERP_FLOOR
     force_rebuild: bool = False
     threads: int | None = 1
 
@@ -91,4 +97,6 @@ def load_retriever(config: RetrieverConfig, embedder: Embedder | None = None) ->
         config.index_dir,
         embedder.identity,
     )
-    return Retriever(embedder, kb, ood_floor=config.ood_floor), LoadReport(rebuilt, t2 - t1, (t1 - t0) + (t3 - t2))
+    options = RetrievalOptions(ood_floor=config.ood_floor, gripper_floor=config.gripper_floor,
+                               interpolate=config.interpolate, interp_floor=config.interp_floor)
+    return Retriever(embedder, kb, options=options), LoadReport(rebuilt, t2 - t1, (t1 - t0) + (t3 - t2))

@@ -78,8 +78,9 @@ def stage1_scores(dense: npt.NDArray[np.float64], lex: npt.NDArray[np.float64], 
 def action_scores(dense: npt.NDArray[np.float64], lex: npt.NDArray[np.float64], p: ScoringParams) -> npt.NDArray[np.float64]:
     """Per task entry, the evidence that the query asks for its *action*: dense + lexical, without the
     object term. The out-of-distribution floor applies to the best of these: naming a known object
-    ("a plate of pasta with sauce") is not a request to act on it."""
-    return dense + p.w_lex_ood * lex
+    ("a plate of pasta with sauce") is not a request to act on it. The lexical part is capped at
+    one phrase's worth (1): two task words ("wave both arms") must not carry an unrelated request."""
+    return dense + p.w_lex_ood * np.minimum(lex, 1.0)
 
 
 def stage2_scores(dense: npt.NDArray[np.float64], lex: npt.NDArray[np.float64], p: ScoringParams) -> npt.NDArray[np.float64]:

@@ -104,11 +104,14 @@ def test_gripper_floor_in_use_is_the_calibrated_one(retriever: Retriever) -> Non
 
 
 def test_unknown_object_gets_no_gripper_entry(retriever: Retriever) -> None:
-    r = retriever.query("pick up the stapler and lift it")
+    r = retriever.query("grasp the stapler from the table and lift it")
     assert not r.out_of_distribution and r.trajectory == "grasp_lift"
     right = r.arm(Arm.RIGHT)
     assert right is not None and right.gripper.gripper_id is None and right.gripper.below_floor
     assert right.gripper.close_rad == right.gripper.open_rad == 0.0
+    for text in ("pick up the wooden spoon", "grab the peach", "carefully pick up the wine glass"):
+        r = retriever.query(text)
+        assert r.out_of_distribution or all(a.gripper.gripper_id is None and a.gripper.below_floor for a in r.arms), text
 
 
 def test_generalisation_dev_set_meets_the_thresholds(retriever: Retriever) -> None:
