@@ -1,4 +1,5 @@
-"""``python -m retrieval build | query TEXT [--json] | eval CASES [--json] | calibrate CASES [--json] | serve``.
+"""``python -m retrieval build | query TEXT [--json] | eval CASES [--json] | calibrate CASES [--json] | serve |
+db accept CANDIDATE [--json]``.
 
 Exit codes: 0 success; 1 ``eval`` ran but missed the acceptance thresholds; 2 an error (bad
 database or case file, model or index problem, LCM bus), printed as one line on stderr.
@@ -11,11 +12,12 @@ import json
 import logging
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB
-from retrieval.defaults import OOD_FLOOR
+from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR
 from retrieval.errors import RetrievalError
 from retrieval.evaluate import calibrate, evaluate, load_cases
 from retrieval.loader import RetrieverConfig, load_retriever
@@ -36,7 +38,11 @@ def _parser() -> argparse.ArgumentParser:
         "--model", type=Path, default=None, help="local sentence-transformers folder (default: offline all-MiniLM-L6-v2)"
     )
     common.add_argument("--index-dir", type=Path, default=DEFAULT_INDEX_DIR, help="persisted index folder")
-    common.add_argument("--ood-floor", type=float, default=OOD_FLOOR, help="stage-1 cosine floor (default %(default)s)")
+    common.add_argument("--ood-floor", type=float, default=OOD_FLOOR, help="stage-1 floor (default %(default)s)")
+    common.add_argument("--gripper-floor", type=float, default=GRIPPER_FLOOR, help="stage-2 floor (default %(default)s)")
+    common.add_argument("--interpolate", action="store_true",
+                        help="blend validated entries for an unseen task instead of the default (flagged interpolated)")
+    common.add_argument("--interp-floor", type=float, default=INTERP_FLOOR, help="lowest score blended (default %(default)s)")
     common.add_argument(
         "--threads", type=int, default=1, help="torch + FAISS CPU threads (default %(default)s; 0 = library default)"
     )
@@ -52,6 +58,11 @@ def _parser() -> argparse.ArgumentParser:
         e = sub.add_parser(name, parents=[common], help=what)
         e.add_argument("cases", type=Path, help="JSON-lines case file")
         e.add_argument("--json", action="store_true", help="print one JSON object")
+    db = sub.add_parser("db", help="database maintenance")
+    dbsub = db.add_subparsers(dest="db_command", required=True)
+    acc = dbsub.add_parser("accept", parents=[common], help="accept a launcher.tune candidate, then rebuild the index")
+    acc.add_argument("candidate", type=Path, help="candidate JSON written by python -m launcher.tune")
+    acc.add_argument("--json", action="store_true", help="print one JSON object")
     s = sub.add_parser("serve", parents=[common], help="subscribe TASK_LABEL, publish GAIN_SET")
     s.add_argument("--lcm-url", default=None, help="LCM URL (default $LCM_DEFAULT_URL or the stack default)")
     s.add_argument("--seq-start", type=int, default=None, help="first gain-set seq (default: now in us)")
@@ -59,9 +70,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _print_result(r: RetrievalResult) -> None:
-    if r.is_default:
+    if r.interpolated:
+        print(f"INTERPOLATED (no task passed the floor {r.ood_floor:.2f}; best {r.action_score:.3f}): "
+              + ", ".join(f"{t} {w:.2f}" for t, w in r.sources))
+        print("  blended gains, no gripper entries; the controller accepts them only with accept_interpolated")
+    elif r.is_default:
         print(
-            f"OUT OF DISTRIBUTION ({r.reason}): best score {r.task_score:.3f} < floor {r.ood_floor:.2f}"
+            f"OUT OF DISTRIBUTION ({r.reason}): best action score {r.action_score:.3f} < floor {r.ood_floor:.2f}"
             if r.reason == "below_floor"
             else f"OUT OF DISTRIBUTION ({r.reason})"
         )
@@ -73,6 +88,8 @@ def _print_result(r: RetrievalResult) -> None:
     for a in r.arms:
         g = a.gripper
         grip = f"{g.gripper_id} ({g.category}, score {g.score:.3f})" if g.gripper_id else "none"
+        if g.below_floor:
+            grip = f"NONE: below the gripper floor {r.gripper_floor:.2f} (best {g.score:.3f}); grasps refused"
         print(
             f"  {a.arm.name.lower():5s} K {list(a.K)}  D {list(a.D)}  gripper {grip}"
             f"  open {g.open_rad:.2f} rad  close {g.close_rad:.2f} rad"
@@ -101,6 +118,31 @@ def _print_eval(rep: dict[str, Any]) -> None:
         for conf in rep["confusions"][kind]:
             print(f"  confusion {kind}: {conf['expected']} -> {conf['got']} x{conf['count']}")
     print("PASSED" if rep["passed"] else f"FAILED thresholds {rep['thresholds']}")
+
+
+def _gripper_line(cal: dict[str, Any], in_use: float) -> str:
+    return (f"stage 2: known objects min {cal['gripper_known_min']:.3f}, unknown objects max {cal['gripper_unknown_max']:.3f};"
+            f" separable {cal['gripper_separable']}; suggested gripper floor {cal['gripper_suggested_floor']:.2f}"
+            f" (in use: {in_use:.2f})")
+
+
+def _accept(args: argparse.Namespace, config: RetrieverConfig) -> int:
+    from retrieval.accept import accept_candidate
+
+    rep = accept_candidate(args.candidate, args.impedance_db)
+    _, load = load_retriever(replace(config, force_rebuild=True))
+    rep["index_rebuilt"] = load.rebuilt
+    if args.json:
+        print(json.dumps(rep))
+    else:
+        print(f"accepted {args.candidate} into {rep['impedance_db']} entry {rep['task']!r}"
+              f" (candidate {rep['candidate_sha256'][:12]})")
+        for arm in rep["after"]:
+            b, a = rep["before"][arm], rep["after"][arm]
+            print(f"  {arm}: K {b['K']} -> {a['K']}  D {b['D']} -> {a['D']}  provenance K {a['provenance']['K']}"
+                  f" D {a['provenance']['D']}")
+        print(f"  index rebuilt at {args.index_dir}")
+    return 0
 
 
 def _serve(args: argparse.Namespace, config: RetrieverConfig) -> int:
@@ -137,12 +179,17 @@ def main(argv: list[str] | None = None) -> int:
         model_path=args.model,
         index_dir=args.index_dir,
         ood_floor=args.ood_floor,
+        gripper_floor=args.gripper_floor,
+        interpolate=args.interpolate,
+        interp_floor=args.interp_floor,
         force_rebuild=args.command == "build",
         threads=args.threads or None,
     )
     try:
         if args.command == "serve":
             return _serve(args, config)
+        if args.command == "db":
+            return _accept(args, config)
         retriever, report = load_retriever(config)
         kb = retriever.kb
         if args.command == "build":
@@ -167,7 +214,11 @@ def main(argv: list[str] | None = None) -> int:
             cal = calibrate(retriever, cases)
             if args.json:
                 print(json.dumps(cal))
+            elif cal["separable"] is None:
+                print(_gripper_line(cal, retriever.gripper_floor))
             else:
+                if cal["gripper_separable"] is not None:
+                    print(_gripper_line(cal, retriever.gripper_floor))
                 print(
                     f"in-distribution: n {cal['n_in_distribution']}, min {cal['in_distribution_min']:.3f},"
                     f" median {cal['in_distribution_median']:.3f}"
