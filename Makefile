@@ -8,9 +8,9 @@ export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
-.PHONY: setup test demo eval bench spy spy-check hil-sim lint typecheck clean help
+.PHONY: setup test demo eval bench train-perception spy spy-check hil-sim lint typecheck clean help
 help:
-	@echo "make setup | test | demo | eval | bench | spy | hil-sim | lint | typecheck | clean"
+	@echo "make setup | test | demo | eval | bench | train-perception | spy | hil-sim | lint | typecheck | clean"
 
 setup:
 	@bash scripts/setup.sh
@@ -20,16 +20,21 @@ test: setup
 
 # The main job: one full sim episode (image -> task -> gains -> controller -> MuJoCo) as separate
 # processes. Pick the task scene and variation with SCENE=... SEED=..., the perception backend
-# with BACKEND=oracle|molmo|local:DIR.
+# with BACKEND=simcnn|oracle|molmo|local:DIR (simcnn: the committed CNN reads the camera image).
 SCENE ?= follow_surface
 SEED ?= 0
-BACKEND ?= oracle
+BACKEND ?= simcnn
 demo: setup
 	$(PY) -m launcher.demo --scene $(SCENE) --seed $(SEED) --backend $(BACKEND)
 
 # The paper's evaluation in simulation: results/eval.json, results/eval.md, results/*.png.
 eval: setup
 	$(PY) -m launcher.evaluate --out results --backend $(BACKEND) --table-seeds 5 --retrieval-seeds 5
+
+# Render the sim data set (cached in build/perception_data/), train the simcnn perception model and
+# write its weights + model card into perception/data/simcnn/ (commit them). Progress bars on stderr.
+train-perception: setup
+	$(PY) -m perception.simcnn train $(TRAIN_ARGS)
 
 # lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
 # when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.

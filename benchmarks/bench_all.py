@@ -12,7 +12,10 @@ Figures (how each is measured: see the module of each part and ``"method"`` in t
 * ``retrieval_latency_ms_p99``: ``benchmarks/bench_retrieval.py`` as a subprocess (label ->
   gain set, per database size);
 * ``sim_lockstep_rtf``: :func:`bench_sim.lockstep_rtf` (sim bridge in lockstep driven over LCM);
-* ``peak_rss_mb``: :func:`bench_memory.demo_peak_rss` (VmHWM of the demo stack's processes).
+* ``peak_rss_mb``: :func:`bench_memory.demo_peak_rss` (VmHWM of the demo stack's processes);
+* ``perception_simcnn_ms_p99``: :func:`bench_perception.simcnn_tree_times` (the whole question
+  tree with the committed simcnn model on one 640x480 sim frame: resize, forward pass, walk; one
+  torch thread, in this process).
 
 The figures are what this machine gave at that moment: it is shared and noisy (the load average
 at the start and the end are recorded under ``machine``). Nothing here asserts a speed.
@@ -46,13 +49,14 @@ sys.path.insert(0, str(HERE))
 from bench_controller import tick_times  # noqa: E402
 from bench_loop import child_env, lockstep_loop, private_url, realtime_loop  # noqa: E402
 from bench_memory import demo_peak_rss  # noqa: E402
+from bench_perception import sim_frames, simcnn_tree_times  # noqa: E402
 from bench_sim import lockstep_rtf  # noqa: E402
 
 __all__ = ["REQUIRED_KEYS", "RETRIEVAL_SIZES", "main", "problems"]
 
 REQUIRED_KEYS = ("controller_tick_us_p50", "controller_tick_us_p99", "loop_period_jitter_us_p99",
                  "state_to_command_latency_us_p50", "state_to_command_latency_us_p99", "retrieval_latency_ms_p99",
-                 "sim_lockstep_rtf", "peak_rss_mb", "machine")
+                 "sim_lockstep_rtf", "peak_rss_mb", "perception_simcnn_ms_p99", "machine")
 RETRIEVAL_SIZES = ("9", "1000", "100000")
 PROCESSES = ("sim_bridge", "rt_controller", "retrieval", "perception")
 
@@ -126,7 +130,7 @@ def _finite(x: Any) -> bool:
 def problems(result: dict[str, Any]) -> list[str]:
     """What is missing or not a finite number among the required figures (empty: the file is complete)."""
     out = [f"missing {k}" for k in REQUIRED_KEYS if k not in result]
-    for k in (*REQUIRED_KEYS[:5], "sim_lockstep_rtf"):
+    for k in (*REQUIRED_KEYS[:5], "sim_lockstep_rtf", "perception_simcnn_ms_p99"):
         if k in result and not _finite(result[k]):
             out.append(f"{k} = {result[k]!r} is not a finite number")
     for size in RETRIEVAL_SIZES:
@@ -174,6 +178,8 @@ def _table(r: dict[str, Any]) -> str:
     for size, v in r["retrieval_latency_ms_p99"].items():
         rows.append((f"retrieval label -> gain set, {size} entries", f"p99 {v:.2f} ms"))
     rows.append(("sim bridge lockstep RTF over LCM", f"{r['sim_lockstep_rtf']:.2f}x"))
+    rows.append(("perception simcnn, whole tree, 640x480, 1 thread", f"p50 {r['perception_simcnn_ms_p50']:.2f} ms   "
+                                                                      f"p99 {r['perception_simcnn_ms_p99']:.2f} ms"))
     for proc, mb in r["peak_rss_mb"].items():
         rows.append((f"peak RSS (VmHWM) {proc}", f"{mb:.1f} MiB"))
     m = r["machine"]
@@ -247,6 +253,19 @@ def main(argv: list[str] | None = None) -> int:
                                   "method": "python -m sim_bridge --lockstep --camera-hz 0 (ground truth on) driven by "
                                             "this process over LCM: one joint command per received state"}
         timings["sim_lockstep"] = time.monotonic() - t0
+
+        walks = 50 if quick else 500
+        log(f"perception simcnn whole-tree inference ({walks} walks, 1 torch thread)")
+        t0 = time.monotonic()
+        frames = sim_frames()
+        ms = np.asarray(simcnn_tree_times(walks, threads=1, frames=frames))
+        result["perception_simcnn_ms_p50"] = float(np.percentile(ms, 50))
+        result["perception_simcnn_ms_p99"] = float(np.percentile(ms, 99))
+        result["perception_simcnn"] = {"walks": walks, "frames": len(frames), "max_ms": float(ms.max()),
+                                       "method": "perception.backends.simcnn.SimCnnBackend (committed weights), "
+                                                 "torch.set_num_threads(1), infer_task on a fresh copy of a 640x480 "
+                                                 "head-camera frame (seed 0 of every scene): resize + forward + walk"}
+        timings["perception_simcnn"] = time.monotonic() - t0
 
         log("peak memory of the demo stack (one episode)")
         t0 = time.monotonic()

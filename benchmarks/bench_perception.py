@@ -1,9 +1,11 @@
-"""Perception timings: question-tree walk with the scene oracle, the tiny random VLM path, frame decoding.
+"""Perception timings: the simcnn tree walk, the scene-oracle walk, the tiny random VLM path, frame decoding.
 
 Run: ``.venv/bin/python benchmarks/bench_perception.py [--repeats N]``. Prints one line per figure.
-**None of these figures is VLM accuracy or Molmo speed**: the oracle reads simulator ground truth,
-and the tiny model has random weights (hidden size 32) and only shows the overhead of the real
-transformers path (processor, generate, decode, parse) on this CPU.
+``simcnn`` (:func:`simcnn_tree_times`): the whole tree on one 640x480 head-camera frame (resize,
+one forward pass, walk), one torch thread; what ``make bench`` reports as ``perception_simcnn_ms_p99``.
+The other figures are **not VLM accuracy or Molmo speed**: the oracle reads simulator ground
+truth, and the tiny model has random weights (hidden size 32) and only shows the overhead of the
+real transformers path (processor, generate, decode, parse) on this CPU.
 """
 
 from __future__ import annotations
@@ -37,6 +39,49 @@ def _ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
     return statistics.median(times), times[min(len(times) - 1, int(0.95 * len(times)))]
 
 
+def sim_frames(seed: int = 0) -> list[Image.Image]:
+    """One 640x480 head-camera frame of every task scene and every ``ood_*`` scene (seed ``seed``, after the bridge's settle)."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim_bridge.camera import HeadCamera
+    from sim_bridge.scenes import all_scene_names
+    from sim_bridge.sim import G1Sim
+
+    frames = []
+    for scene in all_scene_names():
+        sim = G1Sim(scene, seed)
+        for _ in range(10):
+            sim.advance()
+        cam = HeadCamera(sim.model, 640, 480)
+        try:
+            frames.append(Image.fromarray(cam.render(sim.data)))
+        finally:
+            cam.close()
+    return frames
+
+
+def simcnn_tree_times(repeats: int, *, threads: int = 1, frames: list[Image.Image] | None = None) -> list[float]:
+    """[ms] per whole-tree inference with the committed simcnn model on 640x480 frames, ``threads`` torch threads.
+
+    Each call gets a fresh copy of a frame (the backend keeps the last image's probabilities), so
+    every timing includes the resize and the forward pass. The first few calls (warm-up) are dropped.
+    """
+    from perception.backends.simcnn import SimCnnBackend
+
+    backend = SimCnnBackend(threads=threads)
+    tree = load_question_tree()
+    frames = frames or sim_frames()
+    times = []
+    for i in range(repeats + 5):
+        obs = Observation(frames[i % len(frames)].copy())
+        t0 = time.perf_counter()
+        infer_task(tree, backend, obs)
+        if i >= 5:
+            times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=20)
@@ -68,6 +113,14 @@ def main() -> int:
         med, p95 = _ms(lambda: [infer_task(tree, oracle, Observation(None, p)) for p in parsed], args.repeats)
         print(f"tree walk, scene ORACLE (not a VLM)     median {med / n:8.4f} ms  p95 {p95 / n:8.4f} ms per inference "
               f"({n} scene variations)")
+
+    try:
+        times = simcnn_tree_times(max(args.repeats, 50), threads=args.threads)
+    except Exception as exc:  # a bench line, not a failure: say why it is missing
+        print(f"simcnn: skipped ({exc})")
+    else:
+        print(f"tree walk, simcnn, 640x480 frame        median {np.percentile(times, 50):8.3f} ms  "
+              f"p99 {np.percentile(times, 99):8.3f} ms  ({len(times)} walks, torch threads {args.threads})")
 
     frame = image_to_frame(Image.fromarray(np.zeros((480, 640, 3), np.uint8)))
     med, p95 = _ms(lambda: frame_to_image(frame), args.repeats)

@@ -4,11 +4,12 @@ sim bridge (lockstep, head camera) -> perception (one image -> task label) -> re
 gain set) -> controller (lockstep, 50 Hz of sim time) -> sim bridge, with the episode operator
 (:mod:`launcher.episode`) as the ``main`` process that starts the task and prints the summary.
 
-    python -m launcher.demo [--scene follow_surface] [--seed 0] [--backend oracle|molmo|local:PATH]
+    python -m launcher.demo [--scene follow_surface] [--seed 0] [--backend simcnn|oracle|molmo|local:PATH]
 
-The default perception backend is the scene oracle (answers from simulator ground truth, flagged
-as such everywhere): no VLM can run on a CPU-only machine. ``--backend molmo`` needs a CUDA GPU
-and the Molmo-7B-O 4-bit weights (see the README).
+The default perception backend is ``simcnn``: the committed CNN (trained on simulator renders
+only) answers the question tree from the head-camera image, on the CPU. ``--backend oracle``
+reads the simulator's ground truth instead (flagged as such everywhere); ``--backend molmo``
+needs a CUDA GPU and the Molmo-7B-O 4-bit weights (see the README).
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="follow_surface", help="sim scene = task (python -m sim_bridge list)")
     parser.add_argument("--seed", type=int, default=0, help="scene variation seed")
-    parser.add_argument("--backend", default="oracle", help="perception backend: oracle | molmo[:DIR] | local:DIR")
+    parser.add_argument("--backend", default="simcnn",
+                        help="perception backend: simcnn[:WEIGHTS] | oracle | molmo[:DIR] | local:DIR")
     parser.add_argument("--json-out", type=Path, help="write the episode result as JSON")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)

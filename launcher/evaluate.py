@@ -8,13 +8,18 @@
 2. **Retrieval accuracy** over seeded image variations of every task: the head-camera image of
    each (scene, seed) is rendered, the question tree runs on it with the chosen perception backend,
    the label goes through the two retrieval stages, and the result is correct when the task entry
-   and every arm's gripper entry are the scene's (the paper's criterion). The backend is named in
-   the output: with the default scene oracle, the figure measures the tree + retrieval, *not* a VLM.
+   and every arm's gripper entry are the scene's (the paper's criterion). The ``ood_*`` scenes (no
+   task) are checked too: right when retrieval publishes its flagged default. The backend is named
+   in the output. With the default ``simcnn`` the labels come from the image (seeds 0..N-1, which
+   its training never used: it trains on seeds >= 1000); with the scene oracle the figure measures
+   the tree + retrieval, *not* perception.
 3. Plots: the Fig. 4 analogue (desired vs measured x, y, z over time, surface following) and the
    Fig. 3 analogue (correct / incorrect per task).
 
 Writes ``results/eval.json`` (``table1``: rows; ``retrieval``: accuracy), ``results/eval.md`` and
-``results/*.png``. Exit code 1 if any episode failed or any retrieval was wrong.
+``results/*.png``. Exit code 1 if any episode failed, or any retrieval was wrong with the scene
+oracle, or (a backend that reads the image) fewer than 95 % of the task-scene images or of the
+``ood_*`` images were right.
 """
 
 from __future__ import annotations
@@ -35,7 +40,8 @@ from launcher.demo import demo_stack
 from launcher.supervisor import run_stack
 from lcm_types.joints import Arm
 
-__all__ = ["PAPER_TABLE1", "expected_grippers", "run_retrieval_eval", "run_table1", "write_report"]
+__all__ = ["MIN_PIPELINE_ACCURACY", "PAPER_TABLE1", "expected_grippers", "retrieval_passes", "run_retrieval_eval", "run_table1",
+           "write_report"]
 
 GRIPPER_IDS = frozenset({"egg", "sauce_bottle", "massage_ball", "fork", "tomato", "banana", "sponge", "cup", "tennis_ball"})
 
@@ -49,6 +55,7 @@ PAPER_TABLE1: dict[tuple[str, str], tuple[float, float, float, float, float]] = 
     ("grasp_rigid", "right"): (4.0, 1.5, 0.013, 0.022, 0.153),
 }
 PAPER_MAX_E_Z_M = 0.035
+MIN_PIPELINE_ACCURACY = 0.95  # a learned backend passes the retrieval part at >= 95 % right (issue 11)
 
 
 def expected_grippers(scene_description: str) -> dict[str, str | None]:
@@ -109,14 +116,17 @@ class _Case:
     task_id: str
     grippers: dict[str, str | None]
     expected: dict[str, str | None]
+    ood: bool = False  # an ood_* scene: right only when retrieval published its default (task_id "")
 
     @property
     def correct(self) -> bool:
+        if self.ood:
+            return self.task_id == ""
         return self.task_id == self.scene and self.grippers == self.expected
 
 
 def run_retrieval_eval(scenes: list[str], seeds: list[int], backend_spec: str, log: Any) -> dict[str, Any]:
-    """Image -> question tree -> two-stage retrieval for every (scene, seed)."""
+    """Image -> question tree -> two-stage retrieval for every (scene, seed); ``ood_*`` scenes expect the default."""
     from PIL import Image
 
     from perception.backends import make_backend
@@ -126,6 +136,7 @@ def run_retrieval_eval(scenes: list[str], seeds: list[int], backend_spec: str, l
     from perception.tree import load_question_tree
     from retrieval.loader import RetrieverConfig, load_retriever
     from sim_bridge.camera import HeadCamera
+    from sim_bridge.scenes import OOD_SCENES
     from sim_bridge.sim import G1Sim
 
     backend = make_backend(backend_spec)
@@ -148,19 +159,29 @@ def run_retrieval_eval(scenes: list[str], seeds: list[int], backend_spec: str, l
             result = retriever.query(inference.label)
             grippers = {("left" if a.arm == Arm.LEFT else "right"): (a.gripper.gripper_id or None) for a in result.arms}
             task_id = "" if result.is_default else (result.task_id or "")
-            case = _Case(scene, seed, inference.label, task_id, grippers,
-                         expected_grippers(raw))
+            ood = scene in OOD_SCENES
+            case = _Case(scene, seed, inference.label, task_id, grippers, {} if ood else expected_grippers(raw), ood)
             cases.append(case)
             if not case.correct:
+                want = "the flagged default" if ood else f"{scene} {case.expected}"
                 print(f"  retrieval WRONG {scene} seed {seed}: {case.label!r} -> {case.task_id or 'OOD'} {case.grippers} "
-                      f"(expected {case.expected})", file=log)
+                      f"(expected {want})", file=log)
     per_task = {s: {"correct": sum(c.correct for c in cases if c.scene == s),
                     "total": sum(1 for c in cases if c.scene == s)} for s in scenes}
+    task_cases = [c for c in cases if not c.ood]
+    ood_cases = [c for c in cases if c.ood]
+    if backend.is_oracle:
+        note = ("scene oracle: answers read from simulator ground truth, not the image; this measures the question "
+                "tree + retrieval, NOT perception accuracy")
+    else:
+        note = f"{backend.name}: answers from the rendered image, seeds {seeds[0]}..{seeds[-1]}"
+        if backend.name.startswith("simcnn"):
+            note += " (never used in its training, which renders seeds >= 1000)"
     return {
-        "backend": backend.name, "is_oracle": bool(backend.is_oracle),
-        "note": ("scene oracle: answers read from simulator ground truth, not the image; this measures the question "
-                 "tree + retrieval, NOT VLM accuracy") if backend.is_oracle else "VLM answers from the rendered image",
+        "backend": backend.name, "is_oracle": bool(backend.is_oracle), "note": note,
         "correct": sum(c.correct for c in cases), "total": len(cases), "per_task": per_task,
+        "task_correct": sum(c.correct for c in task_cases), "task_total": len(task_cases),
+        "ood_default": sum(c.correct for c in ood_cases), "ood_total": len(ood_cases),
         "cases": [{"scene": c.scene, "seed": c.seed, "label": c.label, "task_id": c.task_id, "grippers": c.grippers,
                    "expected_grippers": c.expected, "correct": c.correct} for c in cases],
     }
@@ -243,7 +264,10 @@ def write_report(out: Path, rows: list[dict[str, Any]], retrieval: dict[str, Any
     lines += ["", f"{len(within)}/{len(rows)} rows within the paper's band (max |e_z| ≤ 3.5 cm); "
               f"{sum(r['success'] for r in rows)}/{len(rows)} rows succeeded.", "",
               "## Retrieval over seeded image variations", "",
-              f"{retrieval['correct']}/{retrieval['total']} correct ({retrieval['note']}).", "",
+              f"{retrieval['correct']}/{retrieval['total']} correct ({retrieval['note']}): task scenes "
+              f"{retrieval.get('task_correct', '-')}/{retrieval.get('task_total', '-')} (label, task entry and gripper "
+              f"entry per arm right), ood_* scenes {retrieval.get('ood_default', '-')}/{retrieval.get('ood_total', '-')} "
+              "(flagged default published).", "",
               "| task | correct | total |", "|---|---|---|"]
     lines += [f"| {k} | {v['correct']} | {v['total']} |" for k, v in retrieval["per_task"].items()]
     lines += ["", *[f"![{p}]({p})" for p in plots], ""]
@@ -257,27 +281,41 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenes", nargs="*", help="scenes (default: all)")
     parser.add_argument("--table-seeds", type=int, default=1, help="episodes per scene for Table 1 (seeds 0..N-1)")
     parser.add_argument("--retrieval-seeds", type=int, default=5, help="image variations per scene (seeds 0..N-1)")
-    parser.add_argument("--backend", default="oracle", help="perception backend: oracle | molmo[:DIR] | local:DIR")
+    parser.add_argument("--no-ood", action="store_true", help="retrieval: leave out the ood_* scenes")
+    parser.add_argument("--backend", default="simcnn",
+                        help="perception backend: simcnn[:WEIGHTS] | oracle | molmo[:DIR] | local:DIR")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from sim_bridge.scenes import scene_names
+    from sim_bridge.scenes import OOD_SCENES, ood_scene_names, scene_names
 
-    scenes = args.scenes or list(scene_names())
+    scenes = [s for s in (args.scenes or scene_names()) if s not in OOD_SCENES]
+    retrieval_scenes = list(args.scenes or scene_names()) + ([] if args.no_ood or args.scenes else ood_scene_names())
     log = sys.stdout
     with tempfile.TemporaryDirectory(prefix="hvlm-eval-") as tmp:
         print(f"Table 1: {len(scenes)} scenes x {args.table_seeds} seed(s), full pipeline as processes", file=log)
         rows, episodes = run_table1(scenes, list(range(args.table_seeds)), args.backend, Path(tmp), log)
         failed_logs = {p.name: p.read_text()[-4000:] for p in Path(tmp).glob("*.log")}
-    print(f"Retrieval: {len(scenes)} scenes x {args.retrieval_seeds} image variations", file=log)
-    retrieval = run_retrieval_eval(scenes, list(range(args.retrieval_seeds)), args.backend, log)
+    print(f"Retrieval: {len(retrieval_scenes)} scenes x {args.retrieval_seeds} image variations", file=log)
+    retrieval = run_retrieval_eval(retrieval_scenes, list(range(args.retrieval_seeds)), args.backend, log)
     meta = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs}
     write_report(args.out, rows, retrieval, episodes, meta)
     n_ok = sum(r["success"] for r in rows)
     print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "
-          f"({retrieval['backend']}); wrote {args.out / 'eval.json'}, {args.out / 'eval.md'}", file=log)
-    return 0 if n_ok == len(rows) and retrieval["correct"] == retrieval["total"] else 1
+          f"({retrieval['backend']}: task scenes {retrieval['task_correct']}/{retrieval['task_total']}, ood_* -> default "
+          f"{retrieval['ood_default']}/{retrieval['ood_total']}); wrote {args.out / 'eval.json'}, {args.out / 'eval.md'}",
+          file=log)
+    return 0 if n_ok == len(rows) and retrieval_passes(retrieval) else 1
+
+
+def retrieval_passes(retrieval: dict[str, Any]) -> bool:
+    """The scene oracle must be right on every image; a perception model from pixels on at least
+    :data:`MIN_PIPELINE_ACCURACY` of the task-scene images and of the ``ood_*`` images."""
+    if retrieval["is_oracle"]:
+        return bool(retrieval["correct"] == retrieval["total"])
+    return all(got >= MIN_PIPELINE_ACCURACY * total for got, total in
+               ((retrieval["task_correct"], retrieval["task_total"]), (retrieval["ood_default"], retrieval["ood_total"])))
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """Command line: ``python -m perception serve|infer|tiny-vlm``.
 
-* ``serve --backend oracle|molmo[:SOURCE]|local:FOLDER [--once] [--min-interval S]``: subscribe
+* ``serve --backend simcnn|oracle|molmo[:SOURCE]|local:FOLDER [--once] [--min-interval S]``: subscribe
   HEAD_CAMERA_RGB (and SIM_GROUND_TRUTH for the oracle), publish TASK_LABEL.
-* ``infer IMAGE.png --backend ... [--scene-description FILE.json] [--json]``: one image file.
+* ``infer IMAGE [IMAGE ...|FOLDER] --backend ... [--scene-description FILE.json] [--json]``: image
+  files (a folder means its .png/.jpg/.jpeg/.bmp files, sorted), one process; ``--json`` prints one
+  JSON object per line and image (``image`` as given, ``label``, ``task_id``, ``trace``, ...).
 * ``tiny-vlm DIR``: write a tiny random LLaVA folder (for smoke runs of ``--backend local:DIR``).
 
 Exit codes: 0 ok, 2 bad arguments/input, 3 backend unavailable here (e.g. no GPU, no weights).
@@ -17,9 +19,13 @@ import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from perception.errors import BackendUnavailableError, PerceptionError
 from perception.tree import DEFAULT_TREE
+
+if TYPE_CHECKING:
+    from perception.backends.base import Backend
 
 __all__ = ["main"]
 
@@ -27,9 +33,13 @@ _log = logging.getLogger("perception")
 
 
 def _backend_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", default="oracle",
-                   help="oracle (scene ground truth, sim/CI default) | molmo (weights in $HVLM_MOLMO_PATH) | "
+    p.add_argument("--backend", default="simcnn",
+                   help="simcnn (default: CNN trained on sim renders, CPU) | simcnn:WEIGHTS | "
+                        "oracle (scene ground truth, flagged) | molmo (weights in $HVLM_MOLMO_PATH) | "
                         "molmo:FOLDER_OR_REPO | local:FOLDER (any AutoModelForImageTextToText folder)")
+    p.add_argument("--uncertainty-band", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                   help="simcnn: p(yes) strictly between LOW and HIGH is answered UNKNOWN (default 0.2 0.8)")
+    p.add_argument("--threads", type=int, default=None, help="simcnn: torch threads (default: torch's)")
     p.add_argument("--allow-hub", action="store_true", help="molmo: allow a hub repo id (never implied)")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda[:N]")
     p.add_argument("--max-new-tokens", type=int, default=None, help="VLM generation length")
@@ -37,13 +47,14 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-level", default="INFO")
 
 
-def _print_result(result: object, as_json: bool) -> None:
+def _print_result(result: object, as_json: bool, image: str) -> None:
     from perception.infer import InferenceResult
 
     assert isinstance(result, InferenceResult)
     if as_json:
-        print(json.dumps(result.to_dict(), indent=2))
+        print(json.dumps({"image": image, **result.to_dict()}), flush=True)
         return
+    print(f"image:   {image}")
     oracle = "  [ORACLE: answers read from simulator ground truth, not from the image]" if result.is_oracle else ""
     print(f"backend: {result.backend}{oracle}")
     print(f"tree:    {result.tree_version}")
@@ -56,21 +67,35 @@ def _print_result(result: object, as_json: bool) -> None:
     print(f"time:    {result.inference_ms:.3f} ms")
 
 
+def _image_paths(args: list[Path]) -> list[Path]:
+    """Files as given; a folder expands to its image files, sorted by name."""
+    suffixes = (".png", ".jpg", ".jpeg", ".bmp")
+    out: list[Path] = []
+    for a in args:
+        if a.is_dir():
+            out.extend(sorted(p for p in a.iterdir() if p.suffix.lower() in suffixes and p.is_file()))
+        else:
+            out.append(a)
+    return out
+
+
 def _cmd_infer(args: argparse.Namespace) -> int:
     from PIL import Image
 
-    from perception.backends import Observation, make_backend
+    from perception.backends import Observation
     from perception.infer import infer_task
     from perception.scene_description import parse_scene_description
     from perception.tree import load_question_tree
 
     tree = load_question_tree(args.tree)
-    try:
-        with Image.open(args.image) as img:
-            image = img.convert("RGB")
-    except (OSError, ValueError) as exc:
-        print(f"perception infer: cannot read image {args.image}: {exc}", file=sys.stderr)
+    paths = _image_paths(args.images)
+    if not paths:
+        print(f"perception infer: no image files in {', '.join(map(str, args.images))}", file=sys.stderr)
         return 2
+    for path in paths:  # refuse before loading a backend (which may take long)
+        if not path.is_file():
+            print(f"perception infer: cannot read image {path}: no such file", file=sys.stderr)
+            return 2
     scene = None
     if args.scene_description is not None:
         try:
@@ -78,25 +103,40 @@ def _cmd_infer(args: argparse.Namespace) -> int:
         except OSError as exc:
             print(f"perception infer: cannot read {args.scene_description}: {exc}", file=sys.stderr)
             return 2
-    backend = make_backend(args.backend, allow_hub=args.allow_hub, device=args.device, max_new_tokens=args.max_new_tokens)
+    backend = _make(args)
     if backend.is_oracle and scene is None:
         print("perception infer: the scene oracle answers from a scene description: pass --scene-description FILE.json",
               file=sys.stderr)
         return 2
-    result = infer_task(tree, backend, Observation(image, scene))
-    _print_result(result, args.json)
-    return 0
+    status = 0
+    for path in paths:
+        try:
+            with Image.open(path) as img:
+                image = img.convert("RGB")
+        except (OSError, ValueError) as exc:
+            print(f"perception infer: cannot read image {path}: {exc}", file=sys.stderr)
+            status = 2
+            continue
+        _print_result(infer_task(tree, backend, Observation(image, scene)), args.json, str(path))
+    return status
+
+
+def _make(args: argparse.Namespace) -> Backend:
+    from perception.backends import make_backend
+
+    return make_backend(args.backend, allow_hub=args.allow_hub, device=args.device, max_new_tokens=args.max_new_tokens,
+                        uncertainty_band=tuple(args.uncertainty_band) if args.uncertainty_band else None,
+                        threads=args.threads)
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
     from lcm_types.bus import open_lcm
     from lcm_types.errors import LcmBusError
-    from perception.backends import make_backend
     from perception.node import PerceptionNode
     from perception.tree import load_question_tree
 
     tree = load_question_tree(args.tree)
-    backend = make_backend(args.backend, allow_hub=args.allow_hub, device=args.device, max_new_tokens=args.max_new_tokens)
+    backend = _make(args)
     try:
         lc = open_lcm()
     except LcmBusError as exc:
@@ -132,8 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     serve.add_argument("--once", action="store_true", help="infer on the first usable frame, publish, exit")
     serve.add_argument("--min-interval", type=float, default=0.0,
                        help="[s] drop frames sooner than this after the last accepted one")
-    infer = sub.add_parser("infer", help="run the tree on an image file")
-    infer.add_argument("image", type=Path)
+    infer = sub.add_parser("infer", help="run the tree on image files (or folders of them)")
+    infer.add_argument("images", type=Path, nargs="+", metavar="IMAGE", help="image files and/or folders")
     _backend_args(infer)
     infer.add_argument("--scene-description", type=Path, default=None, help="scene description JSON file (oracle)")
     infer.add_argument("--json", action="store_true", help="print the result as JSON")

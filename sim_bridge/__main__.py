@@ -13,7 +13,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from lcm_types.errors import LcmBusError
 from sim_bridge.errors import SimBridgeError
-from sim_bridge.scenes import SCENES, scene_names
+from sim_bridge.scenes import SCENES, ood_scene_names, scene_names, template
 
 __all__ = ["main"]
 
@@ -44,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "list":
             for name in scene_names():
                 print(f"{name:18s} {SCENES[name].task.format(target=SCENES[name].target.replace('_', ' '))}")
+            for name in ood_scene_names():
+                print(f"{name:18s} {template(name).task}")
             return 0
         if args.command == "snapshot":
             from sim_bridge.snapshot import save_snapshot

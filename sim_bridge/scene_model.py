@@ -1,4 +1,5 @@
-"""Build the MuJoCo model of one scene variation: the robot MJCF + table, floor, objects, camera jitter.
+"""Build the MuJoCo model of one scene variation: the robot MJCF + table, floor, objects, camera jitter,
+and the variation's visual randomisation (lighting, colours; :class:`sim_bridge.scenes.VisualVariation`).
 
 The robot part is :func:`g1_description.robot_mjcf_path` unchanged (the file the controller
 loads into pinocchio), so simulator and controller share one kinematic model.
@@ -17,7 +18,14 @@ from g1_description import gripper as grip
 from g1_description.robot_mjcf import HEAD_CAMERA_NAME, HEAD_CAMERA_PITCH_DOWN, HEAD_CAMERA_POS_IN_TORSO
 from lcm_types.joints import Arm
 from sim_bridge.objects import CATALOGUE, DISTRACTORS, add_object
-from sim_bridge.scenes import TABLE_CENTER_XY, TABLE_HALF_SIZE, TABLE_TOP_Z, SceneVariation, nominal_wrist_rotation
+from sim_bridge.scenes import (
+    TABLE_CENTER_XY,
+    TABLE_HALF_SIZE,
+    TABLE_TOP_Z,
+    SceneVariation,
+    VisualVariation,
+    nominal_wrist_rotation,
+)
 
 __all__ = ["HeldPose", "build_scene_model", "held_pose_in_wrist", "weld_name"]
 
@@ -77,6 +85,11 @@ def _camera_quat(pitch_down: float, yaw: float) -> list[float]:
     return quat.tolist()
 
 
+def _shaded(rgba: tuple[float, float, float, float], factors: tuple[float, float, float]) -> tuple[float, float, float, float]:
+    """``rgba`` with its colour channels scaled by ``factors`` and clipped to [0, 1]."""
+    return (*np.clip(np.asarray(rgba[:3]) * np.asarray(factors), 0.0, 1.0).tolist(), rgba[3])  # type: ignore[return-value]
+
+
 def build_scene_model(var: SceneVariation) -> mujoco.MjModel:
     """Compile the scene of ``var``: robot, floor, table, objects; held objects get a weld to their wrist.
 
@@ -91,16 +104,22 @@ def build_scene_model(var: SceneVariation) -> mujoco.MjModel:
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
     spec.visual.quality.shadowsize = 0
-    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    vis = var.visual or VisualVariation((0.0, 0.0, -1.0), 0.0, 0.35, 0.6, (0.62, 0.48, 0.33, 1.0),
+                                        (0.45, 0.45, 0.48, 1.0), (0.78, 0.76, 0.72, 1.0))
+    spec.visual.headlight.ambient = [vis.headlight_ambient] * 3
+    spec.visual.headlight.diffuse = [vis.headlight_diffuse] * 3
     world = spec.worldbody
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.05], rgba=[0.45, 0.45, 0.48, 1.0])
+    if vis.light_diffuse > 0.0:  # the seed's "sun": direction and intensity vary, never casts shadows (they are off)
+        world.add_light(name="scene_light", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0.5, 0.0, 3.0],
+                        dir=list(vis.light_dir), diffuse=[vis.light_diffuse] * 3, ambient=[0.0, 0.0, 0.0],
+                        specular=[0.1, 0.1, 0.1], castshadow=False)
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.05], rgba=list(vis.floor_rgba))
     # A backdrop wall so the top of the head-camera image is a room, not the black void (no skybox).
     world.add_geom(name="backdrop", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 3.0, 1.5], pos=[1.8, 0.0, 1.5],
-                   rgba=[0.78, 0.76, 0.72, 1.0], contype=0, conaffinity=0)
+                   rgba=list(vis.backdrop_rgba), contype=0, conaffinity=0)
     table = world.add_body(name="table", pos=[TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], TABLE_TOP_Z])
     table.add_geom(name="table_top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[TABLE_HALF_SIZE[0], TABLE_HALF_SIZE[1], 0.02],
-                   pos=[0.0, 0.0, -0.02], rgba=[0.62, 0.48, 0.33, 1.0], friction=[1.0, 0.01, 0.001])
+                   pos=[0.0, 0.0, -0.02], rgba=list(vis.table_rgba), friction=[1.0, 0.01, 0.001])
     for ix in (-1, 1):
         for iy in (-1, 1):
             table.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, TABLE_TOP_Z / 2 - 0.02],
@@ -108,12 +127,13 @@ def build_scene_model(var: SceneVariation) -> mujoco.MjModel:
                            rgba=[0.4, 0.3, 0.2, 1.0], contype=0, conaffinity=0)
     for obj in var.objects:
         ospec = CATALOGUE.get(obj.kind) or DISTRACTORS[obj.kind]
+        rgba = _shaded(obj.rgba or ospec.rgba, vis.shade_of(obj.name))
         if not ospec.free:  # fixtures are part of the table
             local = (obj.pos[0] - TABLE_CENTER_XY[0], obj.pos[1] - TABLE_CENTER_XY[1], obj.pos[2] - TABLE_TOP_Z)
-            add_object(table, ospec, obj.name, pos=local, quat=_yaw_quat(obj.yaw), rgba=obj.rgba)
+            add_object(table, ospec, obj.name, pos=local, quat=_yaw_quat(obj.yaw), rgba=rgba)
             continue
         pos = (0.0, 0.0, 0.0) if obj.held_by is not None else obj.pos
-        add_object(world, ospec, obj.name, pos=pos, quat=_yaw_quat(obj.yaw), rgba=obj.rgba)
+        add_object(world, ospec, obj.name, pos=pos, quat=_yaw_quat(obj.yaw), rgba=rgba)
         if obj.held_by is not None:
             held = held_pose_in_wrist(obj.held_by, obj.kind)
             spec.add_equality(name=weld_name(obj.held_by), type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,

@@ -1,9 +1,17 @@
-"""Scene templates (one per task id of the databases) and their seeded variations, as pure data.
+"""Scene templates (one per task id of the databases, plus ``ood_*`` scenes with no task) and their
+seeded variations, as pure data.
 
 :func:`sample_variation` turns ``(scene, seed)`` into a :class:`SceneVariation`: object placements,
-distractors, arm start pose, camera jitter and what each hand starts holding. It is a pure
-function of its arguments (``numpy`` ``SeedSequence([seed, crc32(scene)])``), so the same pair
-always gives the same scene, on any machine.
+distractors, arm start pose, camera jitter, what each hand starts holding, and the purely visual
+randomisation (:class:`VisualVariation`: lighting, table / floor / wall colour, object colour
+shade). It is a pure function of its arguments (``numpy`` ``SeedSequence([seed, crc32(scene)])``
+for everything that affects physics, a second stream ``[seed, crc32(scene), 1]`` for the visual
+draws), so the same pair always gives the same scene, on any machine, and the visual
+randomisation never moves an object or a joint.
+
+The ``ood_*`` scenes (:data:`OOD_SCENES`) hold no task: an empty table, or a table with only
+distractor objects that no database entry covers. Perception must end in ``"unknown"`` there and
+retrieval then publishes its flagged default gain set.
 
 Frames: world = the simulator's world (pelvis at ``PELVIS_POS_WORLD``, x forward, z up).
 """
@@ -27,6 +35,7 @@ from sim_bridge.objects import CATALOGUE, DISTRACTORS
 __all__ = [
     "LIFT_HEIGHT_M",
     "NOMINAL_ARM_Q",
+    "OOD_SCENES",
     "SCENES",
     "TABLE_CENTER_XY",
     "TABLE_HALF_SIZE",
@@ -35,9 +44,13 @@ __all__ = [
     "SceneTemplate",
     "SceneVariation",
     "TableSlot",
+    "VisualVariation",
+    "all_scene_names",
     "nominal_wrist_rotation",
+    "ood_scene_names",
     "sample_variation",
     "scene_names",
+    "template",
 ]
 
 TABLE_TOP_Z: Final = 0.72  # [m] world z of the table top (pelvis at 0.793)
@@ -92,6 +105,7 @@ class SceneTemplate:
     held: tuple[tuple[Arm, str], ...] = ()
     target: str = ""
     max_distractors: int = 2
+    min_distractors: int = 0
 
 
 _GRASP_XY: Final = (0.29, -0.14)  # [m] in front of the right shoulder, reachable with a level, forward hand
@@ -126,6 +140,79 @@ SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
 )}
 
 
+# Scenes with no task (out of distribution for the databases): the perception tree must end in
+# "unknown" and retrieval must publish its flagged default. Never part of :func:`scene_names`.
+OOD_SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
+    SceneTemplate("ood_empty_table", "no task (an empty table)", "an empty table, hands empty", (), max_distractors=0),
+    SceneTemplate("ood_distractors", "no task (only objects that no database entry covers)",
+                  "blocks, cans and boxes on the table, hands empty", (), min_distractors=2, max_distractors=4),
+)}
+
+
+def template(scene: str) -> SceneTemplate:
+    """The template of a task scene or an ``ood_*`` scene.
+
+    Raises:
+        SimBridgeError: unknown scene.
+    """
+    tpl = SCENES.get(scene) or OOD_SCENES.get(scene)
+    if tpl is None:
+        raise SimBridgeError(f"unknown scene {scene!r}; known: {', '.join(all_scene_names())}")
+    return tpl
+
+
+@dataclass(frozen=True)
+class VisualVariation:
+    """What a seed changes in the image only (never in the physics).
+
+    Attributes:
+        light_dir: unit vector (3,), world frame, direction the extra directional light shines in.
+        light_diffuse: [0, 1] diffuse intensity of that light (grey).
+        headlight_ambient, headlight_diffuse: [0, 1] grey levels of the camera headlight.
+        table_rgba, floor_rgba, backdrop_rgba: colours of the table top, the floor and the back wall.
+        shade: per-object multiplicative colour shade, name -> (r, g, b) factors around 1.
+    """
+
+    light_dir: tuple[float, float, float]
+    light_diffuse: float
+    headlight_ambient: float
+    headlight_diffuse: float
+    table_rgba: tuple[float, float, float, float]
+    floor_rgba: tuple[float, float, float, float]
+    backdrop_rgba: tuple[float, float, float, float]
+    shade: tuple[tuple[str, tuple[float, float, float]], ...] = ()
+
+    def shade_of(self, name: str) -> tuple[float, float, float]:
+        """The colour factors of object ``name`` ((1, 1, 1) when it has none)."""
+        return next((f for n, f in self.shade if n == name), (1.0, 1.0, 1.0))
+
+
+# The nominal look (what every scene looked like before visual randomisation).
+_TABLE_RGBA: Final = (0.62, 0.48, 0.33)
+_FLOOR_RGBA: Final = (0.45, 0.45, 0.48)
+_BACKDROP_RGBA: Final = (0.78, 0.76, 0.72)
+_SHADE_JITTER: Final = 0.12  # uniform +- per channel on an object's colour (a shade, not a new colour)
+
+
+def _sample_visual(rng: np.random.Generator, object_names: list[str]) -> VisualVariation:
+    """Lighting, surroundings and object shades (see :class:`VisualVariation`)."""
+    az = rng.uniform(-math.pi, math.pi)
+    el = rng.uniform(0.5, 1.4)  # [rad] below the horizon: light from above, any side
+    light_dir = (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), -math.sin(el))
+
+    def tint(base: tuple[float, float, float], spread: float) -> tuple[float, float, float, float]:
+        scale = rng.uniform(0.7, 1.25)
+        rgb = np.clip(np.asarray(base) * scale + rng.uniform(-spread, spread, size=3), 0.05, 0.95)
+        return (*rgb.tolist(), 1.0)
+
+    table = tint(_TABLE_RGBA, 0.10)
+    floor = tint(_FLOOR_RGBA, 0.08)
+    backdrop = tint(_BACKDROP_RGBA, 0.08)
+    shade = tuple((n, tuple((1.0 + rng.uniform(-_SHADE_JITTER, _SHADE_JITTER, size=3)).tolist())) for n in object_names)
+    return VisualVariation(light_dir, float(rng.uniform(0.1, 0.6)), float(rng.uniform(0.2, 0.5)),
+                           float(rng.uniform(0.35, 0.75)), table, floor, backdrop, shade)  # type: ignore[arg-type]
+
+
 @dataclass(frozen=True)
 class PlacedObject:
     """One object instance of a variation.
@@ -157,8 +244,9 @@ class SceneVariation:
         arm_q_start: [rad] shape (14,), ArmJoint order.
         camera_pos_offset: [m] added to the head camera position (torso frame).
         camera_pitch_offset, camera_yaw_offset: [rad] added to its pitch (down positive) and yaw.
-        target: name of the task's target object in this variation (e.g. "cup" or "sauce_bottle").
+        target: name of the task's target object in this variation (e.g. "cup" or "sauce_bottle"; "" for ood).
         task, description: the template's texts with the target filled in.
+        visual: the image-only randomisation (lighting, colours).
     """
 
     scene: str
@@ -171,11 +259,17 @@ class SceneVariation:
     target: str
     task: str
     description: str
+    visual: VisualVariation | None = None
 
     @property
     def template(self) -> SceneTemplate:
         """The scene's template."""
-        return SCENES[self.scene]
+        return template(self.scene)
+
+    @property
+    def is_ood(self) -> bool:
+        """True for an ``ood_*`` scene (no task)."""
+        return self.scene in OOD_SCENES
 
     def held_by(self, arm: Arm) -> PlacedObject | None:
         """The object ``arm`` starts holding, or None."""
@@ -183,8 +277,18 @@ class SceneVariation:
 
 
 def scene_names() -> list[str]:
-    """All scene names, in definition order."""
+    """The task scene names (one per database task id), in definition order; no ``ood_*`` scene."""
     return list(SCENES)
+
+
+def ood_scene_names() -> list[str]:
+    """The scenes with no task (``ood_*``), in definition order."""
+    return list(OOD_SCENES)
+
+
+def all_scene_names() -> list[str]:
+    """Task scenes, then ``ood_*`` scenes."""
+    return [*SCENES, *OOD_SCENES]
 
 
 def _footprint(kind: str) -> float:
@@ -250,10 +354,7 @@ def sample_variation(scene: str, seed: int) -> SceneVariation:
     Raises:
         SimBridgeError: unknown scene.
     """
-    try:
-        tpl = SCENES[scene]
-    except KeyError:
-        raise SimBridgeError(f"unknown scene {scene!r}; known: {', '.join(SCENES)}") from None
+    tpl = template(scene)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(scene.encode())]))
     objects: list[PlacedObject] = []
     taken: list[tuple[float, float, float]] = []  # (x, y, radius)
@@ -271,7 +372,7 @@ def sample_variation(scene: str, seed: int) -> SceneVariation:
         yaw = rng.uniform(-slot.yaw_jitter, slot.yaw_jitter)
         objects.append(PlacedObject(slot.instance or kind, kind, (x, y, TABLE_TOP_Z + spec.rest_height_m), yaw))
         taken.append((x, y, _footprint(kind)))
-    n_distractors = int(rng.integers(0, tpl.max_distractors + 1))
+    n_distractors = int(rng.integers(tpl.min_distractors, tpl.max_distractors + 1))
     stems = sorted(DISTRACTORS)
     for i in range(n_distractors):
         kind = stems[int(rng.integers(len(stems)))]
@@ -292,5 +393,8 @@ def sample_variation(scene: str, seed: int) -> SceneVariation:
     pitch, yaw = rng.uniform(-_CAMERA_ANGLE_JITTER, _CAMERA_ANGLE_JITTER, size=2).tolist()
     arm_q.setflags(write=False)
     words = target.replace("_", " ")
+    # A separate stream: the visual draws never shift a physics draw (placements, arm pose) of a seed.
+    visual_rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(scene.encode()), 1]))
+    visual = _sample_visual(visual_rng, [o.name for o in objects])
     return SceneVariation(scene, int(seed), tuple(objects), arm_q, cam, pitch, yaw,  # type: ignore[arg-type]
-                          target, tpl.task.format(target=words), tpl.description.format(target=words))
+                          target, tpl.task.format(target=words), tpl.description.format(target=words), visual)

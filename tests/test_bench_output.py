@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = [pytest.mark.slow, pytest.mark.lcm_bus]
 
 SCALARS = ("controller_tick_us_p50", "controller_tick_us_p99", "loop_period_jitter_us_p99",
-           "state_to_command_latency_us_p50", "state_to_command_latency_us_p99", "sim_lockstep_rtf")
+           "state_to_command_latency_us_p50", "state_to_command_latency_us_p99", "sim_lockstep_rtf",
+           "perception_simcnn_ms_p99")
 
 
 def _finite(x: object) -> bool:

@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.mark.lcm_bus
 def test_every_task_succeeds_through_the_full_pipeline_one_seed_each(tmp_path: Path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "launcher.evaluate", "--out", str(tmp_path), "--table-seeds", "1", "--retrieval-seeds", "1"],
+        [sys.executable, "-m", "launcher.evaluate", "--out", str(tmp_path), "--table-seeds", "1", "--retrieval-seeds", "1",
+         "--backend", "oracle"],  # ground truth on purpose: this checks control, not perception
         cwd=ROOT, capture_output=True, text=True, timeout=1800, check=False,
     )
     report = json.loads((tmp_path / "eval.json").read_text())

@@ -117,3 +117,13 @@ def test_the_minimal_documented_schema_with_held_is_accepted() -> None:
                                     "held": {"left": None, "right": "fork"}})
     assert desc.held_kind("right") == "fork" and desc.held_kind("left") is None
     assert desc.on_table("tomato") and not desc.on_table("fork")
+
+
+@pytest.mark.parametrize("scene", scenes.ood_scene_names())
+def test_the_ood_scenes_of_the_simulator_end_in_unknown(scene: str, oracle: SceneOracleBackend) -> None:
+    sim_mod = pytest.importorskip("sim_bridge.sim", reason="MuJoCo sim not importable")
+    tree = load_question_tree()
+    for seed in range(10):
+        raw = sim_mod.G1Sim(scene, seed).ground_truth().scene_description
+        result = infer_task(tree, oracle, Observation(None, parse_scene_description(raw)))
+        assert result.label == "unknown" and result.task_id is None, f"{scene} seed {seed}: {result.label!r}"

@@ -64,3 +64,17 @@ def test_every_scene_oracle_label_retrieves_the_scenes_task_and_grippers(retriev
 def test_the_unknown_label_gets_retrievals_flagged_default(retrieve) -> None:  # type: ignore[no-untyped-def]
     result = retrieve("unknown")
     assert result.is_default and result.task_id is None
+
+
+@pytest.mark.slow
+def test_ood_scenes_end_in_retrievals_flagged_default(retrieve) -> None:  # type: ignore[no-untyped-def]
+    sim = pytest.importorskip("sim_bridge.sim", reason="MuJoCo sim not importable")
+    from sim_bridge.scenes import ood_scene_names
+
+    tree, oracle = load_question_tree(), SceneOracleBackend()
+    for scene in ood_scene_names():
+        for seed in range(3):
+            raw = sim.G1Sim(scene, seed).ground_truth().scene_description
+            label = infer_task(tree, oracle, Observation(None, parse_scene_description(raw))).label
+            result = retrieve(label)
+            assert label == "unknown" and result.is_default and result.task_id is None, (scene, seed, label)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.camera import HeadCamera
-from sim_bridge.scenes import TABLE_TOP_Z, sample_variation, scene_names
+from sim_bridge.scenes import OOD_SCENES, TABLE_TOP_Z, all_scene_names, ood_scene_names, sample_variation, scene_names
 from sim_bridge.sim import G1Sim
 
 DB_TASKS = ["follow_surface", "apply_pressure", "dual_placement", "tool_poke", "grasp_rigid", "grasp_soft",
@@ -35,6 +35,40 @@ def test_scene_steps_one_second_without_warnings(scene: str) -> None:
     for o in sim.variation.objects:
         if o.held_by is None:  # nothing fell off the table or jumped
             assert sim.object_position(o.name)[2] > TABLE_TOP_Z - 0.01
+
+
+def test_ood_scenes_are_listed_apart_and_hold_no_task() -> None:
+    assert ood_scene_names() == ["ood_empty_table", "ood_distractors"] and not set(ood_scene_names()) & set(scene_names())
+    assert all_scene_names() == [*scene_names(), *ood_scene_names()]
+    for seed in range(20):
+        empty = sample_variation("ood_empty_table", seed)
+        assert empty.objects == () and empty.is_ood and empty.target == ""
+        clutter = sample_variation("ood_distractors", seed)
+        assert len(clutter.objects) >= 2 and all(o.kind in ("block", "can", "box") for o in clutter.objects)
+        assert all(o.held_by is None for o in clutter.objects)
+
+
+@pytest.mark.parametrize("scene", list(OOD_SCENES))
+def test_ood_scene_steps_without_warnings_and_hands_are_empty(scene: str) -> None:
+    sim = G1Sim(scene, 3)
+    for _ in range(25):
+        sim.advance()
+    assert all(w.number == 0 for w in sim.data.warning)
+    desc = json.loads(sim.ground_truth().scene_description)
+    assert desc["hands"] == {"left": None, "right": None} and desc["target"] == ""
+
+
+def test_visual_randomisation_varies_per_seed_and_never_moves_anything() -> None:
+    a, b = sample_variation("tool_poke", 11), sample_variation("tool_poke", 12)
+    assert a.visual is not None and b.visual is not None
+    assert a.visual == sample_variation("tool_poke", 11).visual
+    assert a.visual.table_rgba != b.visual.table_rgba and a.visual.light_dir != b.visual.light_dir
+    assert {n for n, _ in a.visual.shade} == {o.name for o in a.objects}
+    # The model's colours follow the visual draws; its physics (masses, sizes, placements) does not.
+    m = G1Sim("tool_poke", 11).model
+    table = m.geom("table_top").id
+    assert np.allclose(m.geom_rgba[table], a.visual.table_rgba)
+    assert m.light("scene_light").id >= 0
 
 
 def test_variation_is_deterministic_and_seeds_differ() -> None:

@@ -1,0 +1,1 @@
+"""simcnn: a small CNN trained on simulator renders that answers the question tree from pixels (CPU)."""
