@@ -112,9 +112,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
         print("perception.simcnn train: training and validation seeds must be disjoint and >= 1000 "
               "(0-999 are the evaluation's)", file=sys.stderr)
         return 2
+    for scene, seeds in args.extra_train:
+        if min(seeds.start, 1000) < 1000 or set(seeds.seeds()) & set(args.val_seeds.seeds()):
+            print(f"perception.simcnn train: --extra-train {scene}:{seeds} must be >= 1000 and miss the validation seeds",
+                  file=sys.stderr)
+            return 2
+    init = None
+    if args.init is not None:
+        from perception.simcnn.weights import load_weights
+
+        init = load_weights(args.init)
+        if list(init.question_ids) != qids:
+            print(f"perception.simcnn train: {args.init} answers other questions than the tree", file=sys.stderr)
+            return 2
     t0 = time.monotonic()
     train_items = _render(scenes, args.train_seeds.seeds(), args.cache, workers=args.workers, what="train",
                           progress=not args.no_progress)
+    for scene, seeds in args.extra_train:
+        train_items += _render([scene], seeds.seeds(), args.cache, workers=args.workers, what=f"train {scene}",
+                               progress=not args.no_progress)
     val_items = _render(scenes, args.val_seeds.seeds(), args.cache, workers=args.workers, what="val",
                         progress=not args.no_progress)
     render_s = time.monotonic() - t0
@@ -122,7 +138,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
           f"(seeds {args.val_seeds}), {len(scenes)} scenes, {len(qids)} questions; rendering {render_s:.0f} s", flush=True)
     train_set, val_set = _arrays(train_items, qids), _arrays(val_items, qids)
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed, threads=args.threads)
-    result = train_model(train_set, config, val=val_set, progress=not args.no_progress)
+    result = train_model(train_set, config, val=val_set, init=init.model if init else None, progress=not args.no_progress)
     validation = _evaluation(result.model, val_items, val_set, qids, band, seeds=str(args.val_seeds),
                              note="validation: model selection on these seeds")
     _print_summary("validation", validation)
@@ -134,6 +150,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 "epochs": config.epochs, "batch_size": config.batch_size, "lr": config.lr, "seed": config.seed,
                 "best_epoch": result.best_epoch, "train_seconds": result.seconds, "render_seconds": render_s,
                 "machine": _machine(), "history": result.history}
+    if args.extra_train:
+        training["extra_train_seeds"] = {scene: str(seeds) for scene, seeds in args.extra_train}
+    if init is not None:
+        from perception.simcnn.model_card import read_card
+
+        training["init"] = f"simcnn:{init.content_hash}"
+        previous = read_card(init.path.parent)
+        if previous.get("content_hash") == init.content_hash:  # how the starting point was made
+            training["init_training"] = previous["training"]
     write_card(args.out, _card(model_hash, weights, qids, tree.version, band, training=training, validation=validation))
     print(f"wrote {weights} (simcnn:{model_hash}, {weights.stat().st_size} bytes) and {args.out / 'MODEL_CARD.md'}; "
           f"training {result.seconds:.0f} s, rendering {render_s:.0f} s")
@@ -235,6 +260,18 @@ def _cmd_finetune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_seeds(text: str) -> tuple[str, Any]:
+    from perception.simcnn.seeds import parse_seed_range
+
+    scene, _, seeds = text.partition(":")
+    if not scene or not seeds:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected SCENE:START:STOP")
+    try:
+        return scene, parse_seed_range(seeds)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _parser() -> argparse.ArgumentParser:
     from perception.simcnn.seeds import TEST_SEED_START, TRAIN_SEED_START, VAL_SEED_START, parse_seed_range
 
@@ -266,6 +303,9 @@ def _parser() -> argparse.ArgumentParser:
                     default=parse_seed_range(f"{TRAIN_SEED_START}:{TRAIN_SEED_START + 100}"))
     tr.add_argument("--val-seeds", type=parse_seed_range, default=parse_seed_range(f"{VAL_SEED_START}:{VAL_SEED_START + 20}"))
     tr.add_argument("--out", type=Path, default=_DEFAULT_OUT, help="where the weights and the model card go")
+    tr.add_argument("--init", type=Path, default=None, help="start from these weights (a second, fine-tuning stage)")
+    tr.add_argument("--extra-train", type=_scene_seeds, action="append", default=[], metavar="SCENE:START:STOP",
+                    help="more training seeds of one scene (repeatable), e.g. grasp_soft:1100:1150")
     ev = sub.add_parser("evaluate", help="task accuracy on an unseen seed range, through the backend")
     common(ev)
     sim(ev)

@@ -62,8 +62,14 @@ def write_card(folder: Path, card: dict[str, Any]) -> None:
              f"({t['val_images']} images); seeds 0-999 (make eval, Table 1, tests) are never used",
              f"* {t['epochs']} epochs, best validation epoch {t['best_epoch']}, training {t['train_seconds']:.0f} s "
              f"(+ rendering {t['render_seconds']:.0f} s) on {t['machine']}", ""]
+    if "extra_train_seeds" in t:
+        lines.insert(-1, "* extra training seeds: " + ", ".join(f"{k} {v}" for k, v in t["extra_train_seeds"].items()))
     if "init" in t:
         lines.insert(-1, f"* fine-tuned from `{t['init']}`")
+    if "init_training" in t:
+        it = t["init_training"]
+        lines.insert(-1, f"* which was trained by `{it['command']}` (training seeds {it['train_seeds']}, validation "
+                         f"seeds {it['val_seeds']}, {it['epochs']} epochs, {it['train_seconds']:.0f} s on {it['machine']})")
     lines += _eval_lines("Validation (seeds the training never saw)", card["validation"])
     if "test" in card:
         lines += _eval_lines("Test (a third seed range, used once after training)", card["test"])

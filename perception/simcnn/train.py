@@ -167,8 +167,8 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
             loss.backward()
             opt.step()
             step += 1
-            total_loss += float(loss) * len(idx)
-            bar.set_postfix(loss=f"{float(loss):.3f}")
+            total_loss += float(loss.detach()) * len(idx)
+            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
         row: dict[str, Any] = {"epoch": epoch, "train_loss": total_loss / len(train.images),
                                "seconds": time.monotonic() - t_start}
         line = f"epoch {epoch:3d}/{config.epochs}: train loss {row['train_loss']:.4f}"
