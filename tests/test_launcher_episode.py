@@ -91,7 +91,7 @@ def test_arm_metrics_are_the_table1_columns() -> None:
 @pytest.mark.slow
 @pytest.mark.lcm_bus
 def test_demo_runs_the_whole_stack_as_processes_and_reports(tmp_path: Path) -> None:
-    """`make demo`'s command: sim, controller, retrieval, perception and the operator, on a real bus."""
+    """`make demo`'s command: sim, controller, retrieval, perception (simcnn, from the image) and the operator."""
     out_json = tmp_path / "episode.json"
     proc = subprocess.run(
         [sys.executable, "-m", "launcher.demo", "--scene", "follow_surface", "--seed", "0", "--no-progress",
@@ -100,10 +100,12 @@ def test_demo_runs_the_whole_stack_as_processes_and_reports(tmp_path: Path) -> N
     )
     log = proc.stdout + proc.stderr
     assert "[episode   ] task label:" in log, log[-3000:]
-    assert "ORACLE" in log  # the oracle backend is named wherever it is used
+    assert "ORACLE" not in log  # the default reads the image: no oracle banner anywhere
+    assert "perception backend: simcnn:" in log and "p(yes)=" in log
     assert "retrieval: task 'follow_surface'" in log
     result = json.loads(out_json.read_text())
-    assert result["ran"] and result["task_id"] == "follow_surface" and result["is_oracle"]
+    assert result["ran"] and result["task_id"] == "follow_surface" and not result["is_oracle"]
+    assert result["backend"].startswith("simcnn:") and all(0.0 <= s["probability"] <= 1.0 for s in result["trace"])
     assert set(result["arms"]) == {"right"}
     assert result["arms"]["right"]["ticks"] > 100
     # Every process was started and stopped by the launcher: none left running, exit code = the task's.
