@@ -8,9 +8,9 @@ export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
-.PHONY: setup test demo eval bench spy spy-check hil-sim lint typecheck clean help
+.PHONY: setup test demo eval bench train-perception spy spy-check hil-sim lint typecheck clean help
 help:
-	@echo "make setup | test | demo | eval | bench | spy | hil-sim | lint | typecheck | clean"
+	@echo "make setup | test | demo | eval | bench | train-perception | spy | hil-sim | lint | typecheck | clean"
 
 setup:
 	@bash scripts/setup.sh
@@ -20,10 +20,11 @@ test: setup
 
 # The main job: one full sim episode (image -> task -> gains -> controller -> MuJoCo) as separate
 # processes. Pick the task scene and variation with SCENE=... SEED=..., the perception backend
-# with BACKEND=oracle|molmo|local:DIR. VIEW=1 also records it live to results/demo.rrd (Rerun).
+# with BACKEND=simcnn|oracle|molmo|local:DIR (simcnn: the committed CNN reads the camera image).
+# VIEW=1 also records it live to results/demo.rrd (Rerun).
 SCENE ?= follow_surface
 SEED ?= 0
-BACKEND ?= oracle
+BACKEND ?= simcnn
 VIEW ?=
 demo: setup
 	$(PY) -m launcher.demo --scene $(SCENE) --seed $(SEED) --backend $(BACKEND) $(if $(VIEW),--record results/demo.rrd)
@@ -32,6 +33,20 @@ demo: setup
 # Rerun recording of each task's seed-0 episode, results/<task>_seed0.rrd (git-ignored).
 eval: setup
 	$(PY) -m launcher.evaluate --out results --backend $(BACKEND) --table-seeds 5 --retrieval-seeds 5
+
+# Render the sim data set (cached in build/perception_data/), train the simcnn perception model and
+# write its weights + model card into perception/data/simcnn/ (commit them). Progress bars on stderr.
+# Three stages, exactly how the committed model was made (its model card records each): every scene
+# from scratch, then two fine-tuning stages with more seeds of the scenes whose objects look alike
+# (banana / sponge are both yellow; the egg is small).
+STAGE2_EXTRA := --extra-train grasp_soft:1100:1150 --extra-train grasp_deformable:1100:1150 \
+	--extra-train grasp_fragile:1100:1150 --extra-train tool_poke:1100:1150
+STAGE3_EXTRA := --extra-train grasp_soft:1100:1300 --extra-train grasp_deformable:1100:1300 \
+	--extra-train grasp_fragile:1100:1200 --extra-train tool_poke:1100:1200
+train-perception: setup
+	$(PY) -m perception.simcnn train --out build/simcnn_stage1 $(TRAIN_ARGS)
+	$(PY) -m perception.simcnn train --init build/simcnn_stage1 --out build/simcnn_stage2 --epochs 8 --lr 1e-3 $(STAGE2_EXTRA)
+	$(PY) -m perception.simcnn train --init build/simcnn_stage2 --epochs 6 --lr 8e-4 $(STAGE3_EXTRA)
 
 # lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
 # when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.
