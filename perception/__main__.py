@@ -38,7 +38,7 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
                         "oracle (scene ground truth, flagged) | molmo (weights in $HVLM_MOLMO_PATH) | "
                         "molmo:FOLDER_OR_REPO | local:FOLDER (any AutoModelForImageTextToText folder)")
     p.add_argument("--uncertainty-band", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
-                   help="simcnn: p(yes) strictly between LOW and HIGH is answered UNKNOWN (default 0.2 0.8)")
+                   help="simcnn: p(yes) strictly between LOW and HIGH is answered UNKNOWN (default 0.4 0.6)")
     p.add_argument("--threads", type=int, default=None, help="simcnn: torch threads (default: torch's)")
     p.add_argument("--allow-hub", action="store_true", help="molmo: allow a hub repo id (never implied)")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda[:N]")

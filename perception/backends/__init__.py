@@ -27,7 +27,7 @@ def make_backend(spec: str, *, allow_hub: bool = False, device: str = "auto", ma
         allow_hub: Molmo only: a hub repo id may be used.
         device: ``auto`` | ``cpu`` | ``cuda[:N]`` (Molmo: ``auto`` means ``cuda:0``; simcnn: CPU only).
         max_new_tokens: generation length for VLM backends (default per backend).
-        uncertainty_band: simcnn only: (low, high); p(yes) strictly inside is UNKNOWN (default 0.2, 0.8).
+        uncertainty_band: simcnn only: (low, high); p(yes) strictly inside is UNKNOWN (default 0.4, 0.6).
         threads: simcnn only: torch intra-op threads (default: torch's).
 
     Raises:

@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from perception.simcnn.band import DEFAULT_BAND
+
 __all__ = ["main"]
 
 _DEFAULT_OUT = Path("perception/data/simcnn")
@@ -280,7 +282,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--uncertainty-band", type=float, nargs=2, default=(0.2, 0.8), metavar=("LOW", "HIGH"))
+        p.add_argument("--uncertainty-band", type=float, nargs=2, default=(DEFAULT_BAND.low, DEFAULT_BAND.high),
+                       metavar=("LOW", "HIGH"))
         p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
         p.add_argument("--no-progress", action="store_true", help="no progress bars")
 

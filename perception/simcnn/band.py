@@ -17,8 +17,8 @@ class UncertaintyBand:
         ValueError: unless 0 <= low <= high <= 1 (low == high means no band: a hard threshold).
     """
 
-    low: float = 0.2
-    high: float = 0.8
+    low: float = 0.4
+    high: float = 0.6
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.low <= self.high <= 1.0):
@@ -38,4 +38,7 @@ class UncertaintyBand:
         return f"{self.low:.2f}-{self.high:.2f}"
 
 
-DEFAULT_BAND = UncertaintyBand(0.2, 0.8)
+# Calibrated on the committed model's validation seeds (2000-2019, 220 images): of the bands
+# 0.2-0.8 ... 0.45-0.55, 0.4-0.6 and 0.45-0.55 get the most walks right (217/220; 0 at a wrong task
+# either way) and the wider one is kept. Measured after that choice on unseen seeds: perception/README.md.
+DEFAULT_BAND = UncertaintyBand()
