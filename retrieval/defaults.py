@@ -27,7 +27,20 @@ least this for the arm to get a gripper entry; below it the arm gets none (gripp
 ``below_floor`` / ``gripper_below_floor``) and the controller refuses tasks that close that
 gripper. Calibrated with ``python -m retrieval calibrate retrieval/data/gripper_calibration.jsonl``:
 objects the database knows (by name, material or category) scored >= 0.87, objects it does not
-(a stapler, a wine glass, a peach) <= 0.46; the floor is the midpoint, 0.67.
+(a stapler, a wine glass, a peach) <= 0.52; the floor is the midpoint, 0.69. An object the label
+*names* (a name or a synonym of :data:`retrieval.lexicon.OBJECT_SYNONYMS`; a material or category
+word alone does not count: "a wooden spoon" is no cup) passes the gripper floor.
+
+**Structured requests** (:data:`STRUCTURE_MARGIN`). A request with a task action (an action class
+of :mod:`retrieval.lexicon`: "hoist", "deposit", "squash", "prod", "caress"...) *and* a thing to act
+on (a known object, material or category, or a surface word) needs an action score of only
+``OOD_FLOOR - STRUCTURE_MARGIN`` (0.30): MiniLM ties many correct verbs to no task (in-distribution
+structured texts of the tuning sets scored down to 0.44), and the structure itself is the evidence.
+A request with a word of :data:`retrieval.lexicon.OFF_DOMAIN_WORDS` (media, messaging,
+scheduling, software, shopping, appliances: "press the elevator button", "put the kettle on") is
+out of distribution whatever its scores (reason ``off_domain``, never interpolated). The margin is
+not a midpoint: the tuning sets have no structured unrelated text; it sits 0.14 below the lowest
+structured in-distribution score.
 
 **Interpolation** (:data:`INTERP_FLOOR`, off by default, ``RetrievalOptions.interpolate``): when
 no task passes the floor, validated entries whose action score is at least this are blended
@@ -44,10 +57,13 @@ from typing import Final
 from lcm_types.joints import Arm
 from retrieval.result import ArmResult, GripperMatch
 
-__all__ = ["DEFAULT_ARMS", "DEFAULT_D", "DEFAULT_K", "GRIPPER_FLOOR", "INTERP_FLOOR", "OOD_FLOOR", "default_arms"]
+__all__ = [
+    "DEFAULT_ARMS", "DEFAULT_D", "DEFAULT_K", "GRIPPER_FLOOR", "INTERP_FLOOR", "OOD_FLOOR", "STRUCTURE_MARGIN", "default_arms",
+]
 
 OOD_FLOOR: Final = 0.57  # [fused score] see module doc for the calibration
-GRIPPER_FLOOR: Final = 0.67  # [fused score] stage 2: below it no gripper entry (see module doc)
+GRIPPER_FLOOR: Final = 0.69  # [fused score] stage 2: below it no gripper entry (see module doc)
+STRUCTURE_MARGIN: Final = 0.27  # [fused score] floor reduction for a structured request (see module doc)
 INTERP_FLOOR: Final = 0.35  # [fused score] lowest stage-1 score that takes part in an interpolated blend
 DEFAULT_K: Final = (1.0, 1.0, 1.0)  # [virtual N/m]
 DEFAULT_D: Final = (2.0, 2.0, 2.0)  # [virtual N s/m]

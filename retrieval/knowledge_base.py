@@ -9,6 +9,7 @@ from functools import cached_property
 from retrieval.embedder import Embedder
 from retrieval.index import EntryIndex
 from retrieval.lexical import LexicalIndex
+from retrieval.lexicon import CATEGORY_WORDS, entry_action_class, object_synonyms
 from retrieval.schema import SCHEMA_VERSION, GripperDatabase, ImpedanceDatabase
 
 __all__ = ["KnowledgeBase", "build_knowledge_base", "database_version", "index_key"]
@@ -61,14 +62,33 @@ class KnowledgeBase:
         return LexicalIndex.build([e.aliases for e in self.impedance.entries])
 
     @cached_property
-    def gripper_lexical(self) -> LexicalIndex:
-        """Stage-2 lexical index: every object's name, id words and aliases."""
+    def gripper_own_lexical(self) -> LexicalIndex:
+        """Every object's name, id words and database aliases (the task-context fallback of stage 2)."""
         return LexicalIndex.build([(e.name, e.id.replace("_", " "), *e.aliases) for e in self.gripper.entries])
+
+    @cached_property
+    def gripper_lexical(self) -> LexicalIndex:
+        """Stage-2 lexical index: every object's own names and aliases widened by the general
+        synonyms of :data:`retrieval.lexicon.OBJECT_SYNONYMS` (:func:`retrieval.lexicon.object_synonyms`)."""
+        return LexicalIndex.build([(*own, *object_synonyms(own)) for e in self.gripper.entries
+                                   for own in [(e.name, e.id.replace("_", " "), *e.aliases)]])
+
+    @cached_property
+    def gripper_category_lexical(self) -> LexicalIndex:
+        """Per object, the material/property words of its category (:data:`retrieval.lexicon.CATEGORY_WORDS`):
+        a weaker stage-2 signal than its names, and what names a category in stage 1."""
+        return LexicalIndex.build([CATEGORY_WORDS.get(e.category, ()) for e in self.gripper.entries])
+
+    @cached_property
+    def task_classes(self) -> tuple[str | None, ...]:
+        """Per task entry, its action class (:func:`retrieval.lexicon.entry_action_class`)."""
+        return tuple(entry_action_class(e.aliases) for e in self.impedance.entries)
 
     @cached_property
     def object_vocabulary(self) -> frozenset[str]:
         """Every word stem of the objects' names and aliases (masked out of the action query)."""
-        return frozenset(stem for entry in self.gripper_lexical.phrases for phrase in entry for stem in phrase)
+        return frozenset(stem for lex in (self.gripper_lexical, self.gripper_category_lexical)
+                         for entry in lex.phrases for phrase in entry for stem in phrase)
 
     @property
     def version(self) -> str:

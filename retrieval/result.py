@@ -74,7 +74,9 @@ class RetrievalResult:
         candidates: the best stage-1 entries ``(task_id, score)``, best first (also when OOD).
         out_of_distribution: no task matched at or above ``ood_floor`` (or the label is "unknown").
         is_default: the gains are the conservative default (:mod:`retrieval.defaults`).
-        reason: ``"matched"``, ``"below_floor"`` or ``"label_unknown"``.
+        reason: ``"matched"``, ``"below_floor"``, ``"off_domain"`` (a request that is not
+            manipulation: media, messaging, scheduling..., :data:`retrieval.lexicon.OFF_DOMAIN_WORDS`),
+            ``"interpolated"`` or ``"label_unknown"``.
         ood_floor: the similarity floor used.
         arms: per-arm gains, arm order (left before right).
         database_version: version + content hashes of the databases.

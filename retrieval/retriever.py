@@ -31,11 +31,12 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR, default_arms
+from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR, STRUCTURE_MARGIN, default_arms
 from retrieval.embedder import Embedder
 from retrieval.errors import RetrievalError
 from retrieval.interpolate import blend, database_ranges
 from retrieval.knowledge_base import KnowledgeBase
+from retrieval.lexicon import OFF_DOMAIN_WORDS, SURFACE_WORDS, action_class, has_any, lexical_text
 from retrieval.result import ArmResult, GripperMatch, RetrievalResult
 from retrieval.schema import ArmGainSpec, ImpedanceEntry
 from retrieval.scoring import ScoringParams, action_scores, object_signal, stage1_scores, stage2_scores
@@ -66,6 +67,8 @@ class RetrievalOptions:
         gripper_floor: fused stage-2 score below which an arm gets no gripper entry.
         interpolate: blend validated entries when no task passes ``ood_floor`` (off by default).
         interp_floor: lowest fused stage-1 score that takes part in a blend.
+        structure_margin: how much lower the floor is for a structured request (an action class
+            and a known object or a surface, :mod:`retrieval.lexicon`).
         scoring: the fusion weights.
     """
 
@@ -73,6 +76,7 @@ class RetrievalOptions:
     gripper_floor: float = GRIPPER_FLOOR
     interpolate: bool = False
     interp_floor: float = INTERP_FLOOR
+    structure_margin: float = STRUCTURE_MARGIN
     scoring: ScoringParams = field(default_factory=ScoringParams)
 
 
@@ -117,9 +121,16 @@ def _all_scores(index_hits: list[tuple[int, float]], n: int) -> npt.NDArray[np.f
     return out
 
 
+def _object_lexical(query: str, kb: KnowledgeBase, opts: RetrievalOptions) -> npt.NDArray[np.float64]:
+    """Per gripper entry: its names/synonyms found in the query, plus (weaker) its category's words."""
+    return kb.gripper_lexical.scores(query) + opts.scoring.w_cat * kb.gripper_category_lexical.scores(query)
+
+
 def _named_categories(query: str, kb: KnowledgeBase, opts: RetrievalOptions) -> frozenset[str]:
-    lex = kb.gripper_lexical.scores(query)
-    return frozenset(kb.gripper.entries[i].category for i in np.flatnonzero(lex >= opts.scoring.mention_min))
+    names = kb.gripper_lexical.scores(query)
+    cats = kb.gripper_category_lexical.scores(query)
+    hit = (names >= opts.scoring.mention_min) | (cats > 0.0)
+    return frozenset(kb.gripper.entries[i].category for i in np.flatnonzero(hit))
 
 
 def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: float | None = None,
@@ -150,17 +161,29 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
     # Ranking: the label as written, or its action with the named objects masked out, whichever
     # fits better. The floor: the label as written only (masking makes any text look like a task).
     dense, dense_as_written = np.max(per_text, axis=0), per_text[0]
-    lex = kb.task_lexical.scores(clean)
+    lex_text = lexical_text(clean)
+    lex = kb.task_lexical.scores(lex_text)
     entries = kb.impedance.entries
+    named = _named_categories(clean, kb, opts)
     obj = object_signal([e.categories() for e in entries], [any(a.gripper == "retrieve" for a in e.arms) for e in entries],
-                        _named_categories(clean, kb, opts))
-    fused = stage1_scores(dense, lex, obj, opts.scoring)
+                        named)
+    cls = action_class(clean)
+    act = np.array([1.0 if cls is not None and c == cls else 0.0 for c in kb.task_classes])
+    fused = stage1_scores(dense, lex, obj, opts.scoring) + opts.scoring.w_act * act
     action = action_scores(dense_as_written, lex, opts.scoring)
     order = [int(i) for i in np.argsort(-fused, kind="stable")]
     cands = tuple((entries[i].id, float(fused[i])) for i in order[:N_CANDIDATES])
     best_index, best_score = order[0], float(fused[order[0]])
-    if float(action.max()) < opts.ood_floor:
+    # Out of distribution: an off-domain request (media, messaging, scheduling...) always; a request
+    # with both a task action (its class) and a thing to act on (a known object, material or
+    # category, or a surface) needs the floor less the structure margin; any other the floor.
+    structured = cls is not None and act.any() and bool(named or has_any(clean, SURFACE_WORDS))
+    floor = opts.ood_floor - (opts.structure_margin if structured else 0.0)
+    off_domain = has_any(clean, OFF_DOMAIN_WORDS)
+    if off_domain or float(action.max()) < floor:
         best_score = float(action.max())
+        if off_domain:
+            return _default(query, "off_domain", kb, opts, score=best_score, cands=cands)
         if opts.interpolate:
             blended = blend(kb.impedance, [(i, float(action[i])) for i in order], opts.interp_floor)
             if blended is not None:
@@ -196,7 +219,8 @@ def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: Knowledge
     matches: dict[int, GripperMatch] = {}
     vectors = embedder.embed(texts) if texts else np.zeros((0, kb.gripper_index.dim), dtype=np.float32)
     n = len(kb.gripper.entries)
-    label_lex = kb.gripper_lexical.scores(query)
+    label_lex = _object_lexical(query, kb, opts)
+    label_names = kb.gripper_lexical.scores(query)
     for spec, text, vector in zip(wanted, texts, vectors, strict=True):
         dense = _all_scores(kb.gripper_index.search(vector, k_entries=n), n)
         allowed = [i for i, g in enumerate(kb.gripper.entries)
@@ -204,12 +228,14 @@ def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: Knowledge
         # An object the label names decides; a label that names none leaves it to the task's own
         # context ("holds a massage ball"), whose object names then count as the lexical signal.
         named = any(label_lex[i] >= opts.scoring.mention_min for i in allowed)
-        lex = label_lex if named else kb.gripper_lexical.scores(text)
+        lex = label_lex if named else kb.gripper_own_lexical.scores(text)
         fused = stage2_scores(dense, lex, opts.scoring)
         ranked = sorted(allowed, key=lambda i: (-fused[i], i))
         best = ranked[0]
         runner = (kb.gripper.entries[ranked[1]].id, float(fused[ranked[1]])) if len(ranked) > 1 else None
-        if fused[best] < opts.gripper_floor:
+        # The floor guards against objects the database does not know; one the label names (by a
+        # name or synonym; a material alone does not: "wooden spoon" is no cup) passes it.
+        if fused[best] < opts.gripper_floor and not (named and label_names[best] >= opts.scoring.mention_min):
             matches[int(spec.arm)] = _no_gripper(below_floor=True, query=text, score=float(fused[best]),
                                                  runner_up=(kb.gripper.entries[best].id, float(fused[best])))
             continue

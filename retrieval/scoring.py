@@ -40,6 +40,10 @@ class ScoringParams:
         w_lex_ood: weight of the lexical score in the action evidence the out-of-distribution floor
             is compared with (lower than ``w_lex``: a task verb alone, "press the elevator button",
             must not lift an unrelated request over the floor).
+        w_act: weight of the action-class signal (1 for the entries of the request's action class,
+            :func:`retrieval.lexicon.action_class`).
+        w_cat: weight of an object's category words (materials, properties) relative to its names
+            in the stage-2 lexical score.
         mask_objects: the dense stage-1 score is the max over the label and the label with its
             object words masked (:func:`retrieval.text.mask_words`).
     """
@@ -50,6 +54,8 @@ class ScoringParams:
     mention_min: float = 0.3
     w_lex_ood: float = 0.15
     mask_objects: bool = True
+    w_act: float = 0.5
+    w_cat: float = 0.5
 
 
 def object_signal(categories: list[frozenset[str] | None], holds: list[bool], named: frozenset[str]) -> npt.NDArray[np.float64]:
