@@ -33,6 +33,7 @@ __all__ = [
     "CATEGORY_WORDS",
     "OBJECT_SYNONYMS",
     "OFF_DOMAIN_WORDS",
+    "SURFACE_CLASSES",
     "SURFACE_WORDS",
     "action_class",
     "entry_action_class",
@@ -128,16 +129,20 @@ SURFACE_WORDS: Final = (
 )
 
 OFF_DOMAIN_WORDS: Final = (
-    "movie", "film", "show", "episode", "song", "music", "playlist", "jazz", "radio", "podcast", "weather",
-    "forecast", "temperature", "remind", "reminder", "alarm", "timer", "calendar", "schedule", "appointment",
-    "meeting", "tonight", "tomorrow", "yesterday", "later", "weekend", "call", "phone", "text", "email", "message",
-    "line", "chat", "reply", "joke", "story", "poem", "riddle", "news", "translate", "paragraph", "essay",
-    "sentence", "spell", "update", "production", "deploy", "commit", "server", "code", "bug", "software", "app",
-    "website", "password", "order", "buy", "purchase", "reservation", "ticket", "flight", "hotel", "restaurant",
-    "taxi", "uber", "price", "number", "math", "thermostat", "heating", "volume", "channel", "elevator",
-    "doorbell", "button", "switch", "kettle", "oven", "stove", "microwave", "dishwasher", "laundry", "vacuum",
-    "dog", "cat",
+    "movie", "film", "play", "lunch", "breakfast", "meal", "recipe", "show", "episode", "song", "music",
+    "playlist", "jazz", "radio", "podcast", "weather", "forecast", "temperature", "remind", "reminder", "alarm",
+    "timer", "calendar", "schedule", "appointment", "meeting", "tonight", "tomorrow", "yesterday", "later",
+    "weekend", "call", "phone", "text", "email", "message", "line", "chat", "reply", "joke", "story", "poem",
+    "riddle", "news", "translate", "paragraph", "essay", "sentence", "spell", "update", "production", "deploy",
+    "commit", "server", "code", "bug", "software", "app", "website", "password", "order", "buy", "purchase",
+    "reservation", "ticket", "flight", "hotel", "restaurant", "taxi", "uber", "price", "number", "math",
+    "thermostat", "heating", "volume", "channel", "elevator", "doorbell", "button", "switch", "kettle", "oven",
+    "stove", "microwave", "dishwasher", "laundry", "vacuum", "dog", "cat",
 )
+
+# Action classes whose object may be a surface rather than a held object ("trace the dome",
+# "place both things on the table").
+SURFACE_CLASSES: Final = frozenset({"surface", "press", "bimanual"})
 
 _STATE: Final = re.compile(
     r"\b(?:you're|you are|you've got|you have|i'm|i am|it's|it is|is|are|currently|still|already|now)\s+"

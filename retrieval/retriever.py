@@ -36,7 +36,7 @@ from retrieval.embedder import Embedder
 from retrieval.errors import RetrievalError
 from retrieval.interpolate import blend, database_ranges
 from retrieval.knowledge_base import KnowledgeBase
-from retrieval.lexicon import OFF_DOMAIN_WORDS, SURFACE_WORDS, action_class, has_any, lexical_text
+from retrieval.lexicon import OFF_DOMAIN_WORDS, SURFACE_CLASSES, SURFACE_WORDS, action_class, has_any, lexical_text
 from retrieval.result import ArmResult, GripperMatch, RetrievalResult
 from retrieval.schema import ArmGainSpec, ImpedanceEntry
 from retrieval.scoring import ScoringParams, action_scores, object_signal, stage1_scores, stage2_scores
@@ -176,8 +176,9 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
     best_index, best_score = order[0], float(fused[order[0]])
     # Out of distribution: an off-domain request (media, messaging, scheduling...) always; a request
     # with both a task action (its class) and a thing to act on (a known object, material or
-    # category, or a surface) needs the floor less the structure margin; any other the floor.
-    structured = cls is not None and act.any() and bool(named or has_any(clean, SURFACE_WORDS))
+    # category; or a surface for the classes that act on one) needs the floor less the structure margin; any other the floor.
+    structured = cls is not None and act.any() and bool(
+        named or (cls in SURFACE_CLASSES and has_any(clean, SURFACE_WORDS)))
     floor = opts.ood_floor - (opts.structure_margin if structured else 0.0)
     off_domain = has_any(clean, OFF_DOMAIN_WORDS)
     if off_domain or float(action.max()) < floor:
