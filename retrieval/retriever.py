@@ -6,8 +6,13 @@
 1. **Stage 1.** Every task entry gets a fused score (:mod:`retrieval.scoring`): the best cosine of
    the label against its descriptions (MiniLM + FAISS), plus its action aliases found in the label
    (lexical), plus the object structure (the category of a named object against the categories
-   the entry's arms hold). Below the floor (:data:`retrieval.defaults.OOD_FLOOR`) no task is
-   chosen: the result is out of distribution and carries the conservative default gain set,
+   the entry's arms hold), plus the action class (:mod:`retrieval.lexicon`: general verb lexicons;
+   the request's class is that of its first action phrase). Out of distribution: a request with an
+   off-domain word (:data:`retrieval.lexicon.OFF_DOMAIN_WORDS`, reason ``off_domain``), or one
+   whose action evidence is below the floor (:data:`retrieval.defaults.OOD_FLOOR`), lowered by
+   :data:`retrieval.defaults.STRUCTURE_MARGIN` when it has both an action class and a known
+   object (or a surface, for surface/press/two-hand requests). Then no task is chosen: the result
+   is out of distribution and carries the conservative default gain set,
    flagged ``is_default`` - or, with interpolation enabled and validated entries close enough, a
    blend of them flagged ``interpolated`` (:mod:`retrieval.interpolate`). A label ``"unknown"`` or
    an empty label gives the default without searching.

@@ -2,17 +2,21 @@
 
 Stage 1, per task entry ``e`` (all pure functions of per-entry arrays)::
 
-    s1(e) = dense(e) + w_lex * lex(e) + w_obj * obj(e)
+    s1(e) = dense(e) + w_lex * lex(e) + w_act * act(e) + w_obj * obj(e)
 
 * ``dense(e)``: best cosine between the query (distractor clauses cut out) and ``e``'s descriptions;
 * ``lex(e)``: :class:`retrieval.lexical.LexicalIndex` score of ``e``'s action aliases, in [0, 1];
+* ``act(e)``: 1 when ``e``'s action class (:func:`retrieval.lexicon.entry_action_class`) is the
+  request's (:func:`retrieval.lexicon.action_class`: the class of its first action phrase in the
+  general action lexicons), else 0 (added in :func:`retrieval.retriever.retrieve`);
 * ``obj(e)``: the object structure: +1 when an object named in the query (not as a distractor)
   has a category the entry's arms can hold (``gripper_categories``; none listed = any), -1 when
   objects are named and none fits, 0 when the entry's hands hold nothing or no object is named. This is what lets the object's
   category pick among the four grasp entries while the verb (lexical + dense) picks the action.
 
 Stage 2, per gripper entry ``g`` an arm may hold: ``s2(g) = dense(context + query) + w_glex * glex(g)``,
-with ``glex`` the lexical score of ``g``'s names, materials and categories in the query.
+with ``glex`` the lexical score of ``g``'s names and synonyms in the query plus ``w_cat`` times that
+of its category's material/property words (:mod:`retrieval.lexicon`).
 
 The weights were chosen on ``retrieval/data/generalisation_dev.jsonl`` only (never on the test
 file); the floors by ``python -m retrieval calibrate``.
