@@ -37,8 +37,10 @@ on (a known object, material or category, or a surface word) needs an action sco
 ``OOD_FLOOR - STRUCTURE_MARGIN`` (0.30): MiniLM ties many correct verbs to no task (in-distribution
 structured texts of the tuning sets scored down to 0.44), and the structure itself is the evidence.
 A request with a word of :data:`retrieval.lexicon.OFF_DOMAIN_WORDS` (media, messaging,
-scheduling, software, shopping, appliances: "press the elevator button", "put the kettle on") is
-out of distribution whatever its scores (reason ``off_domain``, never interpolated). The margin is
+scheduling, software, shopping: "pick a movie") is out of distribution whatever its scores (reason
+``off_domain``, never interpolated); one with a word of
+:data:`retrieval.lexicon.OFF_DOMAIN_WEAK_WORDS` (appliances, buttons: "press the elevator button",
+"put the kettle on") too unless it is structured ("put the cup in the dishwasher"). The margin is
 not a midpoint: the tuning sets have no structured unrelated text; it sits 0.14 below the lowest
 structured in-distribution score.
 

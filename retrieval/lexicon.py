@@ -17,7 +17,9 @@ recognises to the words other people use.
 * :data:`SURFACE_WORDS`: things a hand follows or presses on (a request naming one is about an
   object in the scene even when no gripper object is named).
 * :data:`OFF_DOMAIN_WORDS`: words of requests that are not manipulation (media, scheduling,
-  messaging, software, shopping): a request with one is out of distribution whatever verb it has.
+  messaging, software, shopping): a request with one is out of distribution whatever verb it has;
+  :data:`OFF_DOMAIN_WEAK_WORDS` (appliances, buttons, "line", "order"...) only when it is not
+  structured (no action class with a known object or surface).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ __all__ = [
     "ACTION_CLASSES",
     "CATEGORY_WORDS",
     "OBJECT_SYNONYMS",
+    "OFF_DOMAIN_WEAK_WORDS",
     "OFF_DOMAIN_WORDS",
     "SURFACE_CLASSES",
     "SURFACE_WORDS",
@@ -138,16 +141,24 @@ SURFACE_WORDS: Final = (
     "hump", "mound", "slope", "object", "thing", "things", "item", "items", "something", "everything", "basket",
 )
 
+# Out of distribution whatever else the request names.
 OFF_DOMAIN_WORDS: Final = (
-    "movie", "film", "play", "lunch", "breakfast", "meal", "recipe", "show", "episode", "song", "music",
-    "playlist", "jazz", "radio", "podcast", "weather", "forecast", "temperature", "remind", "reminder", "alarm",
-    "timer", "calendar", "schedule", "appointment", "meeting", "tonight", "tomorrow", "yesterday", "later",
-    "weekend", "call", "phone", "text", "email", "message", "line", "chat", "reply", "joke", "story", "poem",
-    "riddle", "news", "translate", "paragraph", "essay", "sentence", "spell", "update", "production", "deploy",
-    "commit", "server", "code", "bug", "software", "app", "website", "password", "order", "buy", "purchase",
-    "reservation", "ticket", "flight", "hotel", "restaurant", "taxi", "uber", "price", "number", "math",
-    "thermostat", "heating", "volume", "channel", "elevator", "doorbell", "button", "switch", "kettle", "oven",
-    "stove", "microwave", "dishwasher", "laundry", "vacuum", "dog", "cat",
+    "movie", "film", "episode", "song", "music", "playlist", "jazz", "radio", "podcast", "weather", "forecast",
+    "remind", "reminder", "alarm", "calendar", "schedule", "appointment", "meeting", "tonight", "tomorrow",
+    "yesterday", "later", "weekend", "phone", "email", "message", "chat", "reply", "joke", "poem", "riddle",
+    "news", "translate", "paragraph", "essay", "update", "deploy", "production", "server", "software", "website",
+    "password", "buy", "purchase", "reservation", "ticket", "flight", "hotel", "restaurant", "taxi", "uber",
+    "thermostat",
+)
+
+# Out of distribution only when the request is not structured (an action class and a known object,
+# or a surface for surface/press/two-hand requests): "put the cup in the dishwasher" and "trace the
+# line of the lid" are tasks, "put the kettle on" and "press the elevator button" are not.
+OFF_DOMAIN_WEAK_WORDS: Final = (
+    "play", "show", "story", "lunch", "breakfast", "meal", "recipe", "call", "text", "line", "spell", "sentence",
+    "commit", "code", "bug", "app", "order", "price", "number", "math", "temperature", "timer", "heating",
+    "volume", "channel", "elevator", "doorbell", "button", "switch", "kettle", "oven", "stove", "microwave",
+    "dishwasher", "laundry", "vacuum", "dog", "cat",
 )
 
 # Action classes whose object may be a surface rather than a held object ("trace the dome",

@@ -41,7 +41,15 @@ from retrieval.embedder import Embedder
 from retrieval.errors import RetrievalError
 from retrieval.interpolate import blend, database_ranges
 from retrieval.knowledge_base import KnowledgeBase
-from retrieval.lexicon import OFF_DOMAIN_WORDS, SURFACE_CLASSES, SURFACE_WORDS, action_class, has_any, lexical_text
+from retrieval.lexicon import (
+    OFF_DOMAIN_WEAK_WORDS,
+    OFF_DOMAIN_WORDS,
+    SURFACE_CLASSES,
+    SURFACE_WORDS,
+    action_class,
+    has_any,
+    lexical_text,
+)
 from retrieval.result import ArmResult, GripperMatch, RetrievalResult
 from retrieval.schema import ArmGainSpec, ImpedanceEntry
 from retrieval.scoring import ScoringParams, action_scores, object_signal, stage1_scores, stage2_scores
@@ -185,7 +193,7 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
     structured = cls is not None and act.any() and bool(
         named or (cls in SURFACE_CLASSES and has_any(clean, SURFACE_WORDS)))
     floor = opts.ood_floor - (opts.structure_margin if structured else 0.0)
-    off_domain = has_any(clean, OFF_DOMAIN_WORDS)
+    off_domain = has_any(clean, OFF_DOMAIN_WORDS) or (not structured and has_any(clean, OFF_DOMAIN_WEAK_WORDS))
     if off_domain or float(action.max()) < floor:
         best_score = float(action.max())
         if off_domain:

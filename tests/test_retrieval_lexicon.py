@@ -93,6 +93,14 @@ def test_off_domain_is_flagged_and_never_interpolated(retriever: Retriever) -> N
 
 
 @pytest.mark.slow
+def test_a_weak_off_domain_word_does_not_veto_a_structured_request(retriever: Retriever) -> None:
+    r = retriever.query("put the cup in the dishwasher")
+    assert not r.out_of_distribution and r.task_id == "place_single"
+    assert retriever.query("trace the line along the lid with your hand").task_id == "follow_surface"
+    assert retriever.query("switch on the oven").reason == "off_domain"
+
+
+@pytest.mark.slow
 def test_a_material_alone_does_not_pass_the_gripper_floor(retriever: Retriever) -> None:
     right = retriever.query("pick up the wooden spoon").arm(Arm.RIGHT)
     assert right is not None and right.gripper.gripper_id is None and right.gripper.below_floor
