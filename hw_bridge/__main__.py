@@ -15,6 +15,7 @@ from hw_bridge.dex1_mapping import DEX1_Q_OPEN, DEX1_STEP_MAX, DEX1_STROKE_M, De
 from hw_bridge.errors import HwBridgeError, NoGripperStateError, NoLowStateError, SingleWriterError
 from hw_bridge.gripper_backend import GRIPPER_BACKENDS
 from hw_bridge.gripper_bus import GripperCanConfig
+from lcm_types.realtime import add_realtime_arguments, config_from_args
 
 __all__ = ["build_parser", "main"]
 
@@ -89,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--record", type=Path, help="JSONL: one line per command sent (or that would be sent)")
     o.add_argument("--summary", type=Path, help="JSON written at exit: counters, final state, reasons")
     o.add_argument("--log-level", default="INFO")
+    add_realtime_arguments(p)
     return p
 
 
@@ -129,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_bridge(BridgeOptions(network_interface=args.network_interface, domain_id=args.domain_id, config=config,
                                         grippers=grippers, max_ticks=args.max_ticks, record_path=args.record,
-                                        summary_path=args.summary))
+                                        summary_path=args.summary, realtime=config_from_args(args)))
     except SingleWriterError as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 2
@@ -139,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     except NoGripperStateError as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 5
-    except HwBridgeError as exc:
+    except (HwBridgeError, ValueError) as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 4
 

@@ -6,7 +6,13 @@ counted, never caught up by bursts)::
     start-up window: listen for other writers/publishers (single-writer rule), wait for rt/lowstate
     then:        the gripper backend's first state (Dex1-1: both rt/dex1/*/state, else refuse to start)
     every tick:  newest rt/lowstate (SDK CRC checked) + newest G1_COMMAND + gripper state
-                 -> BridgeCore.tick -> rt/arm_sdk LowCmd_ (SDK CRC) + gripper commands + G1_STATE
+                 -> BridgeCore.tick -> G1_STATE -> rt/arm_sdk LowCmd_ (SDK CRC) + gripper commands
+
+G1_STATE leaves right after the reading is mapped (before the DDS writes), so the state-triggered
+controller computes its answer while the bridge writes; that answer goes out on the next tick's
+rt/arm_sdk write (one bridge period of command latency, the shortest a periodic writer allows).
+Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeOptions.realtime``) is applied after the
+start-up window, before the loop; the collector runs between ticks.
 
 Gripper backends (:mod:`hw_bridge.gripper_backend`): Dex1-1 over DDS (a stock G1), our CAN frames,
 or none.
@@ -19,7 +25,6 @@ from __future__ import annotations
 
 import json
 import logging
-import select
 import signal
 import time
 from dataclasses import dataclass, field
@@ -47,6 +52,7 @@ from lcm_types import channels, robot_state_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 
 __all__ = ["BridgeOptions", "run_bridge"]
 
@@ -69,6 +75,7 @@ class BridgeOptions:
         record_path: JSONL file with one line per command the bridge sent (or would send in a dry run).
         summary_path: JSON file written at exit: counters, final state, reasons.
         log_every_ticks: period of the one-line status log.
+        realtime: real-time scheduling of the loop (off when built in process; the CLI turns it on).
     """
 
     network_interface: str
@@ -80,6 +87,7 @@ class BridgeOptions:
     record_path: Path | None = None
     summary_path: Path | None = None
     log_every_ticks: int = 50
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False))
 
 
 class _Signals:
@@ -156,13 +164,8 @@ def run_bridge(opts: BridgeOptions) -> int:
 
     def drain_lcm(timeout_s: float) -> None:
         end = time.monotonic() + max(0.0, timeout_s)
-        while True:
-            remaining = end - time.monotonic()
-            ready, _, _ = select.select([lc.fileno()], [], [], max(0.0, remaining))
-            if ready:
-                lc.handle()
-            elif remaining <= 0.0:
-                return
+        while handle_until(lc, end) or time.monotonic() < end:
+            pass
 
     newest_low: list[Any] = [None]
     crc_bad = 0
@@ -233,6 +236,7 @@ def run_bridge(opts: BridgeOptions) -> int:
              grippers.description if grippers is not None else "no grippers (--gripper none)")
     signals = _Signals()
     period = cfg.period_s
+    gc_idle = GcBetweenTicks(apply_realtime(opts.realtime, "hw_bridge").gc_frozen)
     t0 = time.monotonic()
     overruns = 0
     max_weight_step = 0.0
@@ -265,6 +269,8 @@ def run_bridge(opts: BridgeOptions) -> int:
                                        activate=(k_prev < 0), stop=bool(stop), emergency=emergency,
                                        elapsed_ticks=k - k_prev))
             k_prev = k
+            if out.state is not None:  # first: the controller answers while the DDS writes below run
+                lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, out.state))
             for event in out.events:
                 (log.error if "EMERGENCY" in event or "refused" in event else log.info)("tick %d: %s", k, event)
             if out.command is not None and out.weight is not None:
@@ -288,8 +294,6 @@ def run_bridge(opts: BridgeOptions) -> int:
                                              "gripper_q_des": out.command.gripper_q_des.tolist(),
                                              "gripper_effort_max": out.command.gripper_effort_max.tolist(),
                                              "gripper": gripper_lines, "dry_run": cfg.dry_run}) + "\n")
-            if out.state is not None:
-                lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, out.state))
             if loops % opts.log_every_ticks == 0:
                 log.info("tick %d: %s weight %.3f, sent %d, refused %d, clamps %s", k, core.ramp.state.value,
                          core.ramp.weight, core.counters["sent"], core.counters["refused"],
@@ -312,6 +316,7 @@ def run_bridge(opts: BridgeOptions) -> int:
             consecutive_errors = 0
         k += 1
         loops += 1
+        gc_idle.collect()
         deadline = t0 + k * period
         now = time.monotonic()
         if now > deadline:

@@ -18,7 +18,8 @@ from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB
 from retrieval.defaults import OOD_FLOOR
 from retrieval.errors import RetrievalError
 from retrieval.evaluate import calibrate, evaluate, load_cases
-from retrieval.loader import RetrieverConfig, load_retriever
+from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_retriever
+from retrieval.onnx_embedder import DEFAULT_ONNX_DIR
 from retrieval.result import RetrievalResult
 from retrieval.store import DEFAULT_INDEX_DIR
 
@@ -38,8 +39,14 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--index-dir", type=Path, default=DEFAULT_INDEX_DIR, help="persisted index folder")
     common.add_argument("--ood-floor", type=float, default=OOD_FLOOR, help="stage-1 cosine floor (default %(default)s)")
     common.add_argument(
-        "--threads", type=int, default=1, help="torch + FAISS CPU threads (default %(default)s; 0 = library default)"
+        "--threads", type=int, default=1, help="embedding model + FAISS CPU threads (default %(default)s; 0 = library default)"
     )
+    common.add_argument(
+        "--embedder", choices=EMBEDDER_CHOICES, default="auto",
+        help="onnx (ONNX Runtime, no torch), sentence-transformers (torch reference), auto (onnx when exported)",
+    )
+    common.add_argument("--onnx-dir", type=Path, default=DEFAULT_ONNX_DIR, help="exported ONNX model folder")
+    common.add_argument("--cache", type=int, default=4096, help="embedding cache size [texts] (0 = off)")
     common.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
     p = argparse.ArgumentParser(prog="python -m retrieval", description="label -> impedance gains + gripper angles")
@@ -139,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         ood_floor=args.ood_floor,
         force_rebuild=args.command == "build",
         threads=args.threads or None,
+        embedder=args.embedder,
+        onnx_dir=args.onnx_dir,
+        cache_entries=args.cache,
     )
     try:
         if args.command == "serve":

@@ -12,12 +12,16 @@ import faiss
 from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB, load_gripper_db, load_impedance_db
 from retrieval.defaults import OOD_FLOOR
 from retrieval.embedder import Embedder
+from retrieval.embedding_cache import CachingEmbedder
+from retrieval.onnx_embedder import DEFAULT_ONNX_DIR, OnnxEmbedder, onnx_available
 from retrieval.retriever import Retriever
 from retrieval.store import DEFAULT_INDEX_DIR, load_or_build
 
-__all__ = ["LoadReport", "RetrieverConfig", "load_retriever"]
+__all__ = ["EMBEDDER_CHOICES", "LoadReport", "RetrieverConfig", "load_embedder", "load_retriever"]
 
 log = logging.getLogger(__name__)
+
+EMBEDDER_CHOICES = ("auto", "onnx", "sentence-transformers")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,9 +35,14 @@ class RetrieverConfig:
         index_dir: persisted index folder.
         ood_floor: stage-1 similarity floor [cosine].
         force_rebuild: rebuild the index even if it is current.
-        threads: CPU threads for torch (embedding) and FAISS (search), process-wide; ``None`` keeps
+        threads: CPU threads for the embedding model and FAISS (search), process-wide; ``None`` keeps
             the libraries' defaults. 1 by default: single queries gain little from more, and a
             shared machine makes multi-threaded tails long (see ``SentenceTransformerEmbedder``).
+        embedder: ``"onnx"`` (ONNX Runtime, no torch: :mod:`retrieval.onnx_embedder`),
+            ``"sentence-transformers"`` (torch, the reference) or ``"auto"``: ONNX when the exported
+            graph is present, else sentence-transformers with a warning.
+        onnx_dir: folder of the exported graph.
+        cache_entries: embedding cache size [texts] (:mod:`retrieval.embedding_cache`); 0 = no cache.
     """
 
     impedance_db: Path = DEFAULT_IMPEDANCE_DB
@@ -43,6 +52,15 @@ class RetrieverConfig:
     ood_floor: float = OOD_FLOOR
     force_rebuild: bool = False
     threads: int | None = 1
+    embedder: str = "auto"
+    onnx_dir: Path = DEFAULT_ONNX_DIR
+    cache_entries: int = 4096
+
+    def __post_init__(self) -> None:
+        if self.embedder not in EMBEDDER_CHOICES:
+            raise ValueError(f"embedder must be one of {EMBEDDER_CHOICES}, got {self.embedder!r}")
+        if self.cache_entries < 0:
+            raise ValueError(f"cache_entries must be >= 0, got {self.cache_entries}")
 
 
 @dataclass(frozen=True)
@@ -58,6 +76,28 @@ class LoadReport:
     rebuilt: bool
     model_s: float
     index_s: float
+
+
+def load_embedder(config: RetrieverConfig) -> Embedder:
+    """The embedder ``config`` selects, behind the embedding cache (unless ``cache_entries`` is 0).
+
+    Raises:
+        EmbedderError: the model (or the exported graph, for ``"onnx"``) cannot be loaded.
+    """
+    kind = config.embedder
+    if kind == "auto":
+        kind = "onnx" if onnx_available(config.onnx_dir) else "sentence-transformers"
+        if kind != "onnx":
+            log.warning("no exported ONNX model at %s (make setup): falling back to sentence-transformers (torch)",
+                        config.onnx_dir)
+    embedder: Embedder
+    if kind == "onnx":
+        embedder = OnnxEmbedder(config.model_path, config.onnx_dir, num_threads=config.threads or 1)
+    else:
+        from retrieval.st_embedder import SentenceTransformerEmbedder  # slow import (torch), on use
+
+        embedder = SentenceTransformerEmbedder(config.model_path, num_threads=config.threads)
+    return CachingEmbedder(embedder, config.cache_entries) if config.cache_entries > 0 else embedder
 
 
 def load_retriever(config: RetrieverConfig, embedder: Embedder | None = None) -> tuple[Retriever, LoadReport]:
@@ -78,9 +118,7 @@ def load_retriever(config: RetrieverConfig, embedder: Embedder | None = None) ->
     if config.threads is not None:
         faiss.omp_set_num_threads(config.threads)
     if embedder is None:
-        from retrieval.st_embedder import SentenceTransformerEmbedder  # slow import, on use
-
-        embedder = SentenceTransformerEmbedder(config.model_path, num_threads=config.threads)
+        embedder = load_embedder(config)
     t2 = time.perf_counter()
     kb, rebuilt = load_or_build(impedance, gripper, embedder, config.index_dir, force=config.force_rebuild)
     t3 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""CLI: ``python -m rt_controller [--config FILE] [--lockstep] [--rate HZ] [--ticks N]``."""
+"""CLI: ``python -m rt_controller [--config FILE] [--lockstep] [--rate HZ] [--ticks N] [--no-rt] [--rt-priority P]``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import logging
 import sys
 
 from lcm_types.bus import bus_url, open_lcm
+from lcm_types.realtime import GcBetweenTicks, add_realtime_arguments, apply_realtime, config_from_args
 from rt_controller.config import ControllerConfig, load_config
 from rt_controller.controller import Controller
 from rt_controller.errors import ControllerError
@@ -24,6 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=None, help="[Hz] real-time tick rate (default 1/dt_nominal)")
     parser.add_argument("--ticks", type=int, default=None, help="stop after this many ticks (tests)")
     parser.add_argument("--url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
+    add_realtime_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s rt_controller %(levelname)s %(message)s")
     log = logging.getLogger("rt_controller")
@@ -35,17 +37,20 @@ def main(argv: list[str] | None = None) -> int:
         if abs(rate * cfg.dt_nominal - 1.0) > 1e-6:
             log.warning("--rate %.3g Hz differs from 1/dt_nominal = %.3g Hz: controller time runs at %.3gx",
                         rate, 1.0 / cfg.dt_nominal, rate * cfg.dt_nominal)
+        rt_config = config_from_args(args)
         controller = Controller(cfg)
         lc = open_lcm(args.url)
-    except (ControllerError, OSError, RuntimeError) as exc:
+    except (ControllerError, OSError, RuntimeError, ValueError) as exc:
         print(f"rt_controller: {exc}", file=sys.stderr)
         return 2
-    node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate)
+    rt = apply_realtime(rt_config, "rt_controller")
+    node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate, gc=GcBetweenTicks(rt.gc_frozen))
     node.install_signal_handlers()
     log.info("model %s; %s mode at %.3g Hz on %s", controller.model.source,
              "lockstep" if args.lockstep else "real-time", rate, bus_url(args.url))
     stats = node.run(max_ticks=args.ticks)
-    log.info("stopped after %d ticks, %d overruns", stats.ticks, stats.overruns)
+    log.info("stopped after %d ticks, %d overruns, %d watchdog ticks", stats.ticks, stats.overruns,
+             stats.watchdog_ticks)
     return 0
 
 

@@ -5,11 +5,17 @@ read → update → write (ros2_control): the LCM callbacks only buffer raw byte
 a tick hands the buffers to :meth:`Controller.step` and publishes the command (when there is one)
 and the status. Two schedules:
 
-* **real-time** (default, ``--rate`` Hz): ticks on absolute deadlines ``t0 + k / rate``
-  (no drift from wake-up jitter); a tick that finishes after the next deadline counts as an
-  overrun (``controller_status_t.overrun_count``); when more than one period behind, the
-  schedule skips ahead instead of bursting ticks. Staleness (no state for 100 ms) is detected
-  by the controller in ticks.
+* **real-time** (default, ``--rate`` Hz), **state-triggered**: the bridges publish ``G1_STATE``
+  on their own absolute 50 Hz deadlines, so the node ticks the moment a new ``robot_state_t``
+  arrives and the command goes out within the tick's compute time (no wait for a clock phase of
+  its own). Its own clock is a **watchdog**: when no state has arrived ``watchdog_grace`` periods
+  after the previous tick's deadline, the node ticks without one on absolute deadlines
+  ``t_last + k / rate`` (no drift, no burst); after ``stale_ticks`` such ticks the controller
+  holds (the existing stale hold). A state that arrives sooner than ``min_spacing`` periods
+  after the previous tick is held until then, so a flood of states cannot run controller time
+  faster than the clock. A tick whose compute exceeds one period counts as an overrun
+  (``controller_status_t.overrun_count``). Ticks are numbered one per period either way, so
+  controller time stays tick × dt_nominal and the pure step sees exactly what it sees in lockstep.
 * Before the first tick the node publishes a start marker (a status with tick = -1 and its
   ``run_id``) and drops the inputs that arrived before the marker came back, so an lcm-logger log
   can be replayed exactly (:mod:`rt_controller.replay`).
@@ -21,6 +27,7 @@ and the status. Two schedules:
 from __future__ import annotations
 
 import logging
+import math
 import secrets
 import signal
 import threading
@@ -32,6 +39,7 @@ import lcm
 from lcm_types import channels, controller_status_t, robot_state_t
 from lcm_types.codec import decode, encode, type_for_fingerprint
 from lcm_types.errors import ContractError
+from lcm_types.realtime import GcBetweenTicks, handle_until
 from rt_controller.controller import Controller, TickInputs, TickOutput
 
 __all__ = ["ControllerNode", "NodeStats"]
@@ -45,13 +53,15 @@ class NodeStats:
 
     Attributes:
         ticks: ticks run.
-        overruns: ticks that finished after the next deadline (real-time mode).
+        overruns: ticks whose compute took longer than one period (real-time mode).
+        watchdog_ticks: real-time ticks run by the watchdog because no state arrived in time.
         receive_errors: LCM receive calls that failed (logged, then the loop goes on).
         compute_s: [s] per-tick compute times of the last ticks (bounded list).
     """
 
     ticks: int = 0
     overruns: int = 0
+    watchdog_ticks: int = 0
     receive_errors: int = 0
     compute_s: list[float] = field(default_factory=list)
 
@@ -62,12 +72,21 @@ class ControllerNode:
     Args:
         controller: the pure controller.
         lc: an open LCM instance.
-        lockstep: tick once per received state instead of on the clock.
-        rate_hz: [Hz] tick rate in real-time mode (should equal 1 / dt_nominal).
+        lockstep: tick once per received state, no clock at all (the sim waits for the command).
+        rate_hz: [Hz] nominal tick rate in real-time mode (should equal 1 / dt_nominal).
+        watchdog_grace: [periods] how late a state may be past the previous tick + one period
+            before the watchdog ticks without it.
+        min_spacing: [periods] least time between two state-triggered ticks.
+        gc: idle-time garbage collection (from :mod:`lcm_types.realtime`), ``None`` = Python's own.
     """
 
-    def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = 50.0) -> None:
+    def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = 50.0,
+                 watchdog_grace: float = 0.5, min_spacing: float = 0.5, gc: GcBetweenTicks | None = None) -> None:
+        if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0):
+            raise ValueError(f"need watchdog_grace > 0 and 0 <= min_spacing < 1, got {watchdog_grace}, {min_spacing}")
         self.controller, self.lc, self.lockstep, self.period = controller, lc, lockstep, 1.0 / rate_hz
+        self.watchdog_grace, self.min_spacing = watchdog_grace, min_spacing
+        self.gc = gc or GcBetweenTicks(False)
         self.stats = NodeStats()
         self._states: list[bytes] = []
         self._gains: list[bytes] = []
@@ -146,31 +165,64 @@ class ControllerNode:
     def run(self, max_ticks: int | None = None) -> NodeStats:
         """Publish the start marker, then loop until :attr:`stop_event` is set or ``max_ticks`` ticks ran."""
         self._start_marker()
-        tick = 0
-        next_deadline = time.monotonic()
-        while not self.stop_event.is_set() and (max_ticks is None or tick < max_ticks):
-            if self.lockstep:
-                self._handle(100)
-                while self._handle(0) > 0:  # drain whatever else is queued
-                    pass
-                if not self._state_ready:
-                    continue
-                self._tick(tick)
-            else:
-                # Read until the absolute deadline, then update and write.
-                while (remaining := next_deadline - time.monotonic()) > 0:
-                    self._handle(max(1, int(remaining * 1000)))
-                while self._handle(0) > 0:
-                    pass
-                self._tick(tick)
-                next_deadline += self.period
-                now = time.monotonic()
-                if now > next_deadline:
-                    self.stats.overruns += 1
-                    if now > next_deadline + self.period:  # far behind: skip ahead, never burst
-                        next_deadline = now
-            tick += 1
+        if self.lockstep:
+            self._run_lockstep(max_ticks)
+        else:
+            self._run_realtime(max_ticks)
         return self.stats
+
+    def _run_lockstep(self, max_ticks: int | None) -> None:
+        tick = 0
+        while not self.stop_event.is_set() and (max_ticks is None or tick < max_ticks):
+            self._handle(100)
+            while self._handle(0) > 0:  # drain whatever else is queued
+                pass
+            if not self._state_ready:
+                continue
+            self._tick(tick)
+            self.gc.collect()
+            tick += 1
+
+    def _run_realtime(self, max_ticks: int | None) -> None:
+        """State-triggered ticks with a watchdog clock (see the module docstring)."""
+        tick = 0
+        last = time.monotonic() - self.period  # [s] when the previous tick ran (or was due)
+        while not self.stop_event.is_set() and (max_ticks is None or tick < max_ticks):
+            earliest = last + self.min_spacing * self.period
+            watchdog = last + (1.0 + self.watchdog_grace) * self.period
+            while not self.stop_event.is_set():  # read until a state (not too early) or the watchdog
+                now = time.monotonic()
+                if self._state_ready and now >= earliest:
+                    break
+                if now >= watchdog:
+                    break
+                self._receive_until(earliest if self._state_ready else watchdog)
+            while self._handle(0) > 0:  # whatever else is already queued goes into this tick too
+                pass
+            if self.stop_event.is_set():
+                break
+            start = time.monotonic()
+            by_state = self._state_ready
+            if by_state:
+                last = start
+            else:  # watchdog: absolute deadlines one period apart from the last tick, never a burst
+                self.stats.watchdog_ticks += 1
+                last = last + self.period * max(1, math.floor((start - last) / self.period))
+            self._tick(tick)
+            if time.monotonic() - start > self.period:
+                self.stats.overruns += 1
+            self.gc.collect()
+            tick += 1
+
+    def _receive_until(self, deadline: float) -> None:
+        """Handle one LCM message or wait until ``deadline`` (``time.monotonic()`` [s])."""
+        try:
+            handle_until(self.lc, deadline)
+        except OSError as exc:
+            self.stats.receive_errors += 1
+            if self.stats.receive_errors <= 10 or self.stats.receive_errors % 1000 == 0:
+                log.warning("LCM receive error #%d: %s", self.stats.receive_errors, exc)
+            time.sleep(min(0.001, max(0.0, deadline - time.monotonic())))
 
     def install_signal_handlers(self) -> None:
         """Stop the loop cleanly on SIGINT / SIGTERM."""

@@ -12,6 +12,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from lcm_types.errors import LcmBusError
+from lcm_types.realtime import add_realtime_arguments, config_from_args
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.scenes import SCENES, scene_names
 
@@ -33,6 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=0.0, help="[s] sim time to run; 0 = forever")
     p.add_argument("--lcm-url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
     p.add_argument("--out", type=Path, default=Path("docs/images"), help="snapshot: output folder")
+    add_realtime_arguments(p)
     return p
 
 
@@ -55,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
 
         cfg = BridgeConfig(scene=args.scene, seed=args.seed, lockstep=args.lockstep, camera_hz=args.camera_hz,
                            camera_width=args.width, camera_height=args.height, duration_s=args.duration,
-                           viewer=args.viewer, lcm_url=args.lcm_url)
+                           viewer=args.viewer, lcm_url=args.lcm_url, realtime=config_from_args(args))
         node = SimBridgeNode(cfg)
         logging.getLogger("sim_bridge").info("scene %s seed %d, %s", args.scene, args.seed,
                                              "lockstep" if args.lockstep else "real time")
@@ -65,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger("sim_bridge").info("states %d commands %d rejected %d overruns %d frames %d",
                                              c.states, c.commands, c.rejected, c.overruns, c.frames)
         return 0
-    except (SimBridgeError, LcmBusError) as exc:
+    except (SimBridgeError, LcmBusError, ValueError) as exc:
         print(f"sim_bridge: error: {exc}", file=sys.stderr)
         return 2
 

@@ -9,7 +9,12 @@ frame every ``1 / camera_hz`` s of sim time).
   command arrives the seq-0 state is re-sent every ``keepalive_s`` of wall time (same seq) so a
   late-starting controller can join; nothing advances without commands. Deterministic.
 * **real time**: control periods run on absolute wall-clock deadlines (50 Hz) with whatever
-  command is latest; overruns are counted, not caught up.
+  command is latest; overruns are counted, not caught up. The wait for a deadline is a ``select``
+  with a float timeout (:func:`lcm_types.realtime.handle_until`), so states leave on the deadline
+  to the microsecond; the state-triggered controller answers within the period.
+
+Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is applied once
+the scene is loaded, before the loop; the collector runs between periods.
 
 Malformed commands (wrong type on the channel, NaN, negative gains) are counted and ignored.
 """
@@ -25,6 +30,7 @@ import lcm
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
 from lcm_types.errors import ContractError
+from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from sim_bridge.camera import HeadCamera
 from sim_bridge.command import MotorCommand
 from sim_bridge.errors import SimBridgeError
@@ -50,6 +56,8 @@ class BridgeConfig:
     viewer: bool = False
     lcm_url: str | None = None
     ground_truth: bool = True
+    # Off for a node built in process (a test must not freeze its own collector); the CLI turns it on.
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False))
 
     def __post_init__(self) -> None:
         if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0:
@@ -80,6 +88,7 @@ class SimBridgeNode:
         self._camera = HeadCamera(self.sim.model, config.camera_width, config.camera_height) if config.camera_hz > 0 else None
         self._next_frame_t = 0.0
         self._viewer = None
+        self._gc = GcBetweenTicks(False)
         if config.viewer:
             from sim_bridge.viewer import open_viewer
 
@@ -136,6 +145,7 @@ class SimBridgeNode:
             while self._pending and not self._done():
                 self.step_once(self._pending.pop(0))
                 last_send = time.monotonic()
+                self._gc.collect()
             if self._state_seq == 0 and time.monotonic() - last_send > self.config.keepalive_s:
                 self.publish_state()  # same seq 0: nothing has advanced
                 last_send = time.monotonic()
@@ -148,19 +158,19 @@ class SimBridgeNode:
         while not self._done():
             tick += 1
             deadline = t0 + tick * CONTROL_PERIOD_S
-            while True:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                self.lc.handle_timeout(max(1, int(remaining * 1000)))
+            while time.monotonic() < deadline:
+                handle_until(self.lc, deadline)
             latest = self._pending[-1] if self._pending else None
             self._pending.clear()
             self.step_once(latest)
             if time.monotonic() > deadline + CONTROL_PERIOD_S:
                 self.counters.overruns += 1
+            self._gc.collect()
 
     def run(self) -> None:
         """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
+        rt = apply_realtime(self.config.realtime, "sim_bridge")
+        self._gc = GcBetweenTicks(rt.gc_frozen)
         try:
             (self.run_lockstep if self.config.lockstep else self.run_realtime)()
         finally:

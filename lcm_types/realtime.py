@@ -1,0 +1,193 @@
+"""Real-time process set-up shared by the controller and both bridges, and a precise LCM wait.
+
+:func:`apply_realtime` makes the calling process (its main thread and threads started later)
+real-time where the OS allows it, once, after start-up and before the loop:
+
+* **SCHED_FIFO** at ``priority`` (1-99): the loop preempts ordinary processes the moment its
+  input arrives instead of waiting for a time slice (on a shared 2-core machine this is most of the
+  jitter). The kernel's RT throttling (``sched_rt_runtime_us``) still leaves time to others.
+* **mlockall(MCL_CURRENT | MCL_FUTURE)**: no page faults inside the loop.
+* **CPU affinity** (optional): pin the process to the given cores.
+* **No collector pauses in the loop**: ``gc.freeze()`` moves every start-up object out of the
+  collector's reach and ``gc.disable()`` stops automatic collections; the loop calls
+  :meth:`GcBetweenTicks.collect` in its idle time right after publishing (young generation every
+  tick, everything every ``full_every`` ticks), so cycles are still freed, never mid-tick.
+
+What is not permitted (not root, no CAP_SYS_NICE / RLIMIT_MEMLOCK, a container) is skipped with
+one warning line; the process runs as before. ``enabled=False`` (``--no-rt``) skips everything.
+
+:func:`handle_until` waits for LCM traffic with a float timeout (``select`` on the LCM file
+descriptor), so a loop wakes at its deadline to the microsecond rather than to the millisecond
+granularity of ``lcm.LCM.handle_timeout``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import logging
+import os
+import select
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_arguments", "apply_realtime",
+           "config_from_args", "handle_until"]
+
+log = logging.getLogger("realtime")
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True, kw_only=True)
+class RealtimeConfig:
+    """What :func:`apply_realtime` tries.
+
+    Attributes:
+        enabled: try at all (default on; ``--no-rt`` turns it off).
+        priority: SCHED_FIFO priority, 1 (lowest) to 99.
+        cpus: cores to pin the process to; empty = leave the affinity alone.
+        lock_memory: mlockall current and future pages.
+        freeze_gc: gc.freeze() + gc.disable() (collect with :class:`GcBetweenTicks`).
+    """
+
+    enabled: bool = True
+    priority: int = 50
+    cpus: tuple[int, ...] = ()
+    lock_memory: bool = True
+    freeze_gc: bool = True
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.priority <= 99:
+            raise ValueError(f"real-time priority must be in 1..99, got {self.priority}")
+        if any(c < 0 for c in self.cpus):
+            raise ValueError(f"cpu indices must be >= 0, got {self.cpus}")
+
+
+@dataclass
+class RealtimeReport:
+    """What :func:`apply_realtime` achieved.
+
+    Attributes:
+        fifo_priority: the SCHED_FIFO priority in force, 0 when not real-time.
+        memory_locked: mlockall succeeded.
+        cpus: the affinity set in force after the call (sorted).
+        gc_frozen: the collector was frozen and disabled.
+        failures: what was tried and refused (one short reason each).
+    """
+
+    fifo_priority: int = 0
+    memory_locked: bool = False
+    cpus: tuple[int, ...] = ()
+    gc_frozen: bool = False
+    failures: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """One line, e.g. ``SCHED_FIFO 50, memory locked, cpus [0, 1], gc frozen``."""
+        parts = [f"SCHED_FIFO {self.fifo_priority}" if self.fifo_priority else "SCHED_OTHER",
+                 "memory locked" if self.memory_locked else "memory not locked", f"cpus {list(self.cpus)}",
+                 "gc frozen" if self.gc_frozen else "gc automatic"]
+        return ", ".join(parts)
+
+
+def apply_realtime(cfg: RealtimeConfig, name: str) -> RealtimeReport:
+    """Make this process real-time as far as permitted (see the module docstring).
+
+    Args:
+        cfg: what to try.
+        name: process name for the log lines.
+
+    Returns:
+        What is in force; refusals are in ``failures`` and logged as one warning line.
+    """
+    rep = RealtimeReport()
+    if not cfg.enabled:
+        rep.cpus = tuple(sorted(os.sched_getaffinity(0)))
+        log.info("%s: real-time scheduling off (--no-rt)", name)
+        return rep
+    if cfg.cpus:
+        try:
+            os.sched_setaffinity(0, set(cfg.cpus))
+        except OSError as exc:
+            rep.failures.append(f"affinity {list(cfg.cpus)}: {exc.strerror}")
+    rep.cpus = tuple(sorted(os.sched_getaffinity(0)))
+    if cfg.lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            rep.memory_locked = True
+        else:
+            rep.failures.append(f"mlockall: {os.strerror(ctypes.get_errno())}")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.priority))
+        rep.fifo_priority = cfg.priority
+    except OSError as exc:
+        rep.failures.append(f"SCHED_FIFO {cfg.priority}: {exc.strerror}")
+    if cfg.freeze_gc:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        rep.gc_frozen = True
+    if rep.failures:
+        log.warning("%s: real-time scheduling partly refused (%s); running with %s", name, "; ".join(rep.failures),
+                    rep.summary())
+    else:
+        log.info("%s: %s", name, rep.summary())
+    return rep
+
+
+class GcBetweenTicks:
+    """Garbage collection in the loop's idle time, for a process whose collector is disabled.
+
+    Args:
+        active: collect at all (``RealtimeReport.gc_frozen``); when False :meth:`collect` does nothing
+            and Python's automatic collector stays in charge.
+        full_every: [ticks] a full collection every this many calls (the young generation every call).
+    """
+
+    def __init__(self, active: bool, full_every: int = 500) -> None:
+        self.active, self.full_every, self._n = active, max(1, full_every), 0
+
+    def collect(self) -> None:
+        """Call right after a tick's outputs are published."""
+        if not self.active:
+            return
+        self._n += 1
+        gc.collect(2 if self._n % self.full_every == 0 else 0)
+
+
+def handle_until(lc: Any, deadline: float) -> bool:
+    """Handle at most one LCM message, waiting no later than ``deadline`` (``time.monotonic()`` [s]).
+
+    Returns:
+        True when a message was handled, False when the deadline passed first.
+
+    Raises:
+        OSError: the LCM receive failed (the caller decides whether that is fatal).
+    """
+    remaining = deadline - time.monotonic()
+    ready, _, _ = select.select([lc.fileno()], [], [], max(0.0, remaining))
+    if ready:
+        lc.handle()
+        return True
+    return False
+
+
+def add_realtime_arguments(parser: Any) -> None:
+    """Add ``--no-rt``, ``--rt-priority`` and ``--rt-cpus`` to an ``argparse`` parser."""
+    parser.add_argument("--no-rt", action="store_true",
+                        help="no real-time scheduling (default: SCHED_FIFO + mlockall + frozen gc where permitted)")
+    parser.add_argument("--rt-priority", type=int, default=RealtimeConfig.priority,
+                        help="SCHED_FIFO priority 1-99 (default %(default)s)")
+    parser.add_argument("--rt-cpus", default="", help="comma-separated cores to pin to (default: leave as is)")
+
+
+def config_from_args(args: Any) -> RealtimeConfig:
+    """The :class:`RealtimeConfig` of parsed :func:`add_realtime_arguments` options.
+
+    Raises:
+        ValueError: a bad priority or core list.
+    """
+    cpus = tuple(int(c) for c in str(args.rt_cpus).split(",") if c.strip())
+    return RealtimeConfig(enabled=not args.no_rt, priority=int(args.rt_priority), cpus=cpus)

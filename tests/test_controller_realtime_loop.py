@@ -1,0 +1,103 @@
+"""The node's real-time loop, in process on this run's udpm bus: state-triggered ticks and the watchdog.
+
+* each new ``robot_state_t`` is answered by exactly one command for that state, before the next
+  state is sent (the test waits for it: the tick is triggered by the state, not by a clock);
+* when states stop, the watchdog keeps ticking (status every tick, consecutive tick numbers) and
+  the controller goes to the stale hold; states that resume are answered again;
+* the real-time helper's config rejects bad values, and ``--no-rt`` leaves the process alone.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from lcm_types import channels, controller_status_t, joint_command_t
+from lcm_types.bus import open_lcm
+from lcm_types.codec import decode, encode
+from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
+from rt_controller.controller import Controller
+from rt_controller.fake_robot import FakeRobot
+from rt_controller.node import ControllerNode
+
+pytestmark = [pytest.mark.lcm_bus]
+MODE = controller_status_t
+
+
+class _Peer:
+    """The robot side: publishes states, collects commands and statuses."""
+
+    def __init__(self) -> None:
+        self.lc = open_lcm()
+        self.commands: list[joint_command_t] = []
+        self.statuses: list[controller_status_t] = []
+        self.lc.subscribe(channels.JOINT_COMMAND, lambda c, d: self.commands.append(decode(c, d)))
+        self.lc.subscribe(channels.CONTROLLER_STATUS, lambda c, d: self.statuses.append(decode(c, d)))
+
+    def pump_until(self, pred, timeout: float = 10.0) -> None:
+        end = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > end:
+                raise AssertionError(f"condition not met within {timeout} s; last status {self.statuses[-1:]}")
+            handle_until(self.lc, time.monotonic() + 0.01)
+
+
+@pytest.fixture
+def running_node():
+    node = ControllerNode(Controller(), open_lcm(), rate_hz=50.0, gc=GcBetweenTicks(True))
+    thread = threading.Thread(target=node.run, daemon=True)
+    peer = _Peer()
+    thread.start()
+    peer.pump_until(lambda: any(s.tick >= 0 for s in peer.statuses))  # past the start marker: ticking
+    yield node, peer
+    node.stop_event.set()
+    thread.join(timeout=5)
+    assert not thread.is_alive()
+
+
+def test_each_state_is_answered_by_one_command_for_it(running_node) -> None:
+    _node, peer = running_node
+    robot = FakeRobot()
+    for _ in range(20):
+        state = robot.state()
+        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
+        peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
+        robot.apply(peer.commands[-1])
+        time.sleep(0.02)  # the bridge's period
+    answered = [c.state_seq for c in peer.commands]
+    assert answered == list(range(20))  # one command per state, in order, none for an old state
+    seqs = [c.seq for c in peer.commands]
+    assert seqs == sorted(set(seqs))
+
+
+def test_watchdog_ticks_without_states_into_the_stale_hold_and_recovers(running_node) -> None:
+    node, peer = running_node
+    robot = FakeRobot()
+    for _ in range(5):
+        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, robot.state()))
+        time.sleep(0.02)
+    peer.pump_until(lambda: any(s.mode == MODE.MODE_IDLE for s in peer.statuses))
+    peer.pump_until(lambda: any(s.mode == MODE.MODE_HOLD_STALE for s in peer.statuses))  # no more states
+    held = next(s for s in peer.statuses if s.mode == MODE.MODE_HOLD_STALE)
+    assert "stale robot state" in held.fault_reason
+    assert node.stats.watchdog_ticks >= 5
+    hold_cmds = [c for c in peer.commands if c.mode == joint_command_t.MODE_HOLD]
+    assert hold_cmds, "the stale hold publishes the held command"
+    for _ in range(5):  # states resume
+        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, robot.state()))
+        time.sleep(0.02)
+    peer.pump_until(lambda: any(s.mode == MODE.MODE_IDLE and s.tick > held.tick for s in peer.statuses))
+    ticks = [s.tick for s in peer.statuses if s.tick >= 0]
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # one status per tick, consecutive
+
+
+def test_realtime_config_validates_and_off_changes_nothing() -> None:
+    with pytest.raises(ValueError):
+        RealtimeConfig(priority=0)
+    with pytest.raises(ValueError):
+        RealtimeConfig(cpus=(-1,))
+    rep = apply_realtime(RealtimeConfig(enabled=False), "test")
+    assert rep.fifo_priority == 0 and not rep.memory_locked and not rep.gc_frozen and not rep.failures
+    assert rep.cpus
