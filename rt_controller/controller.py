@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -58,6 +59,14 @@ from rt_controller.safety import clip_workspace, first_non_finite, joint_target_
 from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, plan
 
 __all__ = ["Controller", "TickInputs", "TickOutput"]
+
+_Msg = TypeVar("_Msg")
+
+
+def _blank(cls: type[_Msg]) -> _Msg:
+    """A message object without its generated ``__init__`` (which fills every array with zeros only
+    for us to overwrite them): the caller sets every slot; a missed one fails ``encode()`` loudly."""
+    return cls.__new__(cls)
 
 _MODE = controller_status_t
 _WRIST = {ArmJoint.left_wrist_roll_joint, ArmJoint.left_wrist_pitch_joint, ArmJoint.left_wrist_yaw_joint,
@@ -111,6 +120,12 @@ class Controller:
         self._default_K = np.tile(np.asarray(cfg.default_K), (2, 1))
         self._default_D = np.tile(np.asarray(cfg.default_D), (2, 1))
         self._disc_cache: dict[bytes, ZohDiscretisation] = {}
+        self._disc_last: tuple[np.ndarray, np.ndarray, ZohDiscretisation] | None = None  # gains of the last lookup
+        self._zeros23 = np.zeros((2, 3))
+        self._zeros23.flags.writeable = False  # shared by every idle tick: must never be written
+        self._zeros14 = np.zeros(14)
+        self._zeros14.flags.writeable = False
+        self._kp_list, self._kd_list = self.kp.tolist(), self.kd.tolist()  # constant: converted once
         # --- inputs and counters
         self.state: robot_state_t | None = None  # last valid state
         self.state_tick = -1
@@ -271,7 +286,7 @@ class Controller:
     def _reference(self, tick: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x_ref, v_ref, a_ref (2, 3), gripper (2,)) of the running regime at ``tick``."""
         if self.task is None:
-            z = np.zeros((2, 3))
+            z = self._zeros23
             return self.x_hold, z, z, self.gripper_cmd
         if self.plan is None:  # pragma: no cover - a task always has a plan
             raise RuntimeError("task without a plan")
@@ -332,12 +347,16 @@ class Controller:
         self.needs_seed = False
 
     def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
+        last = self._disc_last
+        if last is not None and (last[0] is K and last[1] is D):  # same gain arrays as last tick (constant gains)
+            return last[2]
         key = K.tobytes() + D.tobytes()
         disc = self._disc_cache.get(key)
         if disc is None:
             if len(self._disc_cache) > 512:  # transitions create many; keep the cache bounded
                 self._disc_cache.clear()
             disc = self._disc_cache[key] = discretise(K.ravel(), D.ravel(), self.M6, self.dt)
+        self._disc_last = (K, D, disc)
         return disc
 
     def step(self, tick: int, inputs: TickInputs) -> TickOutput:
@@ -402,7 +421,7 @@ class Controller:
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"IK failure: residual {np.round(ik.pos_residual, 4).tolist()} m")
         q_des = slew_limit(ik.q, q_last, self.slew_step)
         tau_ff = self.model.gravity(q_des)
-        gripper = np.clip(gripper, 0.0, GRIPPER_Q_MAX)
+        gripper = np.minimum(np.maximum(gripper, 0.0), GRIPPER_Q_MAX)  # np.clip without its dispatch cost
         if not math.isfinite(float(q_des.sum() + tau_ff.sum() + gripper.sum() + self.e.sum() + self.de.sum())):
             bad = first_non_finite(q_des=q_des, tau_ff=tau_ff, gripper=gripper, e=self.e, de=self.de)
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"non-finite computed value: {bad or 'overflow'}")
@@ -413,9 +432,8 @@ class Controller:
         x_meas, _, jac = self.model.jacobians(q_meas)
         v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], np.asarray(self._measured().dq, dtype=np.float64).reshape(2, 7))
         e_meas, de_meas = x_ref - x_meas, v_ref - v_meas
-        arms = [self._arm_status(arm, x_ref=x_ref, x_cmd=x_cmd, x=x_meas, e=e_meas, de=de_meas,
-                                 margin=stability.margin[arm], clipped=bool(clipped[arm].any()),
-                                 residual=float(ik.pos_residual[arm])) for arm in Arm]
+        arms = self._arm_statuses(x_ref=x_ref, x_cmd=x_cmd, x=x_meas, e=e_meas, de=de_meas, margin=stability.margin,
+                                  clipped=clipped.any(axis=1), residual=ik.pos_residual)
         mode = _MODE.MODE_RUNNING if self.task is not None else _MODE.MODE_IDLE
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
@@ -444,37 +462,44 @@ class Controller:
 
     def _command(self, tick: int, q_des: np.ndarray, dq_des: np.ndarray, tau_ff: np.ndarray,
                  mode: int) -> joint_command_t:
-        cmd = joint_command_t()
+        cmd = _blank(joint_command_t)
         cmd.utime = self._utime(tick)
         cmd.seq = tick
         cmd.state_seq = self._measured().seq
         cmd.q_des = q_des.tolist()
         cmd.dq_des = dq_des.tolist()
-        cmd.kp = self.kp.tolist()
-        cmd.kd = self.kd.tolist()
+        cmd.kp = list(self._kp_list)  # a fresh list per message: a caller may keep and change it
+        cmd.kd = list(self._kd_list)
         cmd.tau_ff = tau_ff.tolist()
         cmd.gripper_q_des = self.gripper_cmd.tolist()
         cmd.gripper_effort_max = self.grip_effort.tolist()
         cmd.mode = mode
         return cmd
 
-    def _arm_status(self, arm: Arm, *, x_ref: np.ndarray, x_cmd: np.ndarray, x: np.ndarray, e: np.ndarray,
-                    de: np.ndarray, margin: float, clipped: bool, residual: float) -> arm_status_t:
-        s = arm_status_t()
-        s.arm = int(arm)
-        s.x_ref, s.x_cmd, s.x = x_ref[arm].tolist(), x_cmd[arm].tolist(), x[arm].tolist()
-        s.e, s.de = e[arm].tolist(), de[arm].tolist()
-        s.F_virt = virtual_force(self.K[arm], self.D[arm], e[arm], de[arm]).tolist()
-        s.K, s.D = self.K[arm].tolist(), self.D[arm].tolist()
-        s.stability_margin = float(margin)
-        s.gripper_q_des = float(self.gripper_cmd[arm])
-        s.workspace_clipped = clipped
-        s.ik_residual = residual
-        return s
+    def _arm_statuses(self, *, x_ref: np.ndarray, x_cmd: np.ndarray, x: np.ndarray, e: np.ndarray, de: np.ndarray,
+                      margin: np.ndarray, clipped: np.ndarray, residual: np.ndarray) -> list[arm_status_t]:
+        """Telemetry of both arms (arrays of shape (2, ...), row = Arm), converted to lists once."""
+        F_virt = virtual_force(self.K, self.D, e, de)
+        x_ref_l, x_cmd_l, x_l, e_l, de_l = x_ref.tolist(), x_cmd.tolist(), x.tolist(), e.tolist(), de.tolist()
+        F_l, K_l, D_l, grip_l = F_virt.tolist(), self.K.tolist(), self.D.tolist(), self.gripper_cmd.tolist()
+        margin_l, clipped_l, residual_l = margin.tolist(), clipped.tolist(), residual.tolist()
+        arms = []
+        for arm in (0, 1):  # Arm.LEFT, Arm.RIGHT
+            s = _blank(arm_status_t)
+            s.arm = arm
+            s.x_ref, s.x_cmd, s.x = x_ref_l[arm], x_cmd_l[arm], x_l[arm]
+            s.e, s.de, s.F_virt = e_l[arm], de_l[arm], F_l[arm]
+            s.K, s.D = K_l[arm], D_l[arm]
+            s.stability_margin = float(margin_l[arm])
+            s.gripper_q_des = float(grip_l[arm])
+            s.workspace_clipped = bool(clipped_l[arm])
+            s.ik_residual = float(residual_l[arm])
+            arms.append(s)
+        return arms
 
     def _status(self, tick: int, mode: int, fault_reason: str, arms: list[arm_status_t] | None,
                 stability_ok: bool = True) -> controller_status_t:
-        st = controller_status_t()
+        st = _blank(controller_status_t)
         st.utime = self._utime(tick)
         st.tick = tick
         st.run_id = 0  # filled in by the node

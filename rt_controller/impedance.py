@@ -135,5 +135,5 @@ def impedance_step(state: ImpedanceState, a_ref: np.ndarray, disc: ZohDiscretisa
 
 
 def virtual_force(K: np.ndarray, D: np.ndarray, e: np.ndarray, de: np.ndarray) -> np.ndarray:
-    """The paper's virtual force F = K e + D ė, shape (3,) [virtual N]."""
+    """The paper's virtual force F = K e + D ė [virtual N], elementwise (any shape, e.g. (2, 3) for both arms)."""
     return K * e + D * de

@@ -55,4 +55,5 @@ def joint_target_bounds(q_lower: np.ndarray, q_upper: np.ndarray, margin: float)
 
 def slew_limit(q_target: np.ndarray, q_last: np.ndarray, max_step: float) -> np.ndarray:
     """Limit every joint's change from the last command to ``max_step`` [rad] (per tick)."""
-    return q_last + np.clip(q_target - q_last, -max_step, max_step)
+    # minimum(maximum()) is np.clip's result (NaN propagates the same) without its ~5 us of dispatch.
+    return q_last + np.minimum(np.maximum(q_target - q_last, -max_step), max_step)
