@@ -5,12 +5,18 @@
 Figures (how each is measured: see the module of each part and ``"method"`` in the JSON):
 
 * ``controller_tick_us_p50`` / ``_p99``: :func:`bench_controller.tick_times` (pure controller
-  step, two arms, dual_placement with gain switches, in this process);
+  step, two arms, dual_placement with gain switches, in this process) run as the controller
+  process runs it by default (SCHED_FIFO where permitted, collector frozen, collection between
+  ticks); ``controller_tick_no_rt`` the same without;
 * ``loop_period_jitter_us_p99``, ``state_to_command_latency_us_p50`` / ``_p99``:
-  :func:`bench_loop.realtime_loop` (``python -m rt_controller`` real-time 50 Hz + ``python -m
-  sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, one listener clock);
+  :func:`bench_loop.realtime_loop` (``python -m rt_controller`` real-time, state-triggered +
+  ``python -m sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, one listener
+  clock) with real-time scheduling (the processes' default); the same keys suffixed ``_no_rt``
+  and ``realtime_loop_no_rt`` with ``--no-rt``;
 * ``retrieval_latency_ms_p99``: ``benchmarks/bench_retrieval.py`` as a subprocess (label ->
-  gain set, per database size);
+  gain set, per database size, a label not seen before; ``retrieval_latency_ms_p99_seen`` from
+  the embedding cache); ``retrieval_startup_s`` (spawn -> first gain set, index on disk),
+  ``retrieval_peak_rss_mb`` (VmHWM of ``python -m retrieval serve`` after 21 labels);
 * ``sim_lockstep_rtf``: :func:`bench_sim.lockstep_rtf` (sim bridge in lockstep driven over LCM);
 * ``peak_rss_mb``: :func:`bench_memory.demo_peak_rss` (VmHWM of the demo stack's processes).
 
@@ -52,7 +58,12 @@ __all__ = ["REQUIRED_KEYS", "RETRIEVAL_SIZES", "main", "problems"]
 
 REQUIRED_KEYS = ("controller_tick_us_p50", "controller_tick_us_p99", "loop_period_jitter_us_p99",
                  "state_to_command_latency_us_p50", "state_to_command_latency_us_p99", "retrieval_latency_ms_p99",
-                 "sim_lockstep_rtf", "peak_rss_mb", "machine")
+                 "sim_lockstep_rtf", "peak_rss_mb", "machine", "loop_period_jitter_us_p99_no_rt",
+                 "state_to_command_latency_us_p99_no_rt", "retrieval_startup_s", "retrieval_peak_rss_mb")
+_FINITE_KEYS = ("controller_tick_us_p50", "controller_tick_us_p99", "loop_period_jitter_us_p99",
+                "state_to_command_latency_us_p50", "state_to_command_latency_us_p99", "sim_lockstep_rtf",
+                "loop_period_jitter_us_p99_no_rt", "state_to_command_latency_us_p99_no_rt", "retrieval_startup_s",
+                "retrieval_peak_rss_mb")
 RETRIEVAL_SIZES = ("9", "1000", "100000")
 PROCESSES = ("sim_bridge", "rt_controller", "retrieval", "perception")
 
@@ -92,7 +103,7 @@ def machine_info() -> dict[str, Any]:
 def _retrieval_cmd(quick: bool, json_out: Path) -> tuple[list[str], dict[str, Any]]:
     sizes = [int(s) for s in RETRIEVAL_SIZES]
     if quick:
-        params: dict[str, Any] = {"sizes": sizes, "queries": 10, "compare_from": None, "startup": False}
+        params: dict[str, Any] = {"sizes": sizes, "queries": 10, "compare_from": None, "startup": True}
     else:
         params = {"sizes": sizes, "queries": 300, "compare_from": 100_000, "startup": True}
     cmd = [sys.executable, str(HERE / "bench_retrieval.py"), "--sizes", *map(str, sizes), "--queries",
@@ -104,11 +115,14 @@ def _retrieval_cmd(quick: bool, json_out: Path) -> tuple[list[str], dict[str, An
 
 def _retrieval_figures(raw: dict[str, Any], params: dict[str, Any]) -> tuple[dict[str, float], dict[str, Any]]:
     p99 = {k: v["label_to_gain_set"]["p99_ms"] for k, v in raw["sizes"].items()}
-    detail = {"params": params, "model_load_s": raw.get("model_load_s"), "startup": raw.get("startup"), "sizes": {}}
+    detail = {"params": params, "model_load_s": raw.get("model_load_s"), "embedder": raw.get("embedder"),
+              "startup": raw.get("startup"), "sizes": {}}
     for k, v in raw["sizes"].items():
         row = {"index": v["index"], "label_to_gain_set_p50_ms": v["label_to_gain_set"]["p50_ms"],
                "label_to_gain_set_p99_ms": v["label_to_gain_set"]["p99_ms"], "search_only_p50_ms": v["search_only"]["p50_ms"],
-               "search_only_p99_ms": v["search_only"]["p99_ms"], "queries": v["label_to_gain_set"]["n"]}
+               "search_only_p99_ms": v["search_only"]["p99_ms"], "queries": v["label_to_gain_set"]["n"],
+               "seen_label_to_gain_set_p50_ms": v["label_to_gain_set_seen"]["p50_ms"],
+               "seen_label_to_gain_set_p99_ms": v["label_to_gain_set_seen"]["p99_ms"]}
         if "alternative" in v:
             alt = v["alternative"]
             row["alternative"] = {"index": alt["index"], "build_s": alt["build_s"],
@@ -119,6 +133,17 @@ def _retrieval_figures(raw: dict[str, Any], params: dict[str, Any]) -> tuple[dic
     return p99, detail
 
 
+def _fifo_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO (tried and undone)."""
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, before[0], os.sched_param(before[1]))
+    return True
+
+
 def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
@@ -126,7 +151,7 @@ def _finite(x: Any) -> bool:
 def problems(result: dict[str, Any]) -> list[str]:
     """What is missing or not a finite number among the required figures (empty: the file is complete)."""
     out = [f"missing {k}" for k in REQUIRED_KEYS if k not in result]
-    for k in (*REQUIRED_KEYS[:5], "sim_lockstep_rtf"):
+    for k in _FINITE_KEYS:
         if k in result and not _finite(result[k]):
             out.append(f"{k} = {result[k]!r} is not a finite number")
     for size in RETRIEVAL_SIZES:
@@ -162,7 +187,13 @@ def _table(r: dict[str, Any]) -> str:
         ("real-time loop |period - 20 ms| (G1_COMMAND)", f"p99 {r['loop_period_jitter_us_p99']:.1f} us"),
         ("state -> command latency, real time", f"p50 {r['state_to_command_latency_us_p50']:.1f} us   "
                                                  f"p99 {r['state_to_command_latency_us_p99']:.1f} us"),
+        ("  the same with --no-rt: jitter / latency",
+         f"p99 {r['loop_period_jitter_us_p99_no_rt']:.1f} us / p99 {r['state_to_command_latency_us_p99_no_rt']:.1f} us"),
     ]
+    if "controller_tick_no_rt" in r:
+        nr = r["controller_tick_no_rt"]
+        rows.insert(1, ("  controller tick without real-time scheduling",
+                        f"p50 {nr['p50_us']:.1f} us   p99 {nr['p99_us']:.1f} us"))
     lat = r.get("realtime_loop", {}).get("state_to_command_latency_us", {})
     if lat.get("states_received"):
         rows.append(("  real time: states used by a tick / waited > 10 ms",
@@ -172,7 +203,11 @@ def _table(r: dict[str, Any]) -> str:
         s = lk["state_to_command_latency_us"]
         rows.append(("state -> command latency, lockstep (extra)", f"p50 {s['p50']:.1f} us   p99 {s['p99']:.1f} us"))
     for size, v in r["retrieval_latency_ms_p99"].items():
-        rows.append((f"retrieval label -> gain set, {size} entries", f"p99 {v:.2f} ms"))
+        seen = r.get("retrieval_latency_ms_p99_seen", {}).get(size)
+        rows.append((f"retrieval label -> gain set, {size} entries", f"p99 {v:.2f} ms (label seen before: "
+                                                                    f"{seen if seen is None else round(seen, 2)} ms)"))
+    rows.append(("retrieval process start-up (to first gain set)", f"{r['retrieval_startup_s']:.2f} s"))
+    rows.append(("retrieval process peak RSS", f"{r['retrieval_peak_rss_mb']:.1f} MiB"))
     rows.append(("sim bridge lockstep RTF over LCM", f"{r['sim_lockstep_rtf']:.2f}x"))
     for proc, mb in r["peak_rss_mb"].items():
         rows.append((f"peak RSS (VmHWM) {proc}", f"{mb:.1f} MiB"))
@@ -195,7 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, Any] = {"machine": machine_info(), "quick": quick}
     timings: dict[str, float] = {}
 
-    def log(msg: str) -> None:
+    loads: dict[str, list[float]] = {}
+
+    def log(msg: str, part: str | None = None) -> None:
+        if part is not None:
+            loads[part] = [round(x, 2) for x in os.getloadavg()]
         print(f"[bench {time.monotonic() - t_start:6.1f} s] {msg}", flush=True)
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -208,38 +247,59 @@ def main(argv: list[str] | None = None) -> int:
 
         # The timing-sensitive parts first, while nothing of ours runs beside them.
         ticks = 300 if quick else 3000
-        log(f"controller tick compute ({ticks} ticks)")
+        log(f"controller tick compute ({ticks} ticks, with and without real-time scheduling)", "controller")
         t0 = time.monotonic()
-        times, _parts = tick_times(ticks)
+        times, _parts = tick_times(ticks, realtime=True)
         us = np.asarray(times) * 1e6
+        fifo_ok = _fifo_permitted()
         result["controller_tick_us_p50"] = float(np.percentile(us, 50))
         result["controller_tick_us_p99"] = float(np.percentile(us, 99))
-        result["controller_tick"] = {"ticks": ticks, "max_us": float(us.max()),
+        result["controller_tick"] = {"ticks": ticks, "max_us": float(us.max()), "sched_fifo": fifo_ok,
                                      "method": "Controller.step in this process, two arms, dual_placement + gain switches, "
-                                               "kinematic FakeRobot, 50 warm-up ticks skipped"}
+                                               "kinematic FakeRobot, 50 warm-up ticks skipped; as the controller process "
+                                               "runs it: SCHED_FIFO 50 (where permitted), gc frozen + disabled, gc.collect(0) "
+                                               "between ticks (not timed)"}
+        times, _parts = tick_times(ticks, realtime=False)
+        us = np.asarray(times) * 1e6
+        result["controller_tick_no_rt"] = {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
+                                           "max_us": float(us.max()), "ticks": ticks,
+                                           "method": "the same, SCHED_OTHER and Python's automatic collector"}
         timings["controller"] = time.monotonic() - t0
 
         seconds = args.loop_seconds or (2.0 if quick else 15.0)
-        log(f"real-time loop over LCM ({seconds:g} s window)")
+        method = ("listener in the bench process stamps G1_STATE / G1_COMMAND / CONTROLLER_STATUS arrivals with "
+                  "time.monotonic_ns(); jitter = |G1_COMMAND inter-arrival - 20 ms|; latency = first command with "
+                  "state_seq == seq minus arrival of that state (the controller is state-triggered: receive -> tick -> "
+                  "send); {rt}")
+        log(f"real-time loop over LCM ({seconds:g} s window, real-time scheduling on)", "realtime_loop")
         t0 = time.monotonic()
-        rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0)
+        rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=True)
         result["loop_period_jitter_us_p99"] = rt["command_jitter_us"]["p99"]
         result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
         result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
-        rt["method"] = ("listener in the bench process stamps G1_STATE / G1_COMMAND / CONTROLLER_STATUS arrivals with "
-                        "time.monotonic_ns(); jitter = |G1_COMMAND inter-arrival - 20 ms|; latency = first command with "
-                        "state_seq == seq minus arrival of that state (includes the wait for the controller's next tick)")
+        rt["method"] = method.format(rt="controller and sim bridge with their default real-time scheduling (SCHED_FIFO "
+                                        "50 + mlockall + frozen gc where permitted), the listener at SCHED_FIFO 50 "
+                                        f"for the window (permitted here: {_fifo_permitted()})")
         result["realtime_loop"] = rt
         timings["realtime_loop"] = time.monotonic() - t0
+        log(f"real-time loop over LCM ({seconds:g} s window, --no-rt)", "realtime_loop_no_rt")
+        t0 = time.monotonic()
+        nrt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=False)
+        result["loop_period_jitter_us_p99_no_rt"] = nrt["command_jitter_us"]["p99"]
+        result["state_to_command_latency_us_p50_no_rt"] = nrt["state_to_command_latency_us"]["p50"]
+        result["state_to_command_latency_us_p99_no_rt"] = nrt["state_to_command_latency_us"]["p99"]
+        nrt["method"] = method.format(rt="controller and sim bridge with --no-rt, listener SCHED_OTHER")
+        result["realtime_loop_no_rt"] = nrt
+        timings["realtime_loop_no_rt"] = time.monotonic() - t0
 
         if not quick:
-            log("lockstep loop over LCM (extra: latency without the clock phase)")
+            log("lockstep loop over LCM (extra: latency with no clock at all)", "lockstep_loop")
             t0 = time.monotonic()
             result["lockstep_loop"] = lockstep_loop(5.0, robot="sim")
             timings["lockstep_loop"] = time.monotonic() - t0
 
         periods = 100 if quick else 500
-        log(f"sim bridge lockstep RTF ({periods} periods)")
+        log(f"sim bridge lockstep RTF ({periods} periods)", "sim_lockstep")
         t0 = time.monotonic()
         sim = lockstep_rtf("follow_surface", periods, url=private_url())
         result["sim_lockstep_rtf"] = sim["rtf"]
@@ -248,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
                                             "this process over LCM: one joint command per received state"}
         timings["sim_lockstep"] = time.monotonic() - t0
 
-        log("peak memory of the demo stack (one episode)")
+        log("peak memory of the demo stack (one episode)", "peak_rss")
         t0 = time.monotonic()
         mem = demo_peak_rss("follow_surface", 0)
         result["peak_rss_mb"] = mem.pop("peak_rss_mb")
@@ -257,20 +317,32 @@ def main(argv: list[str] | None = None) -> int:
                                         "VmHWM of each child sampled every 50 ms, last value kept"}
         timings["peak_rss"] = time.monotonic() - t0
 
-        log(f"retrieval latency (sizes {' '.join(RETRIEVAL_SIZES)}, {rparams['queries']} queries each)")
+        log(f"retrieval latency (sizes {' '.join(RETRIEVAL_SIZES)}, {rparams['queries']} queries each)", "retrieval")
         t0 = time.monotonic()
         if rproc is None:
             rproc = subprocess.Popen(rcmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         rc = rproc.wait(timeout=900)
         if rc != 0 or not retrieval_json.exists():
             raise RuntimeError(f"bench_retrieval.py exited with {rc}: {' '.join(rcmd)}")
-        p99, detail = _retrieval_figures(json.loads(retrieval_json.read_text()), rparams)
+        raw = json.loads(retrieval_json.read_text())
+        p99, detail = _retrieval_figures(raw, rparams)
         result["retrieval_latency_ms_p99"] = p99
+        result["retrieval_latency_ms_p99_seen"] = {k: v["label_to_gain_set_seen"]["p99_ms"] for k, v in raw["sizes"].items()}
+        startup = raw.get("startup") or {}
+        warm, cold = startup.get("warm_index", {}), startup.get("cold_index", {})
+        result["retrieval_startup_s"] = warm.get("to_first_gain_set_s")
+        result["retrieval_startup_cold_index_s"] = cold.get("to_first_gain_set_s")
+        peaks = [p for p in (warm.get("peak_rss_mib"), cold.get("peak_rss_mib")) if p is not None]
+        result["retrieval_peak_rss_mb"] = max(peaks) if peaks else None
+        result["retrieval_torch_loaded"] = any(x.get("torch_loaded") for x in (warm, cold))
         result["retrieval"] = {**detail, "method": "benchmarks/bench_retrieval.py (subprocess): embed (MiniLM, 1 thread) + "
-                                                   "FAISS stages + gain_set_t encode per label; synthetic entries beyond 9"}
+                                                   "FAISS stages + gain_set_t encode per label (embedding cache cleared "
+                                                   "before each: a label not seen before); synthetic entries beyond 9; "
+                                                   "the process's default embedder (ONNX Runtime when exported)"}
         timings["retrieval"] = time.monotonic() - t0
 
     result["machine"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+    result["machine"]["load_average_by_part"] = loads
     timings["total"] = time.monotonic() - t_start
     result["bench_wall_s"] = timings
     result = _clean(result)

@@ -1,18 +1,21 @@
-"""Tick compute time of the controller for two arms (target: p99 <= 0.5 ms).
+"""Tick compute time of the controller for two arms (target: p99 <= 0.3 ms).
 
 Runs the pure update in a closed loop with the kinematic fake robot through the bimanual task
 (both arms move, IK for both every tick), with a softest -> stiffest gain switch at a task
 boundary, and prints p50 / p99 / max of the per-tick compute time, plus the main parts::
 
-    .venv/bin/python benchmarks/bench_controller.py [--ticks N]
+    .venv/bin/python benchmarks/bench_controller.py [--ticks N] [--realtime]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
+import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +35,42 @@ def _percentiles(samples: list[float]) -> str:
     return f"p50 {p50:7.1f} us   p99 {p99:7.1f} us   max {us.max():7.1f} us   (n={len(us)})"
 
 
-def tick_times(ticks: int = 3000) -> tuple[list[float], dict[str, list[float]]]:
-    """Per-tick compute times [s] of ``ticks`` ticks (after 50 warm-up ticks), and of the main parts."""
+def tick_times(ticks: int = 3000, realtime: bool = False) -> tuple[list[float], dict[str, list[float]]]:
+    """Per-tick compute times [s] of ``ticks`` ticks (after 50 warm-up ticks), and of the main parts.
+
+    Args:
+        ticks: ticks timed.
+        realtime: time them as ``python -m rt_controller`` runs them by default: this process at
+            SCHED_FIFO 50 (where permitted), the collector frozen and disabled, a young-generation
+            collection between ticks (outside the timed step). Restored afterwards.
+    """
+    with _realtime_section(realtime):
+        return _tick_times(ticks, collect_between=realtime)
+
+
+@contextlib.contextmanager
+def _realtime_section(on: bool) -> Iterator[None]:
+    if not on:
+        yield
+        return
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    fifo = False
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        fifo = True
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
+        if fifo:
+            os.sched_setscheduler(0, before[0], os.sched_param(before[1]))
+
+
+def _tick_times(ticks: int, collect_between: bool) -> tuple[list[float], dict[str, list[float]]]:
     controller = Controller(ControllerConfig())
     robot = FakeRobot()
     soft = [arm_gains(Arm.LEFT, (2, 2, 2), (1, 1, 1)), arm_gains(Arm.RIGHT, (2, 2, 2), (1, 1, 1))]
@@ -61,6 +98,8 @@ def tick_times(ticks: int = 3000) -> tuple[list[float], dict[str, list[float]]]:
         if tick >= 50:  # skip warm-up
             times.append(dt)
         robot.apply(out.command)
+        if collect_between:
+            gc.collect(0)
     assert out is not None
     last = out
     model, ik = controller.model, controller.ik
@@ -86,14 +125,15 @@ def tick_times(ticks: int = 3000) -> tuple[list[float], dict[str, list[float]]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--ticks", type=int, default=3000, help="ticks to time (repeats the task)")
+    parser.add_argument("--realtime", action="store_true", help="SCHED_FIFO + frozen gc, as the process runs")
     args = parser.parse_args(argv)
-    times, part_times = tick_times(args.ticks)
+    times, part_times = tick_times(args.ticks, realtime=args.realtime)
     print(f"rt_controller tick compute, two arms, {args.ticks} ticks (dual_placement + gain switches):")
     print(f"  tick                   {_percentiles(times)}")
     for name, samples in part_times.items():
         print(f"  {name:22s} {_percentiles(samples)}")
     p99 = float(np.percentile(np.asarray(times) * 1e6, 99))
-    print(f"target p99 <= 500 us: {'met' if p99 <= 500 else 'NOT met'} (p99 = {p99:.1f} us)")
+    print(f"target p99 <= 300 us: {'met' if p99 <= 300 else 'NOT met'} (p99 = {p99:.1f} us)")
     return 0
 
 

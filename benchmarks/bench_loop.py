@@ -10,8 +10,12 @@ listens and stamps every ``G1_STATE`` / ``G1_COMMAND`` / ``CONTROLLER_STATUS`` p
   ``CONTROLLER_STATUS`` and of the robot's ``G1_STATE``), p50 / p99 / max;
 * **state -> command latency**: for each state seq, arrival of the first ``joint_command_t`` with
   ``state_seq == seq`` minus arrival of that ``robot_state_t``. In real-time mode the controller
-  ticks on its own clock, so this includes the wait for its next tick: the phase between the two
-  50 Hz clocks (fixed by when each process started, drifting slowly) is part of the figure.
+  is state-triggered (it ticks when a state arrives, its own clock is only a watchdog), so this
+  is receive -> tick -> send, as in lockstep, while the robot side keeps its own 50 Hz clock.
+* **with and without real-time scheduling**: ``rt=True`` runs the children as they run by
+  default (SCHED_FIFO + mlockall + frozen gc where permitted, :mod:`lcm_types.realtime`) and
+  raises this listener to SCHED_FIFO for the window too (else its own wake-up delay under load
+  dominates both stamps); ``rt=False`` passes ``--no-rt`` and leaves the listener as it is.
 * ``--lockstep`` also runs both in lockstep (the controller ticks on each state, the sim steps on
   each command), where the same latency is the pure receive -> compute -> send path.
 
@@ -151,13 +155,15 @@ def _jitter(stamps: list[int]) -> dict[str, Any]:
     return res
 
 
-def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warmup_s: float) -> dict[str, Any]:
+def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warmup_s: float,
+         rt: bool = False) -> dict[str, Any]:
     url = private_url()
     listener = _Listener(url)
     env = child_env(url)
     procs: list[subprocess.Popen[bytes]] = []
     peaks: dict[str, int] = {}
     names = ("rt_controller", "robot")
+    listener_policy: tuple[int, int] | None = None
     try:
         procs.append(subprocess.Popen(controller_argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
         procs.append(subprocess.Popen(robot_argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
@@ -168,6 +174,8 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
         if not ok or any(p.poll() is not None for p in procs):
             raise RuntimeError(f"loop did not start: {[p.poll() for p in procs]}, seen {listener.seen}")
         listener.spin(warmup_s)
+        if rt:
+            listener_policy = _listener_fifo()
         listener.recording = True
         t0 = time.monotonic()
         end = t0 + seconds
@@ -184,6 +192,9 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
         wall = time.monotonic() - t0
         exited = [p.poll() for p in procs]
     finally:
+        if rt and listener_policy is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, listener_policy[0], os.sched_param(listener_policy[1]))
         _stop(procs)
     pk = listener.packets
     states = _decode_all(pk[channels.ROBOT_STATE], channels.ROBOT_STATE)
@@ -206,6 +217,16 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
     }
 
 
+def _listener_fifo(priority: int = 50) -> tuple[int, int] | None:
+    """Raise this process to SCHED_FIFO; returns the (policy, priority) to restore, None if refused."""
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:
+        return None
+    return before
+
+
 def robot_argv(robot: str, lockstep: bool, duration_s: float = 0.0) -> list[str]:
     py = sys.executable
     if robot == "sim":
@@ -220,11 +241,16 @@ def robot_argv(robot: str, lockstep: bool, duration_s: float = 0.0) -> list[str]
     raise ValueError(f"robot must be sim or fake, got {robot!r}")
 
 
-def realtime_loop(seconds: float = 15.0, robot: str = "sim", warmup_s: float = 2.0) -> dict[str, Any]:
-    """Both sides in real time on their own 50 Hz clocks (see the module docstring)."""
-    ctrl = [sys.executable, "-m", "rt_controller"]
-    rob = robot_argv(robot, lockstep=False)
-    res = _run(rob, ctrl, seconds, warmup_s)
+def realtime_loop(seconds: float = 15.0, robot: str = "sim", warmup_s: float = 2.0, rt: bool = True) -> dict[str, Any]:
+    """Robot side on its 50 Hz clock, controller state-triggered (see the module docstring).
+
+    Args:
+        rt: real-time scheduling on (the default of the processes) or ``--no-rt``.
+    """
+    ctrl = [sys.executable, "-m", "rt_controller", *([] if rt else ["--no-rt"])]
+    rob = robot_argv(robot, lockstep=False) + ([] if rt or robot != "sim" else ["--no-rt"])
+    res = _run(rob, ctrl, seconds, warmup_s, rt=rt)
+    res["realtime_scheduling"] = rt
     res["argv"] = {"controller": " ".join(ctrl[1:]), "robot": " ".join(rob[1:])}
     return res
 
@@ -250,8 +276,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=15.0)
     ap.add_argument("--robot", choices=["sim", "fake"], default="sim")
     ap.add_argument("--lockstep", action="store_true", help="also run the lockstep loop")
+    ap.add_argument("--no-rt", action="store_true", help="children with --no-rt (no real-time scheduling)")
     args = ap.parse_args(argv)
-    r = realtime_loop(args.seconds, args.robot)
+    r = realtime_loop(args.seconds, args.robot, rt=not args.no_rt)
     print(f"real-time loop, {r['seconds']:.1f} s, controller: {r['argv']['controller']}; robot: {r['argv']['robot']}")
     print(_line("|G1_COMMAND period - 20 ms|", r["command_jitter_us"]))
     print(_line("|CONTROLLER_STATUS period - 20 ms|", r["status_jitter_us"]))

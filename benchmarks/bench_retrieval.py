@@ -4,10 +4,13 @@
 
 What is measured (CPU, FAISS single-threaded as in the process):
 
-* **label -> gain set** (torch and FAISS on 1 thread, the process default): embed the label with
-  all-MiniLM-L6-v2, stage 1 search, stage 2 search(es),
-  build and encode the ``gain_set_t``: the whole per-message work of ``python -m retrieval serve``
-  minus the LCM send. p50 / p99 over ``--queries`` labels from the paraphrase set.
+* **label -> gain set** (the embedding model and FAISS on 1 thread, the process default; the
+  embedder the process uses by default: all-MiniLM-L6-v2 on ONNX Runtime, ``--embedder`` picks
+  sentence-transformers instead): embed the label, stage 1 search, stage 2 search(es), build and
+  encode the ``gain_set_t``: the whole per-message work of ``python -m retrieval serve`` minus
+  the LCM send. p50 / p99 over ``--queries`` labels from the paraphrase set, each **not seen
+  before** (the process's embedding cache is cleared before every query, so both texts are
+  embedded), and, as ``label_to_gain_set_seen``, with the cache warm (a label asked before).
 * **search only**: the stage-1 FAISS search + per-entry fold, without embedding.
 * Sizes: 9 is the real database. Larger sizes keep the 9 real entries and add synthetic entries
   whose vectors are random unit vectors (embedding 100 000 texts would take ~15 min here and the
@@ -17,7 +20,8 @@ What is measured (CPU, FAISS single-threaded as in the process):
   search on the real labels.
 * **process start-up**: ``python -m retrieval serve`` as a subprocess, time from spawn to its
   ``ready:`` line and to its answer to a first label over udpm, with the index already built
-  (warm) and with an empty index folder (cold: the index is built first).
+  (warm) and with an empty index folder (cold: the index is built first); its peak RSS (VmHWM)
+  after answering 20 labels, and whether ``torch`` was imported (``/proc/<pid>/maps``).
 
 Random vectors in 384-D are a hard case for HNSW (no cluster structure), so its agreement with the
 exact search here is a lower bound for real text embeddings.
@@ -48,13 +52,14 @@ from lcm_types import channels, task_label_t  # noqa: E402
 from lcm_types.bus import open_lcm  # noqa: E402
 from lcm_types.codec import decode, encode  # noqa: E402
 from retrieval.database import load_gripper_db, load_impedance_db  # noqa: E402
+from retrieval.embedding_cache import CachingEmbedder  # noqa: E402
 from retrieval.evaluate import load_cases  # noqa: E402
 from retrieval.gain_set import to_gain_set  # noqa: E402
 from retrieval.index import EntryIndex, make_faiss_index  # noqa: E402
 from retrieval.knowledge_base import KnowledgeBase, build_knowledge_base  # noqa: E402
+from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_embedder  # noqa: E402
 from retrieval.retriever import retrieve  # noqa: E402
 from retrieval.schema import ImpedanceDatabase  # noqa: E402
-from retrieval.st_embedder import SentenceTransformerEmbedder  # noqa: E402
 
 __all__ = ["main"]
 
@@ -84,22 +89,27 @@ def _grow(kb: KnowledgeBase, size: int, rng: np.random.Generator, kind: str) -> 
     return replace(kb, impedance=impedance, task_index=index), build_s
 
 
-def _bench_size(kb: KnowledgeBase, embedder: Any, labels: list[str], n: int) -> dict[str, Any]:
+def _bench_size(kb: KnowledgeBase, embedder: CachingEmbedder, labels: list[str], n: int) -> dict[str, Any]:
     vectors = embedder.embed(labels)
     for label in labels[:5]:  # warm-up
         retrieve(label, embedder, kb)
-    full, search = [], []
+    full, seen, search = [], [], []
     for i in range(n):
         label = labels[i % len(labels)]
+        embedder.clear()  # a label not seen before: both texts go through the model
         t0 = time.perf_counter()
         result = retrieve(label, embedder, kb)
         encode(channels.GAIN_SET, to_gain_set(result, seq=i, label_seq=i, utime=0))
         full.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()  # the same label again: from the cache
+        result = retrieve(label, embedder, kb)
+        encode(channels.GAIN_SET, to_gain_set(result, seq=i, label_seq=i, utime=0))
+        seen.append(time.perf_counter() - t0)
         v = vectors[i % len(labels)]
         t0 = time.perf_counter()
         kb.task_index.search(v, 3)
         search.append(time.perf_counter() - t0)
-    return {"label_to_gain_set": _pct(full), "search_only": _pct(search)}
+    return {"label_to_gain_set": _pct(full), "label_to_gain_set_seen": _pct(seen), "search_only": _pct(search)}
 
 
 def _agreement(a: KnowledgeBase, b: KnowledgeBase, queries: np.ndarray) -> float:
@@ -115,8 +125,15 @@ def _label_bytes(text: str, seq: int) -> bytes:
     return encode(channels.TASK_LABEL, m)
 
 
-def _startup(index_dir: Path) -> dict[str, float]:
-    """Spawn the process; seconds to its ``ready:`` line and to its first answer."""
+def _vm_hwm_mib(pid: int) -> float | None:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return None
+
+
+def _startup(index_dir: Path, embedder: str) -> dict[str, Any]:
+    """Spawn the process; seconds to its ``ready:`` line and to its first answer, its peak RSS."""
     url = f"udpm://239.255.76.67:{random.SystemRandom().randint(20000, 60000)}?ttl=0"
     env = dict(os.environ, LCM_DEFAULT_URL=url, HF_HUB_OFFLINE="1", PYTHONUNBUFFERED="1")
     lc = open_lcm(url)
@@ -125,7 +142,7 @@ def _startup(index_dir: Path) -> dict[str, float]:
     ready = threading.Event()
     t0 = time.perf_counter()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "retrieval", "serve", "--index-dir", str(index_dir)],
+        [sys.executable, "-m", "retrieval", "serve", "--index-dir", str(index_dir), "--embedder", embedder],
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
@@ -147,10 +164,17 @@ def _startup(index_dir: Path) -> dict[str, float]:
         while not got and time.perf_counter() - t0 < 130:
             lc.handle_timeout(50)
         t_first = time.perf_counter() - t0
+        for i in range(1, 21):  # a few more labels (the cache fills), then the peak memory
+            lc.publish(channels.TASK_LABEL, _label_bytes(f"grasp object number {i} from the table", i))
+            while len(got) < i + 1 and time.perf_counter() - t0 < 140:
+                lc.handle_timeout(50)
+        peak = _vm_hwm_mib(proc.pid)
+        maps = Path(f"/proc/{proc.pid}/maps").read_text()
     finally:
         proc.terminate()
         proc.wait(timeout=20)
-    return {"to_ready_s": t_ready, "to_first_gain_set_s": t_first}
+    return {"to_ready_s": t_ready, "to_first_gain_set_s": t_first, "peak_rss_mib": peak, "answered": len(got),
+            "torch_loaded": "libtorch" in maps}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -161,13 +185,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--compare-from", type=int, default=100_000, help="also measure the other index type from this size")
     p.add_argument("--no-startup", action="store_true", help="skip the process start-up measurement")
     p.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    p.add_argument("--embedder", choices=EMBEDDER_CHOICES, default="auto", help="as `python -m retrieval --embedder`")
     args = p.parse_args(argv)
 
     faiss.omp_set_num_threads(1)
     out: dict[str, Any] = {"machine": {"cpus": os.cpu_count()}, "sizes": {}}
     t0 = time.perf_counter()
-    embedder = SentenceTransformerEmbedder(num_threads=1)  # as the process runs it (--threads 1)
+    embedder = load_embedder(RetrieverConfig(embedder=args.embedder))  # as the process runs it (--threads 1)
+    assert isinstance(embedder, CachingEmbedder)
     out["model_load_s"] = time.perf_counter() - t0
+    out["embedder"] = embedder.identity
     base = build_knowledge_base(load_impedance_db(), load_gripper_db(), embedder)
     labels = [c.text for c in load_cases(ROOT / "retrieval" / "data" / "paraphrases.jsonl")]
     print(f"model load {out['model_load_s']:.2f} s; {len(labels)} labels cycled, {args.queries} queries per size")
@@ -195,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
         lat, srch = row["label_to_gain_set"], row["search_only"]
         line = (
             f"{size:>7} entries  {kind:14s} build {build_s:6.2f} s  label->gain set p50 {lat['p50_ms']:6.2f} ms"
-            f" p99 {lat['p99_ms']:6.2f} ms  | search p50 {srch['p50_ms'] * 1e3:8.1f} us p99 {srch['p99_ms'] * 1e3:8.1f} us"
+            f" p99 {lat['p99_ms']:6.2f} ms (seen label p99 {row['label_to_gain_set_seen']['p99_ms']:6.2f} ms)"
+            f"  | search p50 {srch['p50_ms'] * 1e3:8.1f} us p99 {srch['p99_ms'] * 1e3:8.1f} us"
         )
         print(line)
         if "alternative" in row:
@@ -208,11 +236,12 @@ def main(argv: list[str] | None = None) -> int:
             )
     if not args.no_startup:
         with tempfile.TemporaryDirectory() as tmp:
-            cold = _startup(Path(tmp) / "index")  # empty folder: builds the index first
-            warm = _startup(Path(tmp) / "index")  # index now current: loaded
+            cold = _startup(Path(tmp) / "index", args.embedder)  # empty folder: builds the index first
+            warm = _startup(Path(tmp) / "index", args.embedder)  # index now current: loaded
         out["startup"] = {"cold_index": cold, "warm_index": warm}
         for name, s in (("warm (index on disk)", warm), ("cold (index built)", cold)):
-            print(f"process start-up, {name}: ready {s['to_ready_s']:.2f} s, first gain set {s['to_first_gain_set_s']:.2f} s")
+            print(f"process start-up, {name}: ready {s['to_ready_s']:.2f} s, first gain set {s['to_first_gain_set_s']:.2f} s,"
+                  f" peak RSS {s['peak_rss_mib']:.0f} MiB, torch loaded: {s['torch_loaded']}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1))

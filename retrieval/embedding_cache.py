@@ -48,6 +48,10 @@ class CachingEmbedder:
     def __len__(self) -> int:
         return len(self._cache)
 
+    def clear(self) -> None:
+        """Forget every cached text (the counters stay)."""
+        self._cache.clear()
+
     def embed(self, texts: Sequence[str]) -> npt.NDArray[np.float32]:
         """Embed ``texts`` (see :meth:`retrieval.embedder.Embedder.embed`); unseen texts in one call to ``inner``."""
         missing = list(dict.fromkeys(t for t in texts if t not in self._cache))

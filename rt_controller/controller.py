@@ -433,7 +433,7 @@ class Controller:
         v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], np.asarray(self._measured().dq, dtype=np.float64).reshape(2, 7))
         e_meas, de_meas = x_ref - x_meas, v_ref - v_meas
         arms = self._arm_statuses(x_ref=x_ref, x_cmd=x_cmd, x=x_meas, e=e_meas, de=de_meas, margin=stability.margin,
-                                  clipped=clipped.any(axis=1), residual=ik.pos_residual)
+                                  clipped=np.asarray(clipped.any(axis=1)), residual=ik.pos_residual)
         mode = _MODE.MODE_RUNNING if self.task is not None else _MODE.MODE_IDLE
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)

@@ -8,10 +8,14 @@ frame every ``1 / camera_hz`` s of sim time).
   period is simulated per received ``joint_command_t`` and one state is published. Until the first
   command arrives the seq-0 state is re-sent every ``keepalive_s`` of wall time (same seq) so a
   late-starting controller can join; nothing advances without commands. Deterministic.
-* **real time**: control periods run on absolute wall-clock deadlines (50 Hz) with whatever
-  command is latest; overruns are counted, not caught up. The wait for a deadline is a ``select``
-  with a float timeout (:func:`lcm_types.realtime.handle_until`), so states leave on the deadline
-  to the microsecond; the state-triggered controller answers within the period.
+* **real time**: states leave on absolute wall-clock deadlines (50 Hz); overruns are counted, not
+  caught up. After publishing state k the node waits (at most ``command_wait_s``) for the command
+  that answers it (``state_seq == k``; the state-triggered controller needs about a millisecond),
+  applies the latest command and simulates the next period at once, then sleeps until the next
+  deadline and publishes the result. The physics time (which varies with contacts) is thus hidden
+  in the period instead of delaying the state, and the command computed from state k acts over
+  [t_k, t_k+1] of sim time as in lockstep. A late command is used for the following period. The
+  waits are ``select`` with a float timeout (:func:`lcm_types.realtime.handle_until`).
 
 Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is applied once
 the scene is loaded, before the loop; the collector runs between periods.
@@ -53,6 +57,7 @@ class BridgeConfig:
     camera_height: int = 480  # [px]
     duration_s: float = 0.0  # [s] of sim time to run; 0 = forever
     keepalive_s: float = 0.5  # [s] wall time between re-sends of the initial state in lockstep
+    command_wait_s: float = 0.010  # [s] real time: longest wait for the answer to a state before stepping
     viewer: bool = False
     lcm_url: str | None = None
     ground_truth: bool = True
@@ -60,7 +65,8 @@ class BridgeConfig:
     realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False))
 
     def __post_init__(self) -> None:
-        if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0:
+        if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0 or \
+                not 0.0 <= self.command_wait_s < CONTROL_PERIOD_S:
             raise SimBridgeError(f"bad BridgeConfig: {self}")
 
 
@@ -85,6 +91,7 @@ class SimBridgeNode:
         self._pending: list[MotorCommand] = []
         self._sub: lcm.LCMSubscription | None = self.lc.subscribe(channels.JOINT_COMMAND, self._on_command)
         self._state_seq = 0
+        self._answered_seq = -1  # newest state seq a received command answers (its state_seq)
         self._camera = HeadCamera(self.sim.model, config.camera_width, config.camera_height) if config.camera_hz > 0 else None
         self._next_frame_t = 0.0
         self._viewer = None
@@ -96,13 +103,15 @@ class SimBridgeNode:
 
     def _on_command(self, channel: str, data: bytes) -> None:
         try:
-            cmd = MotorCommand.from_lcm(codec.decode(channel, data))
+            msg = codec.decode(channel, data)
+            cmd = MotorCommand.from_lcm(msg)
         except (ContractError, SimBridgeError) as exc:
             self.counters.rejected += 1
             self.counters.last_error = str(exc)
             log.warning("ignored joint command: %s", exc)
             return
         self.counters.commands += 1
+        self._answered_seq = max(self._answered_seq, int(msg.state_seq))
         self._pending.append(cmd)
 
     def publish_state(self) -> None:
@@ -130,11 +139,14 @@ class SimBridgeNode:
 
     def step_once(self, command: MotorCommand | None) -> None:
         """Apply ``command`` (if any), advance one control period, publish the next state."""
+        self._advance(command)
+        self.publish_state()
+
+    def _advance(self, command: MotorCommand | None) -> None:
         if command is not None:
             self.sim.write_command(command)
         self.sim.advance()
         self._state_seq += 1
-        self.publish_state()
 
     def run_lockstep(self) -> None:
         """Lockstep loop (see the module docstring)."""
@@ -158,11 +170,15 @@ class SimBridgeNode:
         while not self._done():
             tick += 1
             deadline = t0 + tick * CONTROL_PERIOD_S
-            while time.monotonic() < deadline:
-                handle_until(self.lc, deadline)
+            answer_by = min(deadline, time.monotonic() + self.config.command_wait_s)
+            while self._answered_seq < self._state_seq and time.monotonic() < answer_by:
+                handle_until(self.lc, answer_by)
             latest = self._pending[-1] if self._pending else None
             self._pending.clear()
-            self.step_once(latest)
+            self._advance(latest)
+            while time.monotonic() < deadline:
+                handle_until(self.lc, deadline)
+            self.publish_state()
             if time.monotonic() > deadline + CONTROL_PERIOD_S:
                 self.counters.overruns += 1
             self._gc.collect()
