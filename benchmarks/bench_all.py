@@ -278,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
         result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
         rt["method"] = method.format(rt="controller and sim bridge with their default real-time scheduling (SCHED_FIFO "
-                                        "50 + mlockall + frozen gc where permitted), the listener at SCHED_FIFO 50 "
+                                        "50 + mlockall + frozen gc where permitted), the listener at SCHED_FIFO 60 "
                                         f"for the window (permitted here: {_fifo_permitted()})")
         result["realtime_loop"] = rt
         timings["realtime_loop"] = time.monotonic() - t0

@@ -13,9 +13,12 @@ listens and stamps every ``G1_STATE`` / ``G1_COMMAND`` / ``CONTROLLER_STATUS`` p
   is state-triggered (it ticks when a state arrives, its own clock is only a watchdog), so this
   is receive -> tick -> send, as in lockstep, while the robot side keeps its own 50 Hz clock.
 * **with and without real-time scheduling**: ``rt=True`` runs the children as they run by
-  default (SCHED_FIFO + mlockall + frozen gc where permitted, :mod:`lcm_types.realtime`) and
-  raises this listener to SCHED_FIFO for the window too (else its own wake-up delay under load
-  dominates both stamps); ``rt=False`` passes ``--no-rt`` and leaves the listener as it is.
+  default (SCHED_FIFO 50 + mlockall + frozen gc where permitted, :mod:`lcm_types.realtime`) and
+  raises this listener to SCHED_FIFO 60 for the window, above the children: it must stamp a
+  packet when it arrives, not after the controller's tick (at equal priority it often ran after
+  the tick and stamped state and command together, reading a latency near zero), and a listener
+  delayed by the shared machine's load would do the same; ``rt=False`` passes ``--no-rt`` and
+  leaves the listener as it is.
 * ``--lockstep`` also runs both in lockstep (the controller ticks on each state, the sim steps on
   each command), where the same latency is the pure receive -> compute -> send path.
 
@@ -217,7 +220,7 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
     }
 
 
-def _listener_fifo(priority: int = 50) -> tuple[int, int] | None:
+def _listener_fifo(priority: int = 60) -> tuple[int, int] | None:
     """Raise this process to SCHED_FIFO; returns the (policy, priority) to restore, None if refused."""
     before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
     try:

@@ -6,12 +6,19 @@ real-time where the OS allows it, once, after start-up and before the loop:
 * **SCHED_FIFO** at ``priority`` (1-99): the loop preempts ordinary processes the moment its
   input arrives instead of waiting for a time slice (on a shared 2-core machine this is most of the
   jitter). The kernel's RT throttling (``sched_rt_runtime_us``) still leaves time to others.
-* **mlockall(MCL_CURRENT | MCL_FUTURE)**: no page faults inside the loop.
+* **mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)**: pages, once touched, stay resident (no
+  major faults and no swapping inside the loop). ``MCL_ONFAULT`` locks pages as they are first
+  touched instead of pre-faulting every mapping: without it the lock made the sim bridge resident
+  in full (910 instead of 600 MiB, reserved arenas and stacks included). The loop touches its
+  pages in the first ticks; after that it runs without faults.
 * **CPU affinity** (optional): pin the process to the given cores.
 * **No collector pauses in the loop**: ``gc.freeze()`` moves every start-up object out of the
   collector's reach and ``gc.disable()`` stops automatic collections; the loop calls
   :meth:`GcBetweenTicks.collect` in its idle time right after publishing (young generation every
   tick, everything every ``full_every`` ticks), so cycles are still freed, never mid-tick.
+
+Lockstep runs (``--lockstep``) are not real time: the controller and the sim bridge skip all of
+this there, so a CPU-bound lockstep simulation never starves the rest of the machine.
 
 What is not permitted (not root, no CAP_SYS_NICE / RLIMIT_MEMLOCK, a container) is skipped with
 one warning line; the process runs as before. ``enabled=False`` (``--no-rt``) skips everything.
@@ -38,7 +45,7 @@ __all__ = ["GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_a
 
 log = logging.getLogger("realtime")
 
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -49,7 +56,7 @@ class RealtimeConfig:
         enabled: try at all (default on; ``--no-rt`` turns it off).
         priority: SCHED_FIFO priority, 1 (lowest) to 99.
         cpus: cores to pin the process to; empty = leave the affinity alone.
-        lock_memory: mlockall current and future pages.
+        lock_memory: mlockall current and future pages (as they are touched).
         freeze_gc: gc.freeze() + gc.disable() (collect with :class:`GcBetweenTicks`).
     """
 
@@ -115,7 +122,7 @@ def apply_realtime(cfg: RealtimeConfig, name: str) -> RealtimeReport:
     rep.cpus = tuple(sorted(os.sched_getaffinity(0)))
     if cfg.lock_memory:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE | _MCL_ONFAULT) == 0:
             rep.memory_locked = True
         else:
             rep.failures.append(f"mlockall: {os.strerror(ctypes.get_errno())}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from dataclasses import replace
 
 from lcm_types.bus import bus_url, open_lcm
 from lcm_types.realtime import GcBetweenTicks, add_realtime_arguments, apply_realtime, config_from_args
@@ -43,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ControllerError, OSError, RuntimeError, ValueError) as exc:
         print(f"rt_controller: {exc}", file=sys.stderr)
         return 2
-    rt = apply_realtime(rt_config, "rt_controller")
+    # Lockstep is as fast as possible, not real time: at SCHED_FIFO a lockstep run would take the
+    # cores from everything else on the machine (tests, evaluations, other users) until it ends.
+    rt = apply_realtime(replace(rt_config, enabled=rt_config.enabled and not args.lockstep), "rt_controller")
     node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate, gc=GcBetweenTicks(rt.gc_frozen))
     node.install_signal_handlers()
     log.info("model %s; %s mode at %.3g Hz on %s", controller.model.source,

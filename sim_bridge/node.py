@@ -18,7 +18,8 @@ frame every ``1 / camera_hz`` s of sim time).
   waits are ``select`` with a float timeout (:func:`lcm_types.realtime.handle_until`).
 
 Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is applied once
-the scene is loaded, before the loop; the collector runs between periods.
+the scene is loaded, before the real-time loop (never in lockstep, which runs as fast as it can);
+the collector runs between periods.
 
 Malformed commands (wrong type on the channel, NaN, negative gains) are counted and ignored.
 """
@@ -27,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import lcm
 
@@ -185,7 +186,10 @@ class SimBridgeNode:
 
     def run(self) -> None:
         """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
-        rt = apply_realtime(self.config.realtime, "sim_bridge")
+        # Lockstep is as fast as possible, not real time: at SCHED_FIFO it would take the cores from
+        # everything else on the machine until it ends.
+        rt_cfg = self.config.realtime
+        rt = apply_realtime(replace(rt_cfg, enabled=rt_cfg.enabled and not self.config.lockstep), "sim_bridge")
         self._gc = GcBetweenTicks(rt.gc_frozen)
         try:
             (self.run_lockstep if self.config.lockstep else self.run_realtime)()
