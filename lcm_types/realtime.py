@@ -112,7 +112,7 @@ def apply_realtime(cfg: RealtimeConfig, name: str) -> RealtimeReport:
     rep = RealtimeReport()
     if not cfg.enabled:
         rep.cpus = tuple(sorted(os.sched_getaffinity(0)))
-        log.info("%s: real-time scheduling off (--no-rt)", name)
+        log.info("%s: real-time scheduling off (--no-rt, lockstep or built in process)", name)
         return rep
     if cfg.cpus:
         try:
