@@ -8,8 +8,18 @@ frame every ``1 / camera_hz`` s of sim time).
   period is simulated per received ``joint_command_t`` and one state is published. Until the first
   command arrives the seq-0 state is re-sent every ``keepalive_s`` of wall time (same seq) so a
   late-starting controller can join; nothing advances without commands. Deterministic.
-* **real time**: control periods run on absolute wall-clock deadlines (50 Hz) with whatever
-  command is latest; overruns are counted, not caught up.
+* **real time**: states leave on absolute wall-clock deadlines (50 Hz); overruns are counted, not
+  caught up. After publishing state k the node waits (at most ``command_wait_s``) for the command
+  that answers it (``state_seq == k``; the state-triggered controller needs about a millisecond),
+  applies the latest command and simulates the next period at once, then sleeps until the next
+  deadline and publishes the result. The physics time (which varies with contacts) is thus hidden
+  in the period instead of delaying the state, and the command computed from state k acts over
+  [t_k, t_k+1] of sim time as in lockstep. A late command is used for the following period. The
+  waits are ``select`` with a float timeout (:func:`lcm_types.realtime.handle_until`).
+
+Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is applied once
+the scene is loaded, before the real-time loop (never in lockstep, which runs as fast as it can);
+the collector runs between periods.
 
 Malformed commands (wrong type on the channel, NaN, negative gains) are counted and ignored.
 """
@@ -18,13 +28,14 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import lcm
 
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
 from lcm_types.errors import ContractError
+from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from sim_bridge.camera import HeadCamera
 from sim_bridge.command import MotorCommand
 from sim_bridge.errors import SimBridgeError
@@ -47,12 +58,16 @@ class BridgeConfig:
     camera_height: int = 480  # [px]
     duration_s: float = 0.0  # [s] of sim time to run; 0 = forever
     keepalive_s: float = 0.5  # [s] wall time between re-sends of the initial state in lockstep
+    command_wait_s: float = 0.010  # [s] real time: longest wait for the answer to a state before stepping
     viewer: bool = False
     lcm_url: str | None = None
     ground_truth: bool = True
+    # Off for a node built in process (a test must not freeze its own collector); the CLI turns it on.
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False))
 
     def __post_init__(self) -> None:
-        if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0:
+        if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0 or \
+                not 0.0 <= self.command_wait_s < CONTROL_PERIOD_S:
             raise SimBridgeError(f"bad BridgeConfig: {self}")
 
 
@@ -77,9 +92,11 @@ class SimBridgeNode:
         self._pending: list[MotorCommand] = []
         self._sub: lcm.LCMSubscription | None = self.lc.subscribe(channels.JOINT_COMMAND, self._on_command)
         self._state_seq = 0
+        self._answered_seq = -1  # newest state seq a received command answers (its state_seq)
         self._camera = HeadCamera(self.sim.model, config.camera_width, config.camera_height) if config.camera_hz > 0 else None
         self._next_frame_t = 0.0
         self._viewer = None
+        self._gc = GcBetweenTicks(False)
         if config.viewer:
             from sim_bridge.viewer import open_viewer
 
@@ -87,13 +104,15 @@ class SimBridgeNode:
 
     def _on_command(self, channel: str, data: bytes) -> None:
         try:
-            cmd = MotorCommand.from_lcm(codec.decode(channel, data))
+            msg = codec.decode(channel, data)
+            cmd = MotorCommand.from_lcm(msg)
         except (ContractError, SimBridgeError) as exc:
             self.counters.rejected += 1
             self.counters.last_error = str(exc)
             log.warning("ignored joint command: %s", exc)
             return
         self.counters.commands += 1
+        self._answered_seq = max(self._answered_seq, int(msg.state_seq))
         self._pending.append(cmd)
 
     def publish_state(self) -> None:
@@ -121,11 +140,14 @@ class SimBridgeNode:
 
     def step_once(self, command: MotorCommand | None) -> None:
         """Apply ``command`` (if any), advance one control period, publish the next state."""
+        self._advance(command)
+        self.publish_state()
+
+    def _advance(self, command: MotorCommand | None) -> None:
         if command is not None:
             self.sim.write_command(command)
         self.sim.advance()
         self._state_seq += 1
-        self.publish_state()
 
     def run_lockstep(self) -> None:
         """Lockstep loop (see the module docstring)."""
@@ -136,6 +158,7 @@ class SimBridgeNode:
             while self._pending and not self._done():
                 self.step_once(self._pending.pop(0))
                 last_send = time.monotonic()
+                self._gc.collect()
             if self._state_seq == 0 and time.monotonic() - last_send > self.config.keepalive_s:
                 self.publish_state()  # same seq 0: nothing has advanced
                 last_send = time.monotonic()
@@ -148,19 +171,26 @@ class SimBridgeNode:
         while not self._done():
             tick += 1
             deadline = t0 + tick * CONTROL_PERIOD_S
-            while True:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                self.lc.handle_timeout(max(1, int(remaining * 1000)))
+            answer_by = min(deadline, time.monotonic() + self.config.command_wait_s)
+            while self._answered_seq < self._state_seq and time.monotonic() < answer_by:
+                handle_until(self.lc, answer_by)
             latest = self._pending[-1] if self._pending else None
             self._pending.clear()
-            self.step_once(latest)
+            self._advance(latest)
+            while time.monotonic() < deadline:
+                handle_until(self.lc, deadline)
+            self.publish_state()
             if time.monotonic() > deadline + CONTROL_PERIOD_S:
                 self.counters.overruns += 1
+            self._gc.collect()
 
     def run(self) -> None:
         """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
+        # Lockstep is as fast as possible, not real time: at SCHED_FIFO it would take the cores from
+        # everything else on the machine until it ends.
+        rt_cfg = self.config.realtime
+        rt = apply_realtime(replace(rt_cfg, enabled=rt_cfg.enabled and not self.config.lockstep), "sim_bridge")
+        self._gc = GcBetweenTicks(rt.gc_frozen)
         try:
             (self.run_lockstep if self.config.lockstep else self.run_realtime)()
         finally:
