@@ -100,7 +100,8 @@ class RunRecorder:
 
     def close(self) -> None:
         """Send what is still batched and finish the recording (the .rrd is complete after this)."""
-        self._flush()
+        while self._pending:  # in batches of batch_ticks, as while running: one path row per batch
+            self._flush(self.batch_ticks)
         self.rec.flush()
         self.rec.disconnect()
 
