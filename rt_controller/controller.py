@@ -66,6 +66,12 @@ __all__ = ["Controller", "TickInputs", "TickOutput"]
 _Msg = TypeVar("_Msg")
 
 
+def _freeze(*arrays: np.ndarray) -> None:
+    """Make arrays read-only: an in-place write then raises instead of silently going stale."""
+    for a in arrays:
+        a.flags.writeable = False
+
+
 def _blank(cls: type[_Msg]) -> _Msg:
     """A message object without its generated ``__init__`` (which fills every array with zeros only
     for us to overwrite them): the caller sets every slot; a missed one fails ``encode()`` loudly."""
@@ -141,6 +147,7 @@ class Controller:
         self.K = self._default_K.copy()
         self.D = self._default_D.copy()
         self.K_target, self.D_target = self.K.copy(), self.D.copy()
+        _freeze(self.K, self.D)  # applied gains are replaced, never written: _disc keys on their identity
         self._in_transition = False  # K, D differ from their targets
         self._steady_check: StabilityCheck | None = None  # the condition for constant gains (cached)
         self.active: GainSet | None = None
@@ -357,7 +364,8 @@ class Controller:
 
     def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
         last = self._disc_last
-        if last is not None and (last[0] is K and last[1] is D):  # same gain arrays as last tick (constant gains)
+        # Same (read-only) gain arrays as last tick: constant gains, same discretisation.
+        if last is not None and last[0] is K and last[1] is D and not (K.flags.writeable or D.flags.writeable):
             return last[2]
         key = K.tobytes() + D.tobytes()
         disc = self._disc_cache.get(key)
@@ -409,6 +417,7 @@ class Controller:
             self.K, self.D = transition_step(K_prev, D_prev, self.K_target, self.D_target, dt=self.dt,
                                              alpha=cfg.alpha, d_rate_max=cfg.d_rate_max,
                                              k_rise_fraction=cfg.k_rise_fraction)
+            _freeze(self.K, self.D)
             stability = kb_margin(K_prev, D_prev, self.K, self.D, self.M, alpha=cfg.alpha, dt=self.dt)
             self._in_transition = not (np.array_equal(self.K, self.K_target) and np.array_equal(self.D, self.D_target))
             self._steady_check = None if self._in_transition else kb_margin(
