@@ -200,17 +200,16 @@ def _log_counts(path: Path) -> tuple[Counter[str], int]:
     return counts, sum(1 for s in status_states if s >= 0 and s in gt_states)
 
 
-@pytest.mark.slow
-@pytest.mark.lcm_bus
-def test_a_logged_lockstep_episode_and_its_live_recording_hold_every_tick(tmp_path: Path) -> None:
-    log_path, live, offline = tmp_path / "demo.lcmlog", tmp_path / "live.rrd", tmp_path / "offline.rrd"
+def _record_demo(folder: Path) -> tuple[Path, Path, Path, subprocess.CompletedProcess[str]]:
+    """A lockstep demo episode, logged by lcm-logger and recorded live, in ``folder``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    log_path, live, offline = folder / "demo.lcmlog", folder / "live.rrd", folder / "offline.rrd"
     logger = subprocess.Popen([str(VENV_BIN / "lcm-logger"), "-q", "-f", f"--lcm-url={os.environ['LCM_DEFAULT_URL']}",
                                str(log_path)], start_new_session=True)
     try:
         time.sleep(0.3)
-        result = tmp_path / "episode.json"
         demo = subprocess.run([sys.executable, "-m", "launcher.demo", "--scene", "follow_surface", "--no-progress",
-                               "--json-out", str(result), "--record", str(live)],
+                               "--json-out", str(folder / "episode.json"), "--record", str(live)],
                               cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
         time.sleep(0.5)
         os.killpg(logger.pid, signal.SIGINT)  # the logger closes the file on SIGINT
@@ -218,6 +217,29 @@ def test_a_logged_lockstep_episode_and_its_live_recording_hold_every_tick(tmp_pa
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(logger.pid, signal.SIGKILL)
+    return log_path, live, offline, demo
+
+
+def _log_is_complete(log_path: Path) -> bool:
+    """Whether the log holds every input the controller consumed (UDP: lcm-logger can miss one)."""
+    from rt_controller.errors import ControllerError
+    from rt_controller.replay import replay_log
+
+    try:
+        replay_log(log_path)
+    except ControllerError:
+        return False
+    return True
+
+
+@pytest.mark.slow
+@pytest.mark.lcm_bus
+def test_a_logged_lockstep_episode_and_its_live_recording_hold_every_tick(tmp_path: Path) -> None:
+    # The checks below need a log that missed nothing; a UDP drop by the logger records the episode again (once).
+    log_path, live, offline, demo = _record_demo(tmp_path / "run1")
+    if demo.returncode == 0 and log_path.exists() and not _log_is_complete(log_path):
+        log_path, live, offline, demo = _record_demo(tmp_path / "run2")
+    result = log_path.parent / "episode.json"
     out = demo.stdout + demo.stderr
     assert demo.returncode == 0, out[-3000:]
     assert json.loads(result.read_text())["success"]
