@@ -72,7 +72,7 @@ lint: setup
 	$(VENV)/bin/ruff check .
 
 typecheck: setup
-	$(VENV)/bin/mypy lcm_types launcher g1_description sim_bridge rt_controller retrieval perception hw_bridge
+	$(VENV)/bin/mypy lcm_types launcher g1_description sim_bridge rt_controller retrieval perception hw_bridge relay
 
 clean:
 	rm -rf build lcm_types/hvlm .pytest_cache results/.tmp

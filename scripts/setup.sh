@@ -88,4 +88,13 @@ if [ "$(cat /proc/sys/net/core/rmem_default 2>/dev/null || echo 0)" -lt "$want_r
     log "WARNING: small UDP receive buffers; camera frames may be dropped. As root: sysctl -w net.core.rmem_max=$want_rmem net.core.rmem_default=$want_rmem"
   fi
 fi
+# 7. The relay key (robot <-> ground station link, see README "Threat model"): one per deployment,
+#    mode 0600, at $HVLM_RELAY_KEY or ~/.config/hvlm/relay.key. Made here only if there is none;
+#    the second machine gets a copy of the first one's (never a second keygen).
+relay_key="${HVLM_RELAY_KEY:-$HOME/.config/hvlm/relay.key}"
+if [ -f "$relay_key" ]; then
+  log "relay key present: $relay_key (id $("$VENV/bin/python" -m relay key-id --key "$relay_key" 2>&1))"
+else
+  "$VENV/bin/python" -m relay keygen --key "$relay_key" | sed 's/^/[setup] /'
+fi
 log "done"
