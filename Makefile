@@ -8,9 +8,9 @@ export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
-.PHONY: setup test demo eval bench train-perception spy spy-check hil-sim lint typecheck clean help
+.PHONY: setup test demo eval bench train-perception spy spy-check hil-sim relay-demo key lint typecheck clean help
 help:
-	@echo "make setup | test | demo | eval | bench | train-perception | spy | hil-sim | lint | typecheck | clean"
+	@echo "make setup | test | demo | eval | bench | train-perception | spy | hil-sim | relay-demo | key | lint | typecheck | clean"
 
 setup:
 	@bash scripts/setup.sh
@@ -67,6 +67,16 @@ hil-sim: setup
 # and a table. ~5 min; BENCH_ARGS=--quick for a reduced check run (figures not for reporting).
 bench: setup
 	$(PY) benchmarks/bench_all.py --out results/bench.json $(BENCH_ARGS)
+
+# The robot / ground-station link on two network namespaces (root): relay pair, signed frames,
+# the host-only robot bus unreachable from the LAN. Prints PASS/FAIL per check.
+relay-demo: setup
+	$(PY) -m relay.netns_demo
+
+# The per-deployment relay key (make setup makes one if there is none): KEY=PATH, default
+# $$HVLM_RELAY_KEY or ~/.config/hvlm/relay.key. Copy it to the other end (scp -p); never run it twice.
+key: setup
+	$(PY) -m relay keygen $(if $(KEY),--key $(KEY))
 
 lint: setup
 	$(VENV)/bin/ruff check .
