@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from g1_description.command_checks import DEFAULT_KD_MAX, DEFAULT_KD_MIN, DEFAULT_KP_MAX, DEFAULT_KP_MIN
 from hw_bridge.errors import ConfigError
 
 __all__ = ["DEFAULT_HOLD_KD", "DEFAULT_HOLD_KP", "BridgeConfig"]
@@ -21,9 +22,9 @@ __all__ = ["DEFAULT_HOLD_KD", "DEFAULT_HOLD_KP", "BridgeConfig"]
 # shoulder and elbow 80 / 3, wrists 40 / 1.5 per side, as a G1 teleoperation stack uses.
 DEFAULT_HOLD_KP = (80.0, 80.0, 80.0, 80.0, 40.0, 40.0, 40.0) * 2
 DEFAULT_HOLD_KD = (3.0, 3.0, 3.0, 3.0, 1.5, 1.5, 1.5) * 2
-# Upper bounds a controller command may use; more is clamped (shoulder/elbow, then wrists).
-_KP_MAX = (150.0, 150.0, 150.0, 150.0, 60.0, 60.0, 60.0) * 2  # [N m/rad]
-_KD_MAX = (6.0, 6.0, 6.0, 6.0, 3.0, 3.0, 3.0) * 2  # [N m s/rad]
+# Bounds a controller command may use; more is clamped (one source: the checks both bridges share).
+_KP_MAX = DEFAULT_KP_MAX  # [N m/rad]
+_KD_MAX = DEFAULT_KD_MAX  # [N m s/rad]
 
 
 def _ticks(seconds: float, period_s: float) -> int:
@@ -78,9 +79,9 @@ class BridgeConfig:
     max_joint_speed: float = 3.0
     speed_scale: float = 1.0
     limit_margin: float = 0.05
-    kp_min: tuple[float, ...] = (5.0,) * 14
+    kp_min: tuple[float, ...] = DEFAULT_KP_MIN
     kp_max: tuple[float, ...] = _KP_MAX
-    kd_min: tuple[float, ...] = (0.2,) * 14
+    kd_min: tuple[float, ...] = DEFAULT_KD_MIN
     kd_max: tuple[float, ...] = _KD_MAX
     tau_ff_fraction: float = 0.5
     hold_kp: tuple[float, ...] = DEFAULT_HOLD_KP

@@ -52,12 +52,14 @@ from lcm_types import channels, robot_state_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.publisher_watch import PublisherWatch, peek_seq
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 
 __all__ = ["BridgeOptions", "run_bridge"]
 
 log = logging.getLogger("hw_bridge")
 _WRITER_CHECK_EVERY_TICKS = 25
+_STATE_FINGERPRINT = robot_state_t._get_packed_fingerprint()
 _MAX_CONSECUTIVE_ERRORS = 50  # then the loop cannot ramp anyway: stop with the error
 
 
@@ -132,16 +134,25 @@ def run_bridge(opts: BridgeOptions) -> int:
     starting = True
     contract_errors = 0
 
+    # A second publisher of G1_COMMAND (our input) or of G1_STATE (our output, which we hear back on
+    # the bus) at any time, not only in the start-up window: the shared seq-stream watch.
+    command_watch = PublisherWatch(channels.JOINT_COMMAND)
+    state_watch = PublisherWatch(channels.ROBOT_STATE)
+
     def on_command(channel: str, data: bytes) -> None:
         nonlocal contract_errors
         try:
             msg = decode(channel, data)
         except ContractError as exc:
             contract_errors += 1
-            log.error("G1_COMMAND rejected: %s", exc)
+            if contract_errors <= 3 or contract_errors % 500 == 0:
+                log.error("G1_COMMAND rejected (#%d): %s", contract_errors, str(exc)[:300])
             return
         if starting:
             obs.note_command_seq(msg.seq)
+        seen = command_watch.observe(msg.seq, bytes(data))
+        if seen.duplicate or command_watch.second_publisher:
+            return
         pending["command"] = ArmCommand.from_lcm(msg)
 
     def on_state(channel: str, data: bytes) -> None:
@@ -150,6 +161,9 @@ def run_bridge(opts: BridgeOptions) -> int:
                 obs.note_robot_state(decode(channel, data).source)
             except ContractError:
                 obs.note_robot_state(-1)
+            return
+        seq = peek_seq(bytes(data), _STATE_FINGERPRINT)
+        state_watch.observe(-1 if seq is None else seq, bytes(data))
 
     lc.subscribe(channels.JOINT_COMMAND, on_command)
     state_sub = lc.subscribe(channels.ROBOT_STATE, on_state)
@@ -195,7 +209,7 @@ def run_bridge(opts: BridgeOptions) -> int:
     obs.arm_sdk_writers = dds.foreign_writers(ARM_SDK_TOPIC)
     obs.lowcmd_writers = dds.foreign_writers(LOWCMD_TOPIC)
     starting = False
-    lc.unsubscribe(state_sub)
+    del state_sub  # kept: after the window our own states come back, a foreign publisher shows as a second stream
     for warning in obs.warnings():
         log.warning(warning)
     verdict = obs.verdict()
@@ -257,6 +271,7 @@ def run_bridge(opts: BridgeOptions) -> int:
             command, pending["command"] = pending["command"], None
             gripper_states = _poll_grippers(grippers)
             emergency, internal_error = internal_error, ""
+            emergency = emergency or command_watch.second_publisher or state_watch.second_publisher
             if writer is not None and loops % _WRITER_CHECK_EVERY_TICKS == 0:
                 others = dds.foreign_writers(ARM_SDK_TOPIC)
                 if others:

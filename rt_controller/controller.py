@@ -17,7 +17,9 @@ Behaviour before the first valid state: ``MODE_WAIT_STATE``, no joint command is
 robot side keeps its own safe posture), status only. On the first valid state the reference, the
 impedance model and the IK seed are latched from the measured pose (franka ``starting()``).
 
-Hold rules (always on): a non-finite state, a robot-side fault flag, no valid state for
+Hold rules (always on): a second ``G1_STATE`` publisher (two seq streams interleave, at any time:
+:class:`lcm_types.publisher_watch.PublisherWatch`; a state that is neither of the adopted robot
+side's stream nor an exact re-send is refused), a non-finite state, a robot-side fault flag, no valid state for
 ``stale_timeout_s`` (real-time mode), an IK failure or any non-finite computed value → the
 command is the last safe joint target (``MODE_HOLD``, zero velocity), the running task is
 aborted, ``fault_reason`` says why. When the cause clears, the controller re-seeds from the
@@ -52,6 +54,7 @@ from lcm_types import arm_status_t, channels, controller_status_t, joint_command
 from lcm_types.codec import decode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm, ArmJoint
+from lcm_types.publisher_watch import PublisherWatch, peek_seq
 from rt_controller.config import ControllerConfig
 from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
 from rt_controller.gains import GainSet, GainSetError, validate_gain_set
@@ -78,6 +81,7 @@ def _blank(cls: type[_Msg]) -> _Msg:
     return cls.__new__(cls)
 
 _MODE = controller_status_t
+_STATE_FINGERPRINT = robot_state_t._get_packed_fingerprint()
 _WRIST = {ArmJoint.left_wrist_roll_joint, ArmJoint.left_wrist_pitch_joint, ArmJoint.left_wrist_yaw_joint,
           ArmJoint.right_wrist_roll_joint, ArmJoint.right_wrist_pitch_joint, ArmJoint.right_wrist_yaw_joint}
 
@@ -139,6 +143,7 @@ class Controller:
         self.state: robot_state_t | None = None  # last valid state
         self.state_tick = -1
         self.state_rx = self.gain_rx = self.task_rx = 0
+        self.state_watch = PublisherWatch(channels.ROBOT_STATE)  # a second G1_STATE publisher, at any time
         self.rejected_count = self.stale_count = self.fault_count = 0
         self.last_rejection_reason = ""
         self.last_rejection_utime = -1
@@ -190,6 +195,29 @@ class Controller:
 
     def _utime(self, tick: int) -> int:
         return round(tick * self.dt * 1e6)
+
+    def _watch_state_publishers(self, tick: int, payloads: Sequence[bytes]) -> tuple[list[bytes], str]:
+        """The state payloads to consume and, while one is seen, why a second publisher is assumed.
+
+        Every ``robot_state_t`` goes through :class:`lcm_types.publisher_watch.PublisherWatch`: one
+        that is neither of the adopted robot side's seq stream nor an exact re-send is refused here
+        (a spoofed or second robot side; a restarted one is adopted after three states), and while
+        a second publisher is seen no state is used at all (the controller holds).
+        """
+        kept: list[bytes] = []
+        for data in payloads:
+            seq = peek_seq(data, _STATE_FINGERPRINT)
+            if seq is None:
+                kept.append(data)  # not a robot_state_t: _consume_states rejects it with the reason
+                continue
+            seen = self.state_watch.observe(seq, data)
+            if seen.accepted or seen.duplicate:
+                kept.append(data)
+            else:
+                self.state_rx += 1
+                self._reject(tick, f"robot state seq {seq} not from the adopted robot side's seq stream")
+        second = self.state_watch.second_publisher
+        return ([], second) if second else (kept, "")
 
     def _consume_states(self, tick: int, payloads: Sequence[bytes]) -> str | None:
         """Keep the newest valid state; return a reason when the newest message was non-finite."""
@@ -388,14 +416,17 @@ class Controller:
         """
         cfg = self.cfg
         # 1. Inputs, in a fixed order: state, gain sets, task commands.
-        nan_reason = self._consume_states(tick, inputs.states)
+        states, second_publisher = self._watch_state_publishers(tick, inputs.states)
+        nan_reason = self._consume_states(tick, states)
         # 2. Safety gate.
         fault = None
         if self.state is None:
             self._consume_gain_sets(tick, inputs.gain_sets)
             self._consume_task_commands(tick, inputs.task_commands)
             return TickOutput(None, self._status(tick, _MODE.MODE_WAIT_STATE, "", None))
-        if nan_reason is not None:
+        if second_publisher:
+            fault = (_MODE.MODE_HOLD_FAULT, second_publisher)
+        elif nan_reason is not None:
             fault = (_MODE.MODE_HOLD_FAULT, nan_reason)
         elif self.state.fault:
             fault = (_MODE.MODE_HOLD_FAULT, f"robot side fault: {self.state.fault_reason or 'unspecified'}")

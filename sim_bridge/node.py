@@ -21,7 +21,17 @@ Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is a
 the scene is loaded, before the real-time loop (never in lockstep, which runs as fast as it can);
 the collector runs between periods.
 
-Malformed commands (wrong type on the channel, NaN, negative gains) are counted and ignored.
+**Command checks** (the same as the hardware bridge's, from :mod:`g1_description.command_checks`):
+every ``G1_COMMAND`` passes the single-writer / sequence watch
+(:class:`lcm_types.publisher_watch.PublisherWatch`: only commands that advance the adopted
+controller's seq stream are used; a restarted controller is adopted after three commands; a second
+publisher is detected at any time) and then the sanitiser (joint range minus margin, slew at most
+``max_step_per_tick`` from the last applied q_des, velocity, kp/kd, feed-forward and gripper
+bounds). A command the watch does not accept is not applied; in lockstep it still advances one
+period on the last applied targets (so the real controller, whose commands are refused while a
+second publisher is seen, is never left waiting for a state). While a second publisher is seen,
+every state carries ``fault`` with the reason, so the controller holds too. Malformed commands
+(wrong type on the channel, NaN) are counted and ignored.
 """
 
 from __future__ import annotations
@@ -31,10 +41,21 @@ import time
 from dataclasses import dataclass, field, replace
 
 import lcm
+import numpy as np
 
+from g1_description import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX
+from g1_description.arm_command import ArmCommand
+from g1_description.command_checks import (
+    CommandBounds,
+    GripperLimits,
+    arm_limits_from_model,
+    first_non_finite_field,
+    sanitise,
+)
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
 from lcm_types.errors import ContractError
+from lcm_types.publisher_watch import PublisherWatch
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from sim_bridge.camera import HeadCamera
 from sim_bridge.command import MotorCommand
@@ -62,6 +83,7 @@ class BridgeConfig:
     viewer: bool = False
     lcm_url: str | None = None
     ground_truth: bool = True
+    command_bounds: CommandBounds = field(default_factory=CommandBounds)  # the hardware bridge's defaults
     # Off for a node built in process (a test must not freeze its own collector); the CLI turns it on.
     realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False))
 
@@ -75,6 +97,8 @@ class BridgeConfig:
 class _Counters:
     commands: int = 0
     rejected: int = 0
+    rejected_seq: int = 0  # not advancing the adopted controller's seq stream (or a second publisher seen)
+    clamped: int = 0  # commands the sanitiser changed
     overruns: int = 0
     states: int = 0
     frames: int = 0
@@ -89,7 +113,11 @@ class SimBridgeNode:
         self.sim = G1Sim(config.scene, config.seed)
         self.lc = lc or open_lcm(config.lcm_url)
         self.counters = _Counters()
-        self._pending: list[MotorCommand] = []
+        self._pending: list[ArmCommand | None] = []  # None: a refused command (lockstep: advance, hold)
+        self.watch = PublisherWatch(channels.JOINT_COMMAND)
+        self._limits = arm_limits_from_model()
+        self._grippers = GripperLimits(q_max=GRIPPER_Q_MAX, effort_max=GRIPPER_EFFORT_MAX)
+        self._q_applied = np.array(self.sim.command.q_des)  # [rad] slew reference: the start-pose hold at first
         self._sub: lcm.LCMSubscription | None = self.lc.subscribe(channels.JOINT_COMMAND, self._on_command)
         self._state_seq = 0
         self._answered_seq = -1  # newest state seq a received command answers (its state_seq)
@@ -105,20 +133,43 @@ class SimBridgeNode:
     def _on_command(self, channel: str, data: bytes) -> None:
         try:
             msg = codec.decode(channel, data)
-            cmd = MotorCommand.from_lcm(msg)
-        except (ContractError, SimBridgeError) as exc:
-            self.counters.rejected += 1
-            self.counters.last_error = str(exc)
-            log.warning("ignored joint command: %s", exc)
+        except ContractError as exc:
+            self._refuse(str(exc))
+            return
+        seen = self.watch.observe(msg.seq, bytes(data))
+        if seen.duplicate:
+            return
+        if not seen.accepted:
+            self.counters.rejected_seq += 1
+            n = self.counters.rejected_seq
+            if n <= 3 or n % 500 == 0:
+                log.warning("joint command seq %d not used (#%d): %s", msg.seq, n,
+                            self.watch.second_publisher or "not after the controller's last one")
+            self._pending.append(None)
+            return
+        cmd = ArmCommand.from_lcm(msg)
+        bad = first_non_finite_field(cmd)
+        if bad:
+            self._refuse(f"non-finite command value: {bad}")
             return
         self.counters.commands += 1
         self._answered_seq = max(self._answered_seq, int(msg.state_seq))
         self._pending.append(cmd)
 
+    def _refuse(self, reason: str) -> None:
+        self.counters.rejected += 1
+        self.counters.last_error = reason[:300]
+        if self.counters.rejected <= 3 or self.counters.rejected % 500 == 0:
+            log.warning("ignored joint command (#%d): %s", self.counters.rejected, reason[:300])
+
     def publish_state(self) -> None:
         """Publish the current state (and ground truth, and a camera frame when one is due)."""
         state = self.sim.read_state()
         state.seq = self._state_seq
+        second = self.watch.second_publisher
+        if second:
+            state.fault = True
+            state.fault_reason = "; ".join(r for r in (state.fault_reason, second) if r)
         self.lc.publish(channels.ROBOT_STATE, codec.encode(channels.ROBOT_STATE, state))
         if self.config.ground_truth:
             gt = self.sim.ground_truth()
@@ -138,14 +189,29 @@ class SimBridgeNode:
         running = self._viewer is None or self._viewer.is_running()
         return not running or (d > 0 and self.sim.data.time >= d - 1e-9)
 
-    def step_once(self, command: MotorCommand | None) -> None:
+    def step_once(self, command: ArmCommand | None) -> None:
         """Apply ``command`` (if any), advance one control period, publish the next state."""
         self._advance(command)
         self.publish_state()
 
-    def _advance(self, command: MotorCommand | None) -> None:
+    def _apply(self, cmd: ArmCommand) -> None:
+        """Sanitise against the q_des applied in the previous period (so several commands arriving
+        in one period still move at most one slew step), then latch it in the simulator."""
+        result = sanitise(cmd, self._q_applied, self._limits, self._grippers, self.config.command_bounds)
+        c = result.command
+        if c is None:  # pragma: no cover - non-finite commands are refused on receipt
+            self._refuse(result.refused_reason)
+            return
+        if result.clamped:
+            self.counters.clamped += 1
+        self.sim.write_command(MotorCommand(q_des=c.q_des, dq_des=c.dq_des, kp=c.kp, kd=c.kd, tau_ff=c.tau_ff,
+                                            gripper_q_des=c.gripper_q_des, gripper_effort_max=c.gripper_effort_max,
+                                            seq=c.seq))
+        self._q_applied = np.array(c.q_des)
+
+    def _advance(self, command: ArmCommand | None) -> None:
         if command is not None:
-            self.sim.write_command(command)
+            self._apply(command)
         self.sim.advance()
         self._state_seq += 1
 
@@ -174,7 +240,7 @@ class SimBridgeNode:
             answer_by = min(deadline, time.monotonic() + self.config.command_wait_s)
             while self._answered_seq < self._state_seq and time.monotonic() < answer_by:
                 handle_until(self.lc, answer_by)
-            latest = self._pending[-1] if self._pending else None
+            latest = next((c for c in reversed(self._pending) if c is not None), None)
             self._pending.clear()
             self._advance(latest)
             while time.monotonic() < deadline:

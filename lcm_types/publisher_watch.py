@@ -1,0 +1,132 @@
+"""Tell a second publisher of a channel from a restarted one, at any time (pure, no clock).
+
+LCM has no discovery and no sender address: every publisher on a host bus looks the same. What
+identifies one is its **sequence stream**: each of the stack's single-writer channels carries a
+``seq`` that its publisher increases by one per message (``G1_STATE.seq``, ``G1_COMMAND.seq`` =
+the controller tick). The watch sorts every received seq into streams: a seq that lies in
+(last, last + ``max_gap``] of a known stream continues the nearest one (a lost message is a small
+gap); the same seq with the same bytes is a duplicate (ignored: the consumer's own check refuses
+it), the same seq with *other* bytes is another publisher; anything else starts a new stream. A
+message whose stream differs from the previous message's is a **switch**:
+
+* one publisher, or one that restarted (its seq starts again): at most one switch;
+* a stray old or replayed message: two switches (away and back);
+* two live publishers: a switch on about every other message.
+
+``switches_for_second`` (3) switches among the last ``window`` (50) messages mean a second
+publisher; the verdict clears once the window holds fewer. A new stream is **adopted** (a restart)
+after ``adopt_after`` consecutive messages with none of the old stream in between; only messages
+of the adopted stream that advance it are ``accepted``, and none while a second publisher is seen.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from collections import deque
+from dataclasses import dataclass, field
+
+__all__ = ["Observation", "PublisherWatch", "peek_seq"]
+
+_I64 = struct.Struct(">q")
+
+
+def peek_seq(data: bytes, fingerprint: bytes) -> int | None:
+    """The ``seq`` of an encoded message whose layout starts ``int64 utime; int64 seq`` (robot_state_t,
+    joint_command_t), without decoding the rest; ``None`` when the fingerprint differs or it is too short."""
+    if len(data) < 24 or data[:8] != fingerprint:
+        return None
+    return int(_I64.unpack_from(data, 16)[0])
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the watch made of one message.
+
+    Attributes:
+        accepted: the message continues the adopted stream and no second publisher is seen.
+        duplicate: the seq repeats its stream's last one.
+        switched: it came from another stream than the message before.
+    """
+
+    accepted: bool
+    duplicate: bool = False
+    switched: bool = False
+
+
+@dataclass
+class _Stream:
+    last: int
+    digest: bytes  # of the message that set ``last``
+    run: int = 1  # consecutive messages ending at the newest one
+
+
+def _digest(data: bytes) -> bytes:
+    return hashlib.blake2b(data, digest_size=8).digest()
+
+
+@dataclass
+class PublisherWatch:
+    """Per-channel sequence-stream watch (see the module docstring).
+
+    Args:
+        channel: for the verdict text.
+        window: [messages] how far back switches count.
+        switches_for_second: switches in the window that mean a second publisher.
+        max_gap: largest forward step of a stream (lost messages); more starts a new stream.
+        adopt_after: consecutive messages that make a new stream the adopted one (a restart).
+        max_streams: streams remembered (oldest forgotten).
+    """
+
+    channel: str
+    window: int = 50
+    switches_for_second: int = 3
+    max_gap: int = 1000
+    adopt_after: int = 3
+    max_streams: int = 4
+    switches: int = 0  # total, for counters
+    _streams: list[_Stream] = field(default_factory=list)  # most recently used first
+    _adopted: _Stream | None = None
+    _recent: deque[bool] = field(default_factory=deque)  # switch flag per message in the window
+
+    def observe(self, seq: int, data: bytes = b"") -> Observation:
+        """Sort one received message (its ``seq`` and encoded bytes) into its stream and say whether
+        the consumer may use it."""
+        seq, digest = int(seq), _digest(data)
+        prev = self._streams[0] if self._streams else None
+        if any(seq == s.last and digest == s.digest for s in self._streams):
+            return Observation(accepted=False, duplicate=True)
+        stream, gap = None, self.max_gap + 1
+        for s in self._streams:  # the nearest stream below; ties go to the most recently used
+            if s.last < seq and seq - s.last < gap:
+                stream, gap = s, seq - s.last
+        if stream is None:
+            stream = _Stream(last=seq, digest=digest, run=0)
+            self._streams.insert(0, stream)
+            del self._streams[self.max_streams:]
+        else:
+            self._streams.remove(stream)
+            self._streams.insert(0, stream)
+        switched = prev is not None and stream is not prev
+        advanced = seq > stream.last or stream.run == 0
+        stream.run = 1 if switched or stream.run == 0 else stream.run + 1
+        stream.last, stream.digest = seq, digest
+        self._recent.append(switched)
+        if len(self._recent) > self.window:
+            self._recent.popleft()
+        if switched:
+            self.switches += 1
+        if self._adopted is None or (self._adopted not in self._streams) or (
+                stream is not self._adopted and stream.run >= self.adopt_after):
+            self._adopted = stream
+        accepted = stream is self._adopted and advanced and not self.second_publisher
+        return Observation(accepted=accepted, switched=switched)
+
+    @property
+    def second_publisher(self) -> str:
+        """Why a second publisher is assumed (``""`` when not)."""
+        n = sum(self._recent)
+        if n < self.switches_for_second:
+            return ""
+        return (f"second {self.channel} publisher: its seq streams interleave ({n} switches in the last "
+                f"{len(self._recent)} messages)")

@@ -1,0 +1,63 @@
+"""The sequence-stream watch that tells a second publisher from a restarted one (pure)."""
+
+from __future__ import annotations
+
+import pytest
+
+from lcm_types import joint_command_t, robot_state_t
+from lcm_types.publisher_watch import PublisherWatch, peek_seq
+
+
+def _feed(w: PublisherWatch, seqs, tag: bytes = b"real") -> list[bool]:
+    return [w.observe(s, tag + str(s).encode()).accepted for s in seqs]
+
+
+def test_one_publisher_with_losses_and_duplicates_is_never_flagged():
+    w = PublisherWatch("G1_STATE")
+    seqs = [s for s in range(0, 2000) if s % 7] + [1999, 1999]  # exact re-sends (the sim's keepalive of state 0)
+    acc = _feed(w, seqs)
+    assert acc[:-2] == [True] * (len(seqs) - 2) and acc[-2:] == [False, False]
+    assert w.second_publisher == "" and w.switches == 0
+
+
+def test_a_restart_is_adopted_after_three_messages_and_not_flagged():
+    w = PublisherWatch("G1_COMMAND")
+    assert all(_feed(w, range(500, 600)))
+    assert _feed(w, range(0, 10)) == [False, False] + [True] * 8
+    assert w.second_publisher == "" and w.switches == 1
+
+
+def test_one_stray_old_message_is_refused_and_not_flagged():
+    w = PublisherWatch("G1_STATE")
+    _feed(w, range(100, 120))
+    assert _feed(w, [5, 120, 121]) == [False, True, True]
+    assert w.second_publisher == ""
+
+
+@pytest.mark.fault_class("second_publisher")
+@pytest.mark.parametrize("offset", [-400, -1, 0, 1, 3, 5000, 10**12])  # 0: the same seqs with other contents
+def test_two_live_publishers_are_flagged_whatever_their_seqs(offset):
+    w = PublisherWatch("G1_COMMAND")
+    _feed(w, range(1000, 1100))  # long after start: the check is not a start-up window
+    flagged_at = None
+    for i in range(50):
+        w.observe(1100 + i, b"real%d" % (1100 + i))
+        w.observe(1100 + i + offset, b"forged%d" % (1100 + i + offset))
+        if w.second_publisher and flagged_at is None:
+            flagged_at = i
+    assert flagged_at is not None and flagged_at <= 3, flagged_at
+    assert "second G1_COMMAND publisher" in w.second_publisher
+    # nothing is accepted while flagged, from either stream
+    assert not w.observe(1150, b"r").accepted and not w.observe(1150 + offset, b"f").accepted
+    # the intruder stops: the verdict clears after a window of clean messages
+    acc = _feed(w, range(1151, 1260))
+    assert not w.second_publisher and acc[-1]
+
+
+def test_peek_seq_reads_the_seq_without_decoding():
+    m = robot_state_t()
+    m.utime, m.seq = 5, 123456789
+    data = m.encode()
+    assert peek_seq(data, robot_state_t._get_packed_fingerprint()) == 123456789
+    assert peek_seq(data, joint_command_t._get_packed_fingerprint()) is None
+    assert peek_seq(data[:20], robot_state_t._get_packed_fingerprint()) is None
