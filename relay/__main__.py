@@ -6,7 +6,8 @@
     python -m relay run --end ground --lan udpm://239.255.76.68:7668?ttl=1 [--local URL] [--key PATH] [--sim]
 
 Fault injection on the sending side (tests): ``--loss 0.1 --jitter-ms 20 --dup 0.05 --reorder 0.02
---fault-seed 1``; ``--repeat 3`` sends each frame three times (the receiver keeps the first).
+--fault-seed 1``; ``--repeat 3`` sends each gain set and task command three times (the receiver
+keeps the first).
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--allow-to-ground", type=_channels, default=None,
                      help=f"comma list (default {','.join(SIM_TO_GROUND[:2])}; with --sim also SIM_GROUND_TRUTH)")
     run.add_argument("--max-skew-ms", type=float, default=2000.0, help="receiver clock window [ms]")
-    run.add_argument("--repeat", type=int, default=1, help="copies of each outbound frame (1..10)")
+    run.add_argument("--repeat", type=int, default=1, help="copies of each one-shot frame (1..10)")
+    run.add_argument("--repeat-channels", type=_channels, default=frozenset({"GAIN_SET", "TASK_COMMAND"}),
+                     help="the one-shot channels --repeat applies to (default GAIN_SET,TASK_COMMAND)")
     run.add_argument("--repeat-gap-ms", type=float, default=5.0)
     run.add_argument("--status-every", type=float, default=5.0, help="[s] between counter lines (0: only at exit)")
     run.add_argument("--duration", type=float, default=0.0, help="[s] stop after this long (0: until Ctrl-C)")
@@ -73,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         faults = FaultModel(loss=args.loss, delay_ms=args.delay_ms, jitter_ms=args.jitter_ms, dup=args.dup,
                             reorder=args.reorder, seed=args.fault_seed)
         cfg = RelayConfig(end=args.end, local_url=args.local, lan_url=args.lan, policy=policy, faults=faults,
-                          repeat=args.repeat, repeat_gap_ms=args.repeat_gap_ms, max_skew_ms=args.max_skew_ms,
+                          repeat=args.repeat, repeat_channels=args.repeat_channels,
+                          repeat_gap_ms=args.repeat_gap_ms, max_skew_ms=args.max_skew_ms,
                           status_every_s=args.status_every)
         node = RelayNode(cfg, key)
     except RelayError as exc:

@@ -2,8 +2,10 @@
 
 * **outbound**: every message on an allowed outbound channel of the local bus is signed
   (:func:`relay.framing.sign_frame`) and published on the LAN bus on :data:`LINK_CHANNEL`
-  (through the fault emulator when one is configured; ``repeat`` copies of each frame with the
-  same counter, so a lost copy is covered and the receiver's window drops the others).
+  (through the fault emulator when one is configured). One-shot messages (``repeat_channels``:
+  gain sets, task commands) can go out ``repeat`` times with the same counter, so a lost copy is
+  covered and the receiver's window drops the others; streams (status, camera, ground truth) are
+  sent once: a lost sample is replaced by the next one.
 * **inbound**: every message on the LAN bus (any channel) is checked: a message on another
   channel or without the relay magic is ``unsigned``; then layout, key id, MAC, direction, the
   replay window (counter + time), and the inbound allow-list. Only a frame that passes all of
@@ -51,7 +53,8 @@ class RelayConfig:
     lan_url: str  # the LAN bus both ends share (ttl=1 across hosts)
     policy: ChannelPolicy
     faults: FaultModel = field(default_factory=FaultModel)
-    repeat: int = 1  # copies of each outbound frame
+    repeat: int = 1  # copies of each outbound frame on a ``repeat_channels`` channel
+    repeat_channels: frozenset[str] = frozenset({"GAIN_SET", "TASK_COMMAND"})  # one-shot messages, not streams
     repeat_gap_ms: float = 5.0  # [ms] between copies
     max_skew_ms: float = 2000.0  # [ms] receiver clock window
     window: int = 1024  # counters remembered per session
@@ -136,7 +139,7 @@ class RelayNode:
             self.lan.publish(LINK_CHANNEL, frame)
             return
         now = time.monotonic()
-        for i in range(self.config.repeat):
+        for i in range(self.config.repeat if channel in self.config.repeat_channels else 1):
             self.link.submit(now + i * self.config.repeat_gap_ms / 1e3, frame)
 
     def _flush_link(self) -> None:
