@@ -11,11 +11,14 @@ controller:
   debug mode it owns every motor and arm_sdk is meaningless.
 * ``G1_STATE`` (LCM): before the bridge publishes, nobody else may (a running sim bridge would
   feed the controller a second, different robot). LCM has no discovery, so the bridge listens for
-  the start-up window and refuses to start if it hears any ``G1_STATE``.
+  the start-up window and refuses to start if it hears any ``G1_STATE``. While running it keeps
+  listening: it hears its own states back, and a second publisher shows up as a second seq stream
+  (:class:`lcm_types.publisher_watch.PublisherWatch`) and triggers the emergency ramp.
 * ``G1_COMMAND`` (LCM): one controller. Its ``seq`` strictly increases; during the start-up window a
   seq that does not increase means two publishers (or a controller restarting), and the bridge
   refuses. While running, the bridge core ignores such commands and ramps down after three
-  (:mod:`hw_bridge.bridge_core`).
+  (:mod:`hw_bridge.bridge_core`), and the seq-stream watch (the same as the sim bridge's) sends
+  the emergency ramp as soon as two streams interleave.
 """
 
 from __future__ import annotations

@@ -1,0 +1,48 @@
+"""The hardware bridge (against the emulated G1) notices a second ``G1_STATE`` publisher at any
+time, not only in its start-up window: it hears its own states back on the bus, and a foreign
+robot side shows up as a second seq stream (:class:`lcm_types.publisher_watch.PublisherWatch`),
+which triggers the emergency ramp."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from lcm_types import channels, robot_state_t
+from lcm_types.bus import open_lcm
+from lcm_types.codec import encode
+from tests.test_hw_emulated_g1 import Procs
+
+pytestmark = [pytest.mark.slow, pytest.mark.lcm_bus]
+
+
+@pytest.fixture
+def procs(tmp_path):
+    p = Procs(tmp_path)
+    yield p
+    p.close()
+
+
+@pytest.mark.fault_class("second_publisher")
+def test_second_state_publisher_after_start_up_triggers_the_emergency_ramp(procs: Procs) -> None:
+    emu = procs.emulator()
+    bridge = procs.bridge()
+    procs.wait_log("bridge", "RAMP_UP -> ACTIVE", timeout=60)
+    time.sleep(0.5)  # well after the 1 s start-up window
+    lc = open_lcm()
+    spoof = robot_state_t()
+    spoof.q, spoof.dq, spoof.tau_est = [0.3] * 14, [0.0] * 14, [0.0] * 14
+    spoof.gripper_q, spoof.gripper_dq, spoof.gripper_effort = [0.0] * 2, [0.0] * 2, [0.0] * 2
+    spoof.source, spoof.fault, spoof.fault_reason, spoof.command_seq = robot_state_t.SOURCE_SIM, False, "", -1
+    for k in range(50):  # a sim bridge started by mistake next to the real robot
+        spoof.seq, spoof.utime = k, k * 20000
+        lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, spoof))
+        time.sleep(0.01)
+    procs.wait_log("bridge", "second G1_STATE publisher", timeout=10)
+    procs.wait_log("bridge", "EMERGENCY_RAMP -> RELEASED", timeout=10)
+    assert procs.stop(bridge) == 1  # ended released after an emergency
+    procs.stop(emu)
+    weights = np.array([r["weight"] for r in procs.records()])
+    assert weights[-1] == 0.0
