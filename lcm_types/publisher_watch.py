@@ -54,7 +54,7 @@ class Observation:
     switched: bool = False
 
 
-@dataclass
+@dataclass(eq=False)  # streams are told apart by identity, never by value
 class _Stream:
     last: int
     digest: bytes  # of the message that set ``last``
