@@ -97,7 +97,7 @@ def _listen_while(ns: str, url: str, channels: str, action: list[tuple[str, list
     return out.read_text(errors="replace")
 
 
-def run_demo(*, port: int = 7702, lan_port: int = 7712, keep: bool = False) -> DemoResult:
+def run_demo(*, port: int = 7667, lan_port: int = 7668, keep: bool = False) -> DemoResult:
     """Build the namespaces, run the checks, tear everything down (unless ``keep``)."""
     res = DemoResult()
     tag = str(os.getpid())[-6:]
@@ -179,8 +179,8 @@ def run_demo(*, port: int = 7702, lan_port: int = 7712, keep: bool = False) -> D
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m relay.netns_demo", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--port", type=int, default=7702, help="host-only bus port in both namespaces")
-    parser.add_argument("--lan-port", type=int, default=7712)
+    parser.add_argument("--port", type=int, default=7667, help="host-only bus port in both namespaces (fresh ones: no clash)")
+    parser.add_argument("--lan-port", type=int, default=7668)
     parser.add_argument("--keep", action="store_true", help="leave the namespaces and logs for inspection")
     args = parser.parse_args(argv)
     why = netns_available()

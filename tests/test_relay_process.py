@@ -175,3 +175,16 @@ def test_relay_refuses_a_key_others_can_read(tmp_path: Path):
     rc = p.popen.wait(30)
     time.sleep(0.1)
     assert rc == 2 and any("chmod 600" in line for line in p.lines) and not any("Traceback" in x for x in p.lines)
+
+
+@pytest.mark.fault_class("relay_unknown_channel")
+def test_relay_refuses_a_policy_that_lets_the_lan_drive_the_arms(tmp_path: Path):
+    key = tmp_path / "relay.key"
+    generate_key_file(key)
+    robot_url, lan_url = free_urls(2)
+    p = start(relay_argv("robot", local=robot_url, lan=lan_url, key=key,
+                         extra=("--allow-to-robot", "GAIN_SET,G1_COMMAND")))
+    rc = p.popen.wait(30)
+    time.sleep(0.1)
+    assert rc == 2 and any("may never be sent towards the robot" in x for x in p.lines), p.lines
+    assert not any("Traceback" in x for x in p.lines)
