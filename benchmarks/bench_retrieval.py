@@ -13,7 +13,8 @@ What is measured (CPU, FAISS single-threaded as in the process):
   embedded), and, as ``label_to_gain_set_seen``, with the cache warm (a label asked before).
 * **search only**: the stage-1 FAISS search + per-entry fold, without embedding.
 * Sizes: 9 is the real database. Larger sizes keep the 9 real entries and add synthetic entries
-  whose vectors are random unit vectors (embedding 100 000 texts would take ~15 min here and the
+  (copies of the real ones' arms and gains, each with an alias word of its own that no query
+  has) whose vectors are random unit vectors (embedding 100 000 texts would take ~15 min here and the
   search cost does not depend on where the vectors came from). The index type is the one
   :func:`retrieval.index.make_faiss_index` picks for the size; from ``--compare-from`` entries on
   the other type (HNSW vs exact flat) is measured too, with HNSW's top-1 agreement with the exact
@@ -69,6 +70,16 @@ def _pct(samples_s: list[float]) -> dict[str, float]:
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)), "n": len(samples_s)}
 
 
+def _nonsense(i: int) -> str:
+    """A word of letters only, unique per ``i``, that no lexicon or query has."""
+    word = ""
+    while True:
+        word = chr(ord("a") + i % 26) + word
+        i //= 26
+        if not i:
+            return "zq" + word
+
+
 def _grow(kb: KnowledgeBase, size: int, rng: np.random.Generator, kind: str) -> tuple[KnowledgeBase, float]:
     """``kb`` with synthetic entries appended up to ``size`` entries; returns it and the build time [s]."""
     real = kb.impedance.entries
@@ -80,8 +91,10 @@ def _grow(kb: KnowledgeBase, size: int, rng: np.random.Generator, kind: str) -> 
         synth /= np.linalg.norm(synth, axis=1, keepdims=True)
         rows = np.vstack([rows, synth])
         owners += list(range(len(real), size))
-    template = real[-1]
-    entries = real + tuple(replace(template, id=f"synthetic_{i}") for i in range(max(extra, 0)))
+    # copies of the real entries (arms, gains, categories) with an alias word of their own: a large
+    # database of distinct tasks, not 100 000 entries that all share one task's aliases
+    entries = real + tuple(replace(real[i % len(real)], id=f"synthetic_{i}", aliases=(_nonsense(i),))
+                           for i in range(max(extra, 0)))
     t0 = time.perf_counter()
     index = EntryIndex.build(rows, owners, kind=kind)
     build_s = time.perf_counter() - t0

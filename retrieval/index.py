@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
 import faiss
@@ -112,6 +113,36 @@ class EntryIndex:
     def dim(self) -> int:
         """Vector dimension."""
         return int(self.faiss_index.d)
+
+    def search_rows(self, query: npt.NDArray[np.float32], k_rows: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """The best ``k_rows`` rows (at most all) for one unit-norm query of shape (dim,).
+
+        Returns:
+            ``(scores, rows)``, best first, shapes (k,); scores as float64 (the same values FAISS gave).
+        """
+        k = min(self.faiss_index.ntotal, max(1, k_rows))
+        scores, rows = self.faiss_index.search(np.ascontiguousarray(query.reshape(1, -1), dtype=np.float32), k)
+        keep = rows[0] >= 0
+        return scores[0][keep].astype(np.float64), rows[0][keep].astype(np.int64)
+
+    @cached_property
+    def rows_of_entry(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """``(row_ptr, rows)``: entry ``e``'s rows are ``rows[row_ptr[e]:row_ptr[e + 1]]`` (built once)."""
+        order = np.argsort(self.row_entry, kind="stable")
+        counts = np.bincount(self.row_entry, minlength=self.n_entries)
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), order.astype(np.int64)
+
+    def entry_scores(self, query: npt.NDArray[np.float32], entries: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+        """Exact score of each of ``entries`` (its best row's inner product with ``query``), computed
+        from the stored vectors of those entries only (for entries a row search did not reach)."""
+        ptr, rows = self.rows_of_entry
+        out = np.full(len(entries), -1.0)
+        q = np.asarray(query, dtype=np.float32).reshape(-1)
+        for k, e in enumerate(entries):
+            own = rows[ptr[e]:ptr[e + 1]]
+            if len(own):
+                out[k] = float(np.max(self.faiss_index.reconstruct_batch(own) @ q))
+        return out
 
     def search(self, query: npt.NDArray[np.float32], k_entries: int = 2) -> list[tuple[int, float]]:
         """The best ``k_entries`` entries for one unit-norm query vector of shape (dim,).

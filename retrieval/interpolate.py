@@ -47,7 +47,8 @@ def _open(reason_query: str) -> GripperMatch:
                         query=reason_query, runner_up=None, below_floor=True)
 
 
-def blend(db: ImpedanceDatabase, scores: list[tuple[int, float]], interp_floor: float
+def blend(db: ImpedanceDatabase, scores: list[tuple[int, float]], interp_floor: float, *,
+          ranges: tuple[tuple[float, float], tuple[float, float]] | None = None,
           ) -> tuple[tuple[ArmResult, ...], tuple[tuple[str, float], ...]] | None:
     """Blend the validated entries whose score is at least ``interp_floor``.
 
@@ -55,6 +56,7 @@ def blend(db: ImpedanceDatabase, scores: list[tuple[int, float]], interp_floor: 
         db: the impedance database.
         scores: ``(entry index, fused stage-1 score)``, any order.
         interp_floor: lowest score that takes part.
+        ranges: :func:`database_ranges` of ``db`` when already known (it is O(entries)).
 
     Returns:
         ``(arms, sources)`` or ``None`` when no validated entry is close enough.
@@ -65,7 +67,7 @@ def blend(db: ImpedanceDatabase, scores: list[tuple[int, float]], interp_floor: 
         return None
     raw = np.array([s - interp_floor for _, s in close]) + 1e-6
     weights = raw / raw.sum()
-    (k_lo, k_hi), (d_lo, d_hi) = database_ranges(db)
+    (k_lo, k_hi), (d_lo, d_hi) = database_ranges(db) if ranges is None else ranges
     arms: list[ArmResult] = []
     for arm in Arm:
         users = [(db.entries[i], w) for (i, _), w in zip(close, weights, strict=True)

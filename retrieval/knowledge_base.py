@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import hashlib
+from collections import Counter
 from dataclasses import dataclass
 from functools import cached_property
 
 from retrieval.embedder import Embedder
 from retrieval.index import EntryIndex
+from retrieval.interpolate import database_ranges
 from retrieval.lexical import LexicalIndex
 from retrieval.lexicon import CATEGORY_WORDS, entry_action_class, object_synonyms
 from retrieval.schema import SCHEMA_VERSION, GripperDatabase, ImpedanceDatabase
@@ -85,10 +87,30 @@ class KnowledgeBase:
         return tuple(entry_action_class(e.aliases) for e in self.impedance.entries)
 
     @cached_property
+    def task_class_sizes(self) -> dict[str, int]:
+        """Entries per action class (:attr:`task_classes`)."""
+        return dict(Counter(c for c in self.task_classes if c is not None))
+
+    @cached_property
+    def task_categories(self) -> tuple[frozenset[str] | None, ...]:
+        """Per task entry, the categories its arms may hold (``None`` = any)."""
+        return tuple(e.categories() for e in self.impedance.entries)
+
+    @cached_property
+    def task_holds(self) -> tuple[bool, ...]:
+        """Per task entry, whether an arm holds an object (``gripper: "retrieve"``)."""
+        return tuple(any(a.gripper == "retrieve" for a in e.arms) for e in self.impedance.entries)
+
+    @cached_property
     def object_vocabulary(self) -> frozenset[str]:
         """Every word stem of the objects' names and aliases (masked out of the action query)."""
         return frozenset(stem for lex in (self.gripper_lexical, self.gripper_category_lexical)
                          for entry in lex.phrases for phrase in entry for stem in phrase)
+
+    @cached_property
+    def gain_ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """:func:`retrieval.interpolate.database_ranges` of the impedance database (computed once)."""
+        return database_ranges(self.impedance)
 
     @property
     def version(self) -> str:

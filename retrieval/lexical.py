@@ -7,6 +7,11 @@ phrases of the IDF weight ``log(1 + N / df)`` (df = entries that have that phras
 phrase's number of words, divided by ``log(1 + N)`` and capped at :data:`CAP`: a one-word phrase
 only one entry has counts 1, one shared by four grasp entries ("pick up") about half, a two-word
 phrase ("both hands") twice as much as a single verb, so the more specific words decide. Pure, no model.
+
+The phrases are also indexed by their first stem (built once, with the index), so a query looks
+only at the phrases that start with one of its own stems: :meth:`LexicalIndex.hits` costs the
+number of such phrases, not the number of entries (the stage-1 candidate set,
+:mod:`retrieval.candidates`, needs the entries a query hits out of 100 000).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
 import numpy as np
@@ -50,13 +56,39 @@ class LexicalIndex:
         weights = tuple(tuple(math.log(1.0 + n / df[p]) for p in entry) for entry in stems)
         return cls(phrases=stems, weights=weights, norm=math.log(1.0 + n))
 
+    @cached_property
+    def by_first_stem(self) -> dict[str, tuple[tuple[int, int], ...]]:
+        """``first stem -> ((entry, phrase position), ...)`` over every phrase (the inverted index)."""
+        inverted: dict[str, list[tuple[int, int]]] = {}
+        for i, entry in enumerate(self.phrases):
+            for j, phrase in enumerate(entry):
+                inverted.setdefault(phrase[0], []).append((i, j))
+        return {k: tuple(v) for k, v in inverted.items()}
+
+    def hits(self, query: str) -> dict[int, float]:
+        """The entries with a phrase in ``query`` and their scores (> 0), as :meth:`scores` gives them.
+
+        Only the phrases whose first stem is in the query are checked; an entry's matched phrases
+        are summed in their own order, so the score is bit for bit the dense one.
+        """
+        q = frozenset(tokens(query))
+        matched: dict[int, list[int]] = {}
+        for s in q:
+            for i, j in self.by_first_stem.get(s, ()):
+                if phrase_matches(self.phrases[i][j], q):
+                    matched.setdefault(i, []).append(j)
+        out: dict[int, float] = {}
+        for i in sorted(matched):
+            entry, weights = self.phrases[i], self.weights[i]
+            hit = sum(weights[j] * len(entry[j]) for j in sorted(matched[i]))
+            out[i] = min(CAP, hit / self.norm)
+        return out
+
     def scores(self, query: str) -> npt.NDArray[np.float64]:
         """Per entry, the normalised weight of its phrases that occur in ``query``, in [0, CAP]."""
-        q = frozenset(tokens(query))
         out = np.zeros(len(self.phrases))
-        for i, (entry, weights) in enumerate(zip(self.phrases, self.weights, strict=True)):
-            hit = sum(w * len(p) for p, w in zip(entry, weights, strict=True) if phrase_matches(p, q))
-            out[i] = min(CAP, hit / self.norm)
+        for i, score in self.hits(query).items():
+            out[i] = score
         return out
 
     def matched(self, query: str, entry: int) -> list[str]:

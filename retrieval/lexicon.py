@@ -24,6 +24,7 @@ recognises to the words other people use.
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Iterable, Mapping
 from typing import Final
@@ -222,10 +223,16 @@ def action_class(text: str) -> str | None:
     return None if first is None else first[2]
 
 
+@functools.lru_cache(maxsize=64)
+def _phrase_stems(words: tuple[str, ...]) -> tuple[tuple[str, ...], ...]:
+    """The non-empty stem tuples of ``words`` (the lexicons are constant tuples: stemmed once)."""
+    return tuple(p for p in (tuple(stem(w) for w in re.findall(r"[a-z]+", x.lower())) for x in words) if p)
+
+
 def has_any(text: str, words: Iterable[str]) -> bool:
     """True when one of ``words`` (phrases allowed) occurs in ``text`` by its stems."""
     q = set(tokens(text, keep_stopwords=True))
-    return any(all(s in q for s in p) for p in (tuple(stem(w) for w in re.findall(r"[a-z]+", x.lower())) for x in words) if p)
+    return any(all(s in q for s in p) for p in _phrase_stems(tuple(words)))
 
 
 def object_synonyms(own: Iterable[str]) -> tuple[str, ...]:

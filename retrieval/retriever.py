@@ -36,10 +36,11 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from retrieval.candidates import INITIAL_ROWS, stage1_candidates
 from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR, STRUCTURE_MARGIN, default_arms
 from retrieval.embedder import Embedder
 from retrieval.errors import RetrievalError
-from retrieval.interpolate import blend, database_ranges
+from retrieval.interpolate import blend
 from retrieval.knowledge_base import KnowledgeBase
 from retrieval.lexicon import (
     OFF_DOMAIN_WEAK_WORDS,
@@ -52,7 +53,7 @@ from retrieval.lexicon import (
 )
 from retrieval.result import ArmResult, GripperMatch, RetrievalResult
 from retrieval.schema import ArmGainSpec, ImpedanceEntry
-from retrieval.scoring import ScoringParams, action_scores, object_signal, stage1_scores, stage2_scores
+from retrieval.scoring import ScoringParams, stage2_scores
 from retrieval.text import mask_words, strip_distractors
 
 __all__ = ["UNKNOWN_LABELS", "RetrievalOptions", "Retriever", "normalize_label", "retrieve", "stage2_query"]
@@ -83,6 +84,9 @@ class RetrievalOptions:
         structure_margin: how much lower the floor is for a structured request (an action class
             and a known object or a surface, :mod:`retrieval.lexicon`).
         scoring: the fusion weights.
+        candidate_rows: rows of the dense search fetched per query vector at first, to find the
+            stage-1 candidates (:mod:`retrieval.candidates`; the result does not depend on it);
+            ``None`` fuses every entry (the reference the candidate set is tested against).
     """
 
     ood_floor: float = OOD_FLOOR
@@ -91,6 +95,7 @@ class RetrievalOptions:
     interp_floor: float = INTERP_FLOOR
     structure_margin: float = STRUCTURE_MARGIN
     scoring: ScoringParams = field(default_factory=ScoringParams)
+    candidate_rows: int | None = INITIAL_ROWS
 
 
 def _no_gripper(*, below_floor: bool = False, query: str = "", score: float | None = None,
@@ -104,7 +109,7 @@ def _no_gripper(*, below_floor: bool = False, query: str = "", score: float | No
 def _default(query: str, reason: str, kb: KnowledgeBase, opts: RetrievalOptions, *, score: float, cands: tuple,  # type: ignore[type-arg]
              arms: tuple[ArmResult, ...] | None = None, sources: tuple[tuple[str, float], ...] = ()) -> RetrievalResult:
     """The flagged result when no task is chosen: the default gains, or a blend (``arms`` given)."""
-    k_range, d_range = database_ranges(kb.impedance)
+    k_range, d_range = kb.gain_ranges
     return RetrievalResult(
         query=query,
         task_id=None,
@@ -167,45 +172,43 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
     if query.lower() in UNKNOWN_LABELS:
         return _default(query, "label_unknown", kb, opts, score=-1.0, cands=())
     clean, _removed = strip_distractors(query)
-    n = len(kb.impedance.entries)
     masked = mask_words(clean, kb.object_vocabulary)
     vectors = embedder.embed([clean, masked] if opts.scoring.mask_objects and masked != clean else [clean])
-    per_text = [_all_scores(kb.task_index.search(v, k_entries=n), n) for v in vectors]
     # Ranking: the label as written, or its action with the named objects masked out, whichever
     # fits better. The floor: the label as written only (masking makes any text look like a task).
-    dense, dense_as_written = np.max(per_text, axis=0), per_text[0]
-    lex_text = lexical_text(clean)
-    lex = kb.task_lexical.scores(lex_text)
-    entries = kb.impedance.entries
+    # Only the candidates are fused (dense top rows + lexicon hits, retrieval.candidates): the
+    # same ranking as fusing every entry, without touching every entry.
     named = _named_categories(clean, kb, opts)
-    obj = object_signal([e.categories() for e in entries], [any(a.gripper == "retrieve" for a in e.arms) for e in entries],
-                        named)
     cls = action_class(clean)
-    act = np.array([1.0 if cls is not None and c == cls else 0.0 for c in kb.task_classes])
-    fused = stage1_scores(dense, lex, obj, opts.scoring) + opts.scoring.w_act * act
-    action = action_scores(dense_as_written, lex, opts.scoring)
-    order = [int(i) for i in np.argsort(-fused, kind="stable")]
-    cands = tuple((entries[i].id, float(fused[i])) for i in order[:N_CANDIDATES])
-    best_index, best_score = order[0], float(fused[order[0]])
+    s1 = stage1_candidates(vectors, kb, opts.scoring, lex_hits=kb.task_lexical.hits(lexical_text(clean)), cls=cls,
+                           named=named, n_best=N_CANDIDATES,
+                           interp_floor=opts.interp_floor if opts.interpolate else None, k_rows=opts.candidate_rows)
+    entries = kb.impedance.entries
+    order = [int(i) for i in s1.entries]
+    fused = dict(zip(order, s1.fused.tolist(), strict=True))
+    action = dict(zip(order, s1.action.tolist(), strict=True))
+    cands = tuple((entries[i].id, fused[i]) for i in order[:N_CANDIDATES])
+    best_index, best_score = order[0], fused[order[0]]
     # Out of distribution: an off-domain request (media, messaging, scheduling...) always; a request
     # with both a task action (its class) and a thing to act on (a known object, material or
     # category; or a surface for the classes that act on one) needs the floor less the structure margin; any other the floor.
-    structured = cls is not None and act.any() and bool(
+    structured = cls is not None and cls in kb.task_class_sizes and bool(
         named or (cls in SURFACE_CLASSES and has_any(clean, SURFACE_WORDS)))
     floor = opts.ood_floor - (opts.structure_margin if structured else 0.0)
     off_domain = has_any(clean, OFF_DOMAIN_WORDS) or (not structured and has_any(clean, OFF_DOMAIN_WEAK_WORDS))
-    if off_domain or float(action.max()) < floor:
-        best_score = float(action.max())
+    best_action = float(s1.action.max())
+    if off_domain or best_action < floor:
+        best_score = best_action
         if off_domain:
             return _default(query, "off_domain", kb, opts, score=best_score, cands=cands)
         if opts.interpolate:
-            blended = blend(kb.impedance, [(i, float(action[i])) for i in order], opts.interp_floor)
+            blended = blend(kb.impedance, [(i, action[i]) for i in order], opts.interp_floor, ranges=kb.gain_ranges)
             if blended is not None:
                 return _default(query, "interpolated", kb, opts, score=best_score, cands=cands, arms=blended[0],
                                 sources=blended[1])
         return _default(query, "below_floor", kb, opts, score=best_score, cands=cands)
     entry = kb.impedance.entries[best_index]
-    k_range, d_range = database_ranges(kb.impedance)
+    k_range, d_range = kb.gain_ranges
     return RetrievalResult(
         query=query,
         task_id=entry.id,
@@ -222,7 +225,7 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
         k_range=k_range,
         d_range=d_range,
         gripper_floor=opts.gripper_floor,
-        action_score=float(action.max()),
+        action_score=best_action,
     )
 
 

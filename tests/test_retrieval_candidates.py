@@ -1,0 +1,107 @@
+"""Stage-1 candidate set (retrieval.candidates): the same results as fusing every entry, and work
+bounded by the candidates, not by the database size (counted, never timed)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from retrieval.candidates import stage1_candidates
+from retrieval.database import load_gripper_db, load_impedance_db
+from retrieval.hashing_embedder import HashingEmbedder
+from retrieval.index import EntryIndex
+from retrieval.knowledge_base import KnowledgeBase, build_knowledge_base
+from retrieval.lexicon import action_class, lexical_text
+from retrieval.retriever import N_CANDIDATES, RetrievalOptions, _named_categories, retrieve
+from retrieval.schema import ImpedanceDatabase
+from retrieval.text import strip_distractors
+
+DATA = Path(__file__).resolve().parent.parent / "retrieval" / "data"
+EXHAUSTIVE = RetrievalOptions(candidate_rows=None)
+
+
+def _texts(*names: str) -> list[str]:
+    out = []
+    for name in names:
+        for line in (DATA / name).read_text().splitlines():
+            if line.strip() and not line.lstrip().startswith("#"):
+                out.append(json.loads(line)["text"])
+    return out
+
+
+def _nonsense(i: int) -> str:
+    """A word of letters only, unique per ``i``, that no lexicon or query has."""
+    word = ""
+    while True:
+        word = chr(ord("a") + i % 26) + word
+        i //= 26
+        if not i:
+            return "zq" + word
+
+
+def grow(kb: KnowledgeBase, size: int, seed: int = 0) -> KnowledgeBase:
+    """``kb`` plus synthetic task entries up to ``size``: copies of the real entries (arms, gains)
+    with their own alias word and a random unit vector as their one description row."""
+    real = kb.impedance.entries
+    extra = size - len(real)
+    rows = kb.task_index.faiss_index.reconstruct_n(0, kb.task_index.faiss_index.ntotal)
+    synth = np.random.default_rng(seed).standard_normal((extra, rows.shape[1])).astype(np.float32)
+    synth /= np.linalg.norm(synth, axis=1, keepdims=True)
+    entries = real + tuple(replace(real[i % len(real)], id=f"synthetic_{i}", aliases=(_nonsense(i),))
+                           for i in range(extra))
+    index = EntryIndex.build(np.vstack([rows, synth]), kb.task_index.row_entry.tolist() + list(range(len(real), size)))
+    impedance = ImpedanceDatabase(entries=entries, content_sha256=kb.impedance.content_sha256, source="synthetic")
+    return replace(kb, impedance=impedance, task_index=index)
+
+
+@pytest.fixture(scope="module")
+def embedder() -> HashingEmbedder:
+    return HashingEmbedder()
+
+
+@pytest.fixture(scope="module")
+def base(embedder: HashingEmbedder) -> KnowledgeBase:
+    return build_knowledge_base(load_impedance_db(), load_gripper_db(), embedder)
+
+
+def test_lexical_hits_are_the_dense_scores(base: KnowledgeBase) -> None:
+    for lex in (base.task_lexical, base.gripper_lexical, base.gripper_category_lexical):
+        for text in _texts("paraphrases.jsonl", "generalisation_dev.jsonl"):
+            dense = np.zeros(len(lex.phrases))
+            for i, s in lex.hits(text).items():
+                assert s > 0.0
+                dense[i] = s
+            assert np.array_equal(dense, lex.scores(text))
+
+
+@pytest.mark.parametrize("options", [RetrievalOptions(), RetrievalOptions(interpolate=True, ood_floor=0.9)])
+def test_candidates_give_the_results_of_fusing_every_entry(embedder: HashingEmbedder, base: KnowledgeBase,
+                                                           options: RetrievalOptions) -> None:
+    texts = _texts("paraphrases.jsonl", "generalisation_holdout.jsonl")
+    for kb in (base, grow(base, 3000)):
+        for text in texts:
+            assert retrieve(text, embedder, kb, options=options) == retrieve(
+                text, embedder, kb, options=replace(options, candidate_rows=None)), text
+
+
+def _scored(embedder: HashingEmbedder, kb: KnowledgeBase, text: str) -> int:
+    clean, _ = strip_distractors(" ".join(text.split()))
+    return stage1_candidates(embedder.embed([clean]), kb, RetrievalOptions().scoring,
+                             lex_hits=kb.task_lexical.hits(lexical_text(clean)), cls=action_class(clean),
+                             named=_named_categories(clean, kb, RetrievalOptions()), n_best=N_CANDIDATES).n_scored
+
+
+def test_entries_scored_per_query_stay_bounded_as_the_database_grows(embedder: HashingEmbedder,
+                                                                      base: KnowledgeBase) -> None:
+    texts = _texts("paraphrases.jsonl")
+    worst = {}
+    for size in (9, 1000, 10_000):
+        kb = base if size == 9 else grow(base, size)
+        worst[size] = max(_scored(embedder, kb, t) for t in texts)
+    assert worst[9] == 9  # every entry of the real database
+    assert worst[10_000] <= 600, worst  # the candidates, not the 10 000 entries
+    assert worst[10_000] <= 2 * worst[1000], worst
