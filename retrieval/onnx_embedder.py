@@ -15,7 +15,10 @@ Transformer -> Pooling(mean) -> Normalize):
 
 Each text runs as its own batch of one (no padding), so a text's vector does not depend on which
 other texts it was embedded with: an embedding cache (:mod:`retrieval.embedding_cache`) and a
-batch build of the index give the same bits for the same text.
+batch build of the index give the same bits for the same text. The texts of one call run
+concurrently on ``parallel`` threads (ONNX Runtime releases the GIL in ``run``; one session serves
+concurrent runs): a query's two stage-1 texts (the label and the label with its objects masked)
+cost one model run of wall time instead of two on a two-core machine, with the same vectors.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Final
 
@@ -80,6 +84,8 @@ class OnnxEmbedder:
         onnx_dir: folder with ``model.onnx`` and ``export.json``.
         num_threads: ONNX Runtime intra-op threads (1: single queries gain little from more and a
             shared machine makes multi-threaded tails long; threads do not spin between queries).
+        parallel: texts of one :meth:`embed` call run concurrently on this many threads (each text
+            still its own batch of one, so the vectors do not change).
 
     Raises:
         EmbedderError: a file is missing, the export was made from other weights, or the session
@@ -87,7 +93,7 @@ class OnnxEmbedder:
     """
 
     def __init__(self, model_path: str | Path | None = None, onnx_dir: str | Path = DEFAULT_ONNX_DIR,
-                 num_threads: int = 1) -> None:
+                 num_threads: int = 1, parallel: int = 2) -> None:
         path = Path(model_path) if model_path is not None else default_model_path()
         onnx_dir = Path(onnx_dir)
         graph, manifest = onnx_dir / ONNX_FILE, onnx_dir / EXPORT_MANIFEST
@@ -123,6 +129,8 @@ class OnnxEmbedder:
         graph_hash = hashlib.sha256(graph.read_bytes()).hexdigest()[:8]  # the graph; the weights are in `fingerprint`
         self.model_path = path
         self.identity = f"onnx:{path.name}:{fingerprint}:{graph_hash}"
+        self._parallel = max(1, int(parallel))
+        self._pool = ThreadPoolExecutor(self._parallel - 1, thread_name_prefix="onnx") if self._parallel > 1 else None
 
     def _embed_one(self, text: str) -> npt.NDArray[np.float32]:
         enc = self._tokenizer.encode(text)
@@ -136,4 +144,18 @@ class OnnxEmbedder:
         """Embed ``texts`` (see :meth:`retrieval.embedder.Embedder.embed`)."""
         if not texts:
             return np.zeros((0, self.dim), dtype=np.float32)
-        return normalize_rows(np.stack([self._embed_one(t) for t in texts]))
+        if self._pool is None or len(texts) == 1:
+            return normalize_rows(np.stack([self._embed_one(t) for t in texts]))
+        # this thread takes every parallel-th text, the pool the others (in order, same vectors)
+        rows: list[npt.NDArray[np.float32] | None] = [None] * len(texts)
+        step = self._parallel
+        futures = [self._pool.submit(self._embed_range, texts, rows, j, step) for j in range(1, step)]
+        self._embed_range(texts, rows, 0, step)
+        for f in futures:
+            f.result()
+        return normalize_rows(np.stack(rows))  # type: ignore[arg-type]
+
+    def _embed_range(self, texts: Sequence[str], rows: list[npt.NDArray[np.float32] | None], start: int,
+                     step: int) -> None:
+        for i in range(start, len(texts), step):
+            rows[i] = self._embed_one(texts[i])
