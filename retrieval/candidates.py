@@ -94,7 +94,7 @@ def stage1_candidates(vectors: npt.NDArray[np.float32], kb: KnowledgeBase, p: Sc
     n = len(kb.impedance.entries)
     k = total if k_rows is None else min(total, k_rows)
     while True:
-        hits = [index.search_rows(v, k) for v in vectors]
+        hits = index.search_rows_many(vectors, k)
         complete = k >= total
         per_vector = [_fold(scores, rows, index.row_entry) for scores, rows in hits]
         members = set(lex_hits).union(*per_vector)

@@ -22,6 +22,7 @@ machines, FAISS on one thread; see the retrieval README section):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Final
@@ -39,6 +40,8 @@ HNSW_M: Final = 32
 HNSW_EF_SEARCH: Final = 128
 HNSW_EF_CONSTRUCTION: Final = 80
 SEARCH_ROWS: Final = 64  # rows fetched per query before folding into entries (>= rows of any one entry)
+CONCURRENT_MIN_ROWS: Final = 20_000  # from this many rows the searches of a query's vectors run concurrently
+_POOL: list[ThreadPoolExecutor] = []  # one worker, made on first use
 
 
 def make_faiss_index(n_rows: int, dim: int, *, kind: str = "auto") -> faiss.Index:
@@ -124,6 +127,25 @@ class EntryIndex:
         scores, rows = self.faiss_index.search(np.ascontiguousarray(query.reshape(1, -1), dtype=np.float32), k)
         keep = rows[0] >= 0
         return scores[0][keep].astype(np.float64), rows[0][keep].astype(np.int64)
+
+    def search_rows_many(self, queries: npt.NDArray[np.float32], k_rows: int
+                         ) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]]:
+        """:meth:`search_rows` for each row of ``queries`` (shape (m, dim)); on a large index two
+        of them run at once (FAISS releases the GIL; each search on one OpenMP thread, as the
+        caller's), so a query's two vectors cost one scan of wall time where a core is free."""
+        if len(queries) < 2 or self.faiss_index.ntotal < CONCURRENT_MIN_ROWS:
+            return [self.search_rows(q, k_rows) for q in queries]
+        if not _POOL:
+            _POOL.append(ThreadPoolExecutor(1, thread_name_prefix="faiss"))
+        threads = faiss.omp_get_max_threads()
+
+        def other(q: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+            faiss.omp_set_num_threads(threads)  # per thread: a new thread would use every core
+            return self.search_rows(q, k_rows)
+
+        futures = [_POOL[0].submit(other, q) for q in queries[1:]]
+        first = self.search_rows(queries[0], k_rows)
+        return [first, *(f.result() for f in futures)]
 
     @cached_property
     def rows_of_entry(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
