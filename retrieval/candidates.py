@@ -14,7 +14,9 @@ and ``action(e) <= tau_0`` (the label as written). When that bound is below the 
 fused candidate (and ``tau_0`` below the interpolation floor when blending is on), ranking the
 candidates ranks all entries; otherwise ``k_rows`` grows eightfold until it holds or every row
 was fetched. The result is therefore exactly that of fusing every entry (at the 9-entry database
-every row is fetched at once), and the work per query is the candidates, not the database.
+every row is fetched at once), and the work per query is the candidates, not the database. On an
+approximate index (HNSW, above :data:`retrieval.index.EXACT_MAX_ROWS` rows) the rows it returns
+are not provably the best, so there is one search and no bound: approximate, as the index is.
 """
 
 from __future__ import annotations
@@ -113,7 +115,7 @@ def stage1_candidates(vectors: npt.NDArray[np.float32], kb: KnowledgeBase, p: Sc
         fused = stage1_scores(dense, lex, obj, p) + p.w_act * act
         action = action_scores(dense_as_written, lex, p)
         order = np.argsort(-fused, kind="stable")  # cand ascending: ties go to the lower index
-        if complete or len(cand) == n:
+        if complete or len(cand) == n or not index.exact:  # an approximate index: its best rows, once
             break
         tau = [float(scores[-1]) if len(scores) else -1.0 for scores, _ in hits]
         outside_of_class = cls is not None and kb.task_class_sizes.get(cls, 0) > int(act.sum())

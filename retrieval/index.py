@@ -113,6 +113,11 @@ class EntryIndex:
         return cls(faiss_index=index, row_entry=owners, n_entries=int(owners.max()) + 1)
 
     @property
+    def exact(self) -> bool:
+        """The search is exhaustive (a flat index): the rows it returns are the best ones."""
+        return isinstance(self.faiss_index, faiss.IndexFlat)
+
+    @property
     def dim(self) -> int:
         """Vector dimension."""
         return int(self.faiss_index.d)
