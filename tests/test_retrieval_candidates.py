@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from retrieval.candidates import stage1_candidates
+from retrieval.candidates import INITIAL_ROWS, stage1_candidates
 from retrieval.database import load_gripper_db, load_impedance_db
 from retrieval.hashing_embedder import HashingEmbedder
 from retrieval.index import EntryIndex
@@ -18,7 +18,7 @@ from retrieval.knowledge_base import KnowledgeBase, build_knowledge_base
 from retrieval.lexicon import action_class, lexical_text
 from retrieval.retriever import N_CANDIDATES, RetrievalOptions, _named_categories, retrieve
 from retrieval.schema import ImpedanceDatabase
-from retrieval.text import strip_distractors
+from retrieval.text import mask_words, strip_distractors
 
 DATA = Path(__file__).resolve().parent.parent / "retrieval" / "data"
 EXHAUSTIVE = RetrievalOptions(candidate_rows=None)
@@ -90,7 +90,9 @@ def test_candidates_give_the_results_of_fusing_every_entry(embedder: HashingEmbe
 
 def _scored(embedder: HashingEmbedder, kb: KnowledgeBase, text: str) -> int:
     clean, _ = strip_distractors(" ".join(text.split()))
-    return stage1_candidates(embedder.embed([clean]), kb, RetrievalOptions().scoring,
+    masked = mask_words(clean, kb.object_vocabulary)  # both vectors, as retrieve() embeds them
+    return stage1_candidates(embedder.embed([clean, masked] if masked != clean else [clean]), kb,
+                             RetrievalOptions().scoring,
                              lex_hits=kb.task_lexical.hits(lexical_text(clean)), cls=action_class(clean),
                              named=_named_categories(clean, kb, RetrievalOptions()), n_best=N_CANDIDATES).n_scored
 
@@ -103,5 +105,6 @@ def test_entries_scored_per_query_stay_bounded_as_the_database_grows(embedder: H
         kb = base if size == 9 else grow(base, size)
         worst[size] = max(_scored(embedder, kb, t) for t in texts)
     assert worst[9] == 9  # every entry of the real database
-    assert worst[10_000] <= 600, worst  # the candidates, not the 10 000 entries
-    assert worst[10_000] <= 2 * worst[1000], worst
+    # at most the entries of the rows fetched for the two vectors plus the 9 real entries the
+    # lexicon can hit: the same bound at 1 000 and 10 000 entries (the synthetic ones never widen it)
+    assert max(worst.values()) <= 2 * INITIAL_ROWS + 9, worst
