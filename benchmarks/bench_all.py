@@ -355,9 +355,11 @@ def main(argv: list[str] | None = None) -> int:
         peaks = [p for p in (warm.get("peak_rss_mib"), cold.get("peak_rss_mib")) if p is not None]
         result["retrieval_peak_rss_mb"] = max(peaks) if peaks else None
         result["retrieval_torch_loaded"] = any(x.get("torch_loaded") for x in (warm, cold))
-        result["retrieval"] = {**detail, "method": "benchmarks/bench_retrieval.py (subprocess): embed (MiniLM, 1 thread) + "
-                                                   "FAISS stages + gain_set_t encode per label (embedding cache cleared "
-                                                   "before each: a label not seen before); synthetic entries beyond 9; "
+        result["retrieval"] = {**detail, "method": "benchmarks/bench_retrieval.py (subprocess): embed (MiniLM, 1 thread "
+                                                   "per text, a query's texts 2 at a time) + FAISS stages (candidate set) + "
+                                                   "gain_set_t encode per label (embedding cache cleared "
+                                                   "before each: a label not seen before); synthetic entries beyond 9, "
+                                                   "each with an alias word of its own; "
                                                    "the process's default embedder (ONNX Runtime when exported)"}
         timings["retrieval"] = time.monotonic() - t0
 
