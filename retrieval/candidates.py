@@ -27,8 +27,8 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from retrieval.knowledge_base import KnowledgeBase
-from retrieval.scoring import ScoringParams, action_scores, object_signal, stage1_scores
+from retrieval.knowledge_base import KnowledgeBase, TaskArrays
+from retrieval.scoring import ScoringParams, action_scores, stage1_scores
 
 __all__ = ["GROWTH", "INITIAL_ROWS", "Stage1", "stage1_candidates"]
 
@@ -61,13 +61,31 @@ class Stage1:
 
 
 def _fold(scores: npt.NDArray[np.float64], rows: npt.NDArray[np.int64],
-          row_entry: npt.NDArray[np.int64]) -> dict[int, float]:
-    """Best fetched row score per entry."""
-    best: dict[int, float] = {}
-    for score, entry in zip(scores.tolist(), row_entry[rows].tolist(), strict=True):
-        if entry not in best or score > best[entry]:
-            best[entry] = score
-    return best
+          row_entry: npt.NDArray[np.int64]) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """``(entries ascending, best fetched row score of each)``; rows come best first, so an
+    entry's first row is its best (ties: the first, as a dict fold keeps it)."""
+    entries, first = np.unique(row_entry[rows], return_index=True)
+    return entries, scores[first]
+
+
+def _column(cand: npt.NDArray[np.int64], entries: npt.NDArray[np.int64],
+            values: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``values`` of ``entries`` (ascending) at ``cand`` (ascending, a superset), NaN elsewhere."""
+    col = np.full(len(cand), np.nan)
+    at = np.searchsorted(cand, entries)
+    col[at] = values
+    return col
+
+
+def _object(cand: npt.NDArray[np.int64], arrays: TaskArrays, named: frozenset[str]) -> npt.NDArray[np.float64]:
+    """:func:`retrieval.scoring.object_signal` of the candidates, from the knowledge base's arrays."""
+    if not named:
+        return np.zeros(len(cand))
+    fit = arrays.any_category[cand].copy()
+    for c in named:
+        if c in arrays.fits:
+            fit |= arrays.fits[c][cand]
+    return np.where(arrays.holds[cand], np.where(fit, 1.0, -1.0), 0.0)
 
 
 def stage1_candidates(vectors: npt.NDArray[np.float32], kb: KnowledgeBase, p: ScoringParams, *,
@@ -95,23 +113,27 @@ def stage1_candidates(vectors: npt.NDArray[np.float32], kb: KnowledgeBase, p: Sc
     total = index.faiss_index.ntotal
     n = len(kb.impedance.entries)
     k = total if k_rows is None else min(total, k_rows)
+    arrays = kb.task_arrays
+    cls_id = arrays.class_names.index(cls) if cls in arrays.class_names else -1
     while True:
         hits = index.search_rows_many(vectors, k)
         complete = k >= total
         per_vector = [_fold(scores, rows, index.row_entry) for scores, rows in hits]
-        members = set(lex_hits).union(*per_vector)
-        cand = np.fromiter(sorted(members), dtype=np.int64, count=len(members))
+        lex_entries = np.array(sorted(lex_hits), dtype=np.int64)
+        cand = np.unique(np.concatenate([lex_entries, *(e for e, _ in per_vector)]))
         dense_v: list[npt.NDArray[np.float64]] = []
-        for best in per_vector:
-            col = np.array([best.get(int(e), np.nan) for e in cand], dtype=np.float64)
+        for entries, best in per_vector:
+            col = _column(cand, entries, best)
             missing = np.flatnonzero(np.isnan(col))
             if len(missing):  # an entry that only another vector or the lexicon reached
                 col[missing] = -1.0 if complete else index.entry_scores(vectors[len(dense_v)], cand[missing])
             dense_v.append(col)
         dense, dense_as_written = np.max(dense_v, axis=0), dense_v[0]
-        lex = np.array([lex_hits.get(int(e), 0.0) for e in cand], dtype=np.float64)
-        obj = object_signal([kb.task_categories[e] for e in cand], [kb.task_holds[e] for e in cand], named)
-        act = np.array([1.0 if cls is not None and kb.task_classes[e] == cls else 0.0 for e in cand])
+        lex = np.zeros(len(cand))
+        if len(lex_entries):
+            lex[np.searchsorted(cand, lex_entries)] = [lex_hits[int(e)] for e in lex_entries]
+        obj = _object(cand, arrays, named)
+        act = (arrays.class_ids[cand] == cls_id).astype(np.float64) if cls_id >= 0 else np.zeros(len(cand))
         fused = stage1_scores(dense, lex, obj, p) + p.w_act * act
         action = action_scores(dense_as_written, lex, p)
         order = np.argsort(-fused, kind="stable")  # cand ascending: ties go to the lower index

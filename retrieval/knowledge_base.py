@@ -7,6 +7,9 @@ from collections import Counter
 from dataclasses import dataclass
 from functools import cached_property
 
+import numpy as np
+import numpy.typing as npt
+
 from retrieval.embedder import Embedder
 from retrieval.index import EntryIndex
 from retrieval.interpolate import database_ranges
@@ -14,7 +17,7 @@ from retrieval.lexical import LexicalIndex
 from retrieval.lexicon import CATEGORY_WORDS, entry_action_class, object_synonyms
 from retrieval.schema import SCHEMA_VERSION, GripperDatabase, ImpedanceDatabase
 
-__all__ = ["KnowledgeBase", "build_knowledge_base", "database_version", "index_key"]
+__all__ = ["KnowledgeBase", "TaskArrays", "build_knowledge_base", "database_version", "index_key"]
 
 
 def database_version(impedance: ImpedanceDatabase, gripper: GripperDatabase) -> str:
@@ -36,6 +39,25 @@ def index_key(impedance: ImpedanceDatabase, gripper: GripperDatabase, embedder_i
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class TaskArrays:
+    """Per-task-entry signals as arrays (built once; what the candidate set indexes).
+
+    Attributes:
+        class_names: the action classes present, sorted.
+        class_ids: per entry, its class's position in ``class_names`` (-1: none), shape (n,).
+        holds: per entry, whether an arm holds an object, shape (n,).
+        fits: per category, whether the entry's arms may hold it (no categories listed = any), shape (n,).
+        any_category: per entry, no arm lists categories (any object fits), shape (n,).
+    """
+
+    class_names: tuple[str, ...]
+    class_ids: npt.NDArray[np.int64]
+    holds: npt.NDArray[np.bool_]
+    fits: dict[str, npt.NDArray[np.bool_]]
+    any_category: npt.NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -100,6 +122,16 @@ class KnowledgeBase:
     def task_holds(self) -> tuple[bool, ...]:
         """Per task entry, whether an arm holds an object (``gripper: "retrieve"``)."""
         return tuple(any(a.gripper == "retrieve" for a in e.arms) for e in self.impedance.entries)
+
+    @cached_property
+    def task_arrays(self) -> TaskArrays:
+        """:attr:`task_classes`, :attr:`task_holds` and :attr:`task_categories` as arrays over the entries."""
+        names = sorted(self.task_class_sizes)
+        ids = np.array([-1 if c is None else names.index(c) for c in self.task_classes], dtype=np.int64)
+        cats = sorted({c for cs in self.task_categories if cs is not None for c in cs} | set(CATEGORY_WORDS))
+        fit = {c: np.array([cs is None or c in cs for cs in self.task_categories], dtype=bool) for c in cats}
+        return TaskArrays(class_names=tuple(names), class_ids=ids, holds=np.array(self.task_holds, dtype=bool),
+                          fits=fit, any_category=np.array([cs is None for cs in self.task_categories], dtype=bool))
 
     @cached_property
     def object_vocabulary(self) -> frozenset[str]:
