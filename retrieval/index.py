@@ -22,7 +22,9 @@ machines, FAISS on one thread; see the retrieval README section):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
 import faiss
@@ -38,6 +40,8 @@ HNSW_M: Final = 32
 HNSW_EF_SEARCH: Final = 128
 HNSW_EF_CONSTRUCTION: Final = 80
 SEARCH_ROWS: Final = 64  # rows fetched per query before folding into entries (>= rows of any one entry)
+CONCURRENT_MIN_ROWS: Final = 20_000  # from this many rows the searches of a query's vectors run concurrently
+_POOL: list[ThreadPoolExecutor] = []  # one worker, made on first use
 
 
 def make_faiss_index(n_rows: int, dim: int, *, kind: str = "auto") -> faiss.Index:
@@ -109,9 +113,63 @@ class EntryIndex:
         return cls(faiss_index=index, row_entry=owners, n_entries=int(owners.max()) + 1)
 
     @property
+    def exact(self) -> bool:
+        """The search is exhaustive (a flat index): the rows it returns are the best ones."""
+        return isinstance(self.faiss_index, faiss.IndexFlat)
+
+    @property
     def dim(self) -> int:
         """Vector dimension."""
         return int(self.faiss_index.d)
+
+    def search_rows(self, query: npt.NDArray[np.float32], k_rows: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+        """The best ``k_rows`` rows (at most all) for one unit-norm query of shape (dim,).
+
+        Returns:
+            ``(scores, rows)``, best first, shapes (k,); scores as float64 (the same values FAISS gave).
+        """
+        k = min(self.faiss_index.ntotal, max(1, k_rows))
+        scores, rows = self.faiss_index.search(np.ascontiguousarray(query.reshape(1, -1), dtype=np.float32), k)
+        keep = rows[0] >= 0
+        return scores[0][keep].astype(np.float64), rows[0][keep].astype(np.int64)
+
+    def search_rows_many(self, queries: npt.NDArray[np.float32], k_rows: int
+                         ) -> list[tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]]:
+        """:meth:`search_rows` for each row of ``queries`` (shape (m, dim)); on a large index two
+        of them run at once (FAISS releases the GIL; each search on one OpenMP thread, as the
+        caller's), so a query's two vectors cost one scan of wall time where a core is free."""
+        if len(queries) < 2 or self.faiss_index.ntotal < CONCURRENT_MIN_ROWS:
+            return [self.search_rows(q, k_rows) for q in queries]
+        if not _POOL:
+            _POOL.append(ThreadPoolExecutor(1, thread_name_prefix="faiss"))
+        threads = faiss.omp_get_max_threads()
+
+        def other(q: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+            faiss.omp_set_num_threads(threads)  # per thread: a new thread would use every core
+            return self.search_rows(q, k_rows)
+
+        futures = [_POOL[0].submit(other, q) for q in queries[1:]]
+        first = self.search_rows(queries[0], k_rows)
+        return [first, *(f.result() for f in futures)]
+
+    @cached_property
+    def rows_of_entry(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        """``(row_ptr, rows)``: entry ``e``'s rows are ``rows[row_ptr[e]:row_ptr[e + 1]]`` (built once)."""
+        order = np.argsort(self.row_entry, kind="stable")
+        counts = np.bincount(self.row_entry, minlength=self.n_entries)
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), order.astype(np.int64)
+
+    def entry_scores(self, query: npt.NDArray[np.float32], entries: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+        """Exact score of each of ``entries`` (its best row's inner product with ``query``), computed
+        from the stored vectors of those entries only (for entries a row search did not reach)."""
+        ptr, rows = self.rows_of_entry
+        out = np.full(len(entries), -1.0)
+        q = np.asarray(query, dtype=np.float32).reshape(-1)
+        for k, e in enumerate(entries):
+            own = rows[ptr[e]:ptr[e + 1]]
+            if len(own):
+                out[k] = float(np.max(self.faiss_index.reconstruct_batch(own) @ q))
+        return out
 
     def search(self, query: npt.NDArray[np.float32], k_entries: int = 2) -> list[tuple[int, float]]:
         """The best ``k_entries`` entries for one unit-norm query vector of shape (dim,).
