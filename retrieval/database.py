@@ -56,7 +56,7 @@ _TOP_OPTIONAL = {"comment"}
 _IMP_KEYS = {"id", "scenario_id", "scenario", "descriptions", "trajectory", "arms", "notes"}
 _IMP_OPTIONAL = frozenset({"aliases", "validation"})
 _ARM_KEYS = {"K", "D", "provenance", "gripper", "gripper_context"}
-_ARM_OPTIONAL = frozenset({"gripper_categories"})
+_ARM_OPTIONAL = frozenset({"gripper_categories", "F_max_N"})
 _GRIP_OPTIONAL = frozenset({"aliases"})
 _PROV_KEYS = {"K", "D"}
 _GRIP_KEYS = {
@@ -199,6 +199,11 @@ def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
         if not isinstance(cats_raw, list) or not cats_raw:
             raise ctx.error(f"{field}.gripper_categories", f"expected null or a non-empty list, got {cats_raw!r}")
         cats = tuple(ctx.choice(c, f"{field}.gripper_categories[{i}]", CATEGORIES) for i, c in enumerate(cats_raw))
+    f_max: float | None = None
+    if raw.get("F_max_N") is not None:
+        f_max = ctx.number(raw["F_max_N"], f"{field}.F_max_N")
+        if f_max <= 0.0:
+            raise ctx.error(f"{field}.F_max_N", f"expected null or a number > 0 [N], got {f_max!r}")
     return ArmGainSpec(
         arm=ARM_NAMES[name],
         K=ctx.vector3(raw["K"], f"{field}.K"),
@@ -208,6 +213,7 @@ def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
         gripper=ctx.choice(raw["gripper"], f"{field}.gripper", GRIPPER_MODES),
         gripper_context=context,
         gripper_categories=cats,
+        F_max_N=f_max,
     )
 
 

@@ -56,6 +56,7 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
         g.gripper_close_rad = float(arm.gripper.close_rad)
         g.gripper_effort_max_nm = float(arm.gripper.effort_max_nm)
         g.gripper_below_floor = bool(arm.gripper.below_floor)
+        g.F_max_N = float(arm.F_max_N)
         msg.arms.append(g)
     msg.num_arms = len(msg.arms)
     return msg

@@ -53,12 +53,15 @@ class ArmResult:
         K: stiffness (x, y, z) [virtual N/m].
         D: damping (x, y, z) [virtual N s/m].
         gripper: the stage-2 result.
+        F_max_N: [N] force limit of the hand (database entry or its category default); 0 = the
+            controller's default (defaults, interpolated sets).
     """
 
     arm: Arm
     K: tuple[float, float, float]
     D: tuple[float, float, float]
     gripper: GripperMatch
+    F_max_N: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

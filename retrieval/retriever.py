@@ -264,7 +264,8 @@ def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: Knowledge
             query=text,
             runner_up=runner,
         )
-    return tuple(ArmResult(arm=a.arm, K=a.K, D=a.D, gripper=matches.get(int(a.arm), _no_gripper())) for a in entry.arms)
+    return tuple(ArmResult(arm=a.arm, K=a.K, D=a.D, gripper=matches.get(int(a.arm), _no_gripper()),
+                           F_max_N=a.force_limit()) for a in entry.arms)
 
 
 class Retriever:

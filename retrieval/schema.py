@@ -20,6 +20,8 @@ from lcm_types.joints import Arm
 __all__ = [
     "ARM_NAMES",
     "CATEGORIES",
+    "CONTACT_F_MAX_DEFAULT_N",
+    "F_MAX_DEFAULT_N",
     "GRIPPER_MODES",
     "GRIPPER_SCHEMA",
     "IMPEDANCE_SCHEMA",
@@ -47,6 +49,13 @@ TRAJECTORIES: Final = frozenset({"follow_surface", "apply_pressure", "dual_place
 # records the evidence); validated in the simulator, not on hardware.
 PROVENANCES: Final = frozenset({"paper_table1", "project_default_unvalidated", "sim_validated"})
 CATEGORIES: Final = frozenset({"rigid", "soft", "deformable", "fragile", "tool"})
+# [N] Default force limit of a hand (ArmGainSpec.F_max_N absent): by the most delicate category the
+# arm may hold in the task (gripper_categories), else CONTACT_F_MAX_DEFAULT_N for a hand that only
+# touches (surfaces, a held tool against a surface). Fragile objects low (the simulated egg breaks at
+# 15 N of squeeze); rigid objects high enough for their weight plus placing them.
+F_MAX_DEFAULT_N: Final[dict[str, float]] = {"fragile": 10.0, "soft": 20.0, "deformable": 20.0, "tool": 25.0,
+                                            "rigid": 40.0}
+CONTACT_F_MAX_DEFAULT_N: Final = 30.0
 # "retrieve": stage 2 picks this arm's gripper entry; "none": the hand holds nothing (stays open).
 GRIPPER_MODES: Final = frozenset({"retrieve", "none"})
 ARM_NAMES: Final[dict[str, Arm]] = {"left": Arm.LEFT, "right": Arm.RIGHT}
@@ -88,6 +97,8 @@ class ArmGainSpec:
         gripper_context: stage-2 context for this arm; ``None`` uses the entry's scenario.
         gripper_categories: object categories this arm can hold in this task (stage 2 searches
             only those; stage 1 uses them as the object signal); ``None`` = any.
+        F_max_N: [N] force limit of this hand in this task (> 0); ``None``: :meth:`force_limit`'s
+            category default.
     """
 
     arm: Arm
@@ -98,6 +109,15 @@ class ArmGainSpec:
     gripper: str
     gripper_context: str | None
     gripper_categories: tuple[str, ...] | None = None
+    F_max_N: float | None = None
+
+    def force_limit(self) -> float:
+        """[N] F_max_N, else the lowest F_MAX_DEFAULT_N of gripper_categories, else CONTACT_F_MAX_DEFAULT_N."""
+        if self.F_max_N is not None:
+            return self.F_max_N
+        if self.gripper_categories:
+            return min(F_MAX_DEFAULT_N[c] for c in self.gripper_categories)
+        return CONTACT_F_MAX_DEFAULT_N
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,7 +18,9 @@ from typing import Any
 from g1_description.gripper import GRIPPER_EFFORT_MAX
 from rt_controller.errors import ConfigError
 
-__all__ = ["ControllerConfig", "load_config"]
+__all__ = ["IMPEDANCE_MODES", "ControllerConfig", "load_config"]
+
+IMPEDANCE_MODES = ("force", "paper")  # see ControllerConfig.impedance_mode
 
 Vec3 = tuple[float, float, float]
 Bounds = tuple[float, float]
@@ -89,6 +91,24 @@ class ControllerConfig:
         accept_interpolated: accept an ``interpolated`` gain set (gains blended by retrieval for an
             unseen task) when it is within its own bounds (``k_range`` / ``d_range``) and the
             configured ones; off (the default): it is rejected like an out-of-distribution set.
+        impedance_mode: ``"force"`` (default): the estimated external force drives the model,
+            M ë + D ė + K e = M ẍ_ref − F_ext / force_scale (the hand yields to contact, K and D set how
+            hard it presses); ``"paper"``: the paper's model as published, driven by the reference only
+            (F_ext is still estimated, published and limited). See :mod:`rt_controller.force_feedback`.
+        force_scale: [N per virtual N] physical force of one virtual-model force unit: the model's
+            K, D, M act as force_scale × K [N/m], × D [N s/m], × M [kg] on the hand (100: the paper's
+            F_virt 0.1-0.33 at 1-3.5 cm reads as 10-33 N, and a 100 kg virtual mass keeps the
+            admittance loop stable against a stiff contact through the estimator lag).
+        force_deadband_n: [N] radial dead band on the force that drives the model (static friction
+            of 0.6 N m per joint and the tau_est noise make a few N of the estimate unknowable).
+        force_max_default_n: [N] force limit of an arm whose gain set carries none (``F_max_N`` 0).
+        force_backoff_speed: [m/s] speed at which the command backs off along F_ext while the limit
+            is exceeded (and returns at once it is 10 % below it).
+        force_hold_s: [s] the limit exceeded this long without a break holds the arm (task aborted).
+        wrench_tau_s: [s] time constant of the momentum observer (its first-order lag), >= dt_nominal.
+        wrench_damping: [m²] damping of the least-squares map from joint residuals to the hand force.
+        wrench_friction_nm: [N m] Coulomb friction per arm joint the estimator corrects for while a
+            joint slides (0.6: Unitree's static friction figure for the G1 arm actuators).
     """
 
     dt_nominal: float = 0.02
@@ -122,6 +142,15 @@ class ControllerConfig:
     trajectory_time_scale: float = 1.0
     allow_default_gains_start: bool = False
     accept_interpolated: bool = False
+    impedance_mode: str = "force"
+    force_scale: float = 100.0
+    force_deadband_n: float = 3.0
+    force_max_default_n: float = 40.0
+    force_backoff_speed: float = 0.05
+    force_hold_s: float = 1.0
+    wrench_tau_s: float = 0.06
+    wrench_damping: float = 1e-3
+    wrench_friction_nm: float = 0.6
     _alpha: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -143,13 +172,18 @@ class ControllerConfig:
         positive = (
             "dt_nominal", "d_rate_max", "pending_max_age_s", "stale_timeout_s", "kp_shoulder_elbow",
             "kp_wrist", "slew_rate_max", "ik_damping", "ik_fail_residual", "trajectory_time_scale",
+            "force_scale", "force_max_default_n", "force_backoff_speed", "force_hold_s", "wrench_damping",
         )
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name}: must be a finite number > 0, got {value!r}")
+        if self.impedance_mode not in IMPEDANCE_MODES:
+            raise ConfigError(f"impedance_mode: one of {IMPEDANCE_MODES}, got {self.impedance_mode!r}")
+        if not (isinstance(self.wrench_tau_s, int | float) and self.wrench_tau_s >= self.dt_nominal):
+            raise ConfigError(f"wrench_tau_s: must be >= dt_nominal ({self.dt_nominal:g} s), got {self.wrench_tau_s!r}")
         for name in ("kd_shoulder_elbow", "kd_wrist", "joint_limit_margin", "ik_rot_weight", "gripper_effort_max",
-                     "gripper_effort_bound"):
+                     "gripper_effort_bound", "force_deadband_n", "wrench_friction_nm"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name}: must be a finite number >= 0, got {value!r}")

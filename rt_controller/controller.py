@@ -13,6 +13,13 @@ recipe (franka ``update()`` style):
     → compliant target x_cmd = x_ref − e_c → workspace clip → IK → joint limits − margin → slew
     → gravity feed-forward → joint command; then advance the impedance model one tick.
 
+External force (:mod:`rt_controller.wrench`, :mod:`rt_controller.force_feedback`): every tick with a
+valid state the momentum observer turns ``tau_est`` into F_ext per hand (published as
+``arm_status_t.F_ext``). During a task, F = F_ext − F_ext at the task start (the tare: a held
+object's weight and the estimator's bias at rest) drives the model in ``impedance_mode = "force"``
+(after a dead band) and is checked against the arm's force limit in both modes: over the limit the
+command backs off along F (``force_limited``); over it for ``force_hold_s`` → hold.
+
 Behaviour before the first valid state: ``MODE_WAIT_STATE``, no joint command is published (the
 robot side keeps its own safe posture), status only. On the first valid state the reference, the
 impedance model and the IK seed are latched from the measured pose (franka ``starting()``).
@@ -53,6 +60,7 @@ from lcm_types.codec import decode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm, ArmJoint
 from rt_controller.config import ControllerConfig
+from rt_controller.force_feedback import deadband, force_limit_step, model_input
 from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
 from rt_controller.gains import GainSet, GainSetError, validate_gain_set
 from rt_controller.ik import DlsIk
@@ -60,6 +68,7 @@ from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretis
 from rt_controller.model import ArmModel
 from rt_controller.safety import clip_workspace, first_non_finite, joint_target_bounds, slew_limit
 from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, closes_gripper, plan
+from rt_controller.wrench import ObserverState, WrenchEstimator
 
 __all__ = ["Controller", "TickInputs", "TickOutput"]
 
@@ -170,6 +179,18 @@ class Controller:
         self.q_rest = np.zeros(14)  # [rad] IK null-space rest posture (latched at seeding)
         self.e = np.zeros((2, 3))  # impedance model error e_c = x_ref - x_cmd [m], at the current tick
         self.de = np.zeros((2, 3))  # [m/s]
+        # --- external force (estimated from tau_est) and force limits
+        self.wrench = WrenchEstimator(self.model, dt=self.dt, tau_s=cfg.wrench_tau_s, damping=cfg.wrench_damping,
+                                      friction_nm=cfg.wrench_friction_nm)
+        self._observer: ObserverState | None = None  # None: latch on the next state
+        self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
+        self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
+        self.F_max = np.full(2, cfg.force_max_default_n)  # [N] limit per arm of the running task
+        self.force_offset = np.zeros((2, 3))  # [m] back-off of x_cmd along F while over the limit
+        self.force_limited = np.zeros(2, dtype=bool)
+        self.force_limited_ticks = np.zeros(2, dtype=np.int64)  # consecutive ticks over the limit
+        self.force_limit_count = 0  # ticks any arm spent over its limit since start
+        self._force_hold_ticks = max(1, math.ceil(cfg.force_hold_s / self.dt - 1e-9))
         # --- command
         self.needs_seed = True
         self.holding = False
@@ -334,6 +355,10 @@ class Controller:
                 if entry is not None and entry.gripper_effort > 0.0:
                     effort = min(effort, entry.gripper_effort)
                 self.grip_effort[arm] = effort
+                self.F_max[arm] = entry.F_max if entry is not None and entry.F_max > 0.0 else self.cfg.force_max_default_n
+        self.F_tare = self.F_ext.copy()
+        self.force_offset = np.zeros((2, 3))
+        self.force_limited_ticks = np.zeros(2, dtype=np.int64)
         pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
         self.task, self.task_start_tick, self.segment_index = traj, tick, -1
         self.plan = plan(traj, start=pos, gripper_start=self.gripper_cmd.copy(), gripper_open=self.grip_open,
@@ -357,6 +382,8 @@ class Controller:
         pos, rot = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))
         self.x_hold, self.R_ref, self.q_rest = pos, rot, q
         self.e, self.de = np.zeros((2, 3)), np.zeros((2, 3))
+        self.force_offset = np.zeros((2, 3))
+        self._observer = None
         self.task, self.segment_index = None, -1
         self.gripper_cmd = np.clip(np.asarray(self._measured().gripper_q, dtype=np.float64), 0.0, GRIPPER_Q_MAX)
         self.q_cmd = q if self.q_cmd is None else slew_limit(q, self.q_cmd, self.slew_step)
@@ -424,13 +451,22 @@ class Controller:
                 self.K, self.D, self.K, self.D, self.M, alpha=cfg.alpha, dt=self.dt)
         else:  # gains constant: the condition's value does not change from tick to tick
             stability = self._steady_check
-        # 4. Reference and compliant target.
+        # 4. External force from tau_est; force limit (back off along F, hold when persistent).
+        q_meas = np.asarray(self._measured().q, dtype=np.float64)
+        x_meas, _, jac = self.model.jacobians(q_meas)
+        F_drive = self._external_force(q_meas, jac)
+        if np.any(self.force_limited_ticks >= self._force_hold_ticks):
+            arm = int(np.argmax(self.force_limited_ticks))
+            return self._hold(tick, _MODE.MODE_HOLD_FAULT,
+                              f"force limit: {Arm(arm).name} |F_ext| {np.linalg.norm(F_drive[arm]):.1f} N > F_max "
+                              f"{self.F_max[arm]:.1f} N for {cfg.force_hold_s:g} s")
+        # 5. Reference and compliant target (the force limit's back-off added to the model's output).
         x_ref, v_ref, a_ref, gripper = self._reference(tick)
-        x_cmd, clipped = clip_workspace(x_ref - self.e, self.ws_lo, self.ws_hi)
+        x_cmd, clipped = clip_workspace(x_ref - self.e + self.force_offset, self.ws_lo, self.ws_hi)
         if clipped.any():  # no wind-up: the model rests on the box face
-            self.e = x_ref - x_cmd
+            self.e = x_ref - x_cmd + self.force_offset
             self.de = np.where(clipped, v_ref, self.de)
-        # 5. IK -> limits -> slew.
+        # 6. IK -> limits -> slew.
         q_last = self.q_cmd
         if q_last is None:  # pragma: no cover - set by _seed()
             raise RuntimeError("no command to slew from")
@@ -445,9 +481,7 @@ class Controller:
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"non-finite computed value: {bad or 'overflow'}")
         dq_des = (q_des - q_last) / self.dt
         self.q_cmd, self.gripper_cmd = q_des, gripper
-        # 6. Telemetry on the measured pose: e = x_ref - x, de = v_ref - v (the paper's definition).
-        q_meas = np.asarray(self._measured().q, dtype=np.float64)
-        x_meas, _, jac = self.model.jacobians(q_meas)
+        # 7. Telemetry on the measured pose: e = x_ref - x, de = v_ref - v (the paper's definition).
         v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], np.asarray(self._measured().dq, dtype=np.float64).reshape(2, 7))
         e_meas, de_meas = x_ref - x_meas, v_ref - v_meas
         arms = self._arm_statuses(x_ref=x_ref, x_cmd=x_cmd, x=x_meas, e=e_meas, de=de_meas, margin=stability.margin,
@@ -455,10 +489,34 @@ class Controller:
         mode = _MODE.MODE_RUNNING if self.task is not None else _MODE.MODE_IDLE
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
-        # 7. Advance the impedance model to the next tick (exact ZOH of ẍ_ref over the tick).
-        nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_ref.ravel(), self._disc(self.K, self.D))
+        # 8. Advance the impedance model to the next tick (exact ZOH of ẍ_ref − F / (s M) held over the tick).
+        a_in = model_input(a_ref, F_drive, self.M, cfg.force_scale) if cfg.impedance_mode == "force" else a_ref
+        nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_in.ravel(), self._disc(self.K, self.D))
         self.e, self.de = nxt.e.reshape(2, 3), nxt.de.reshape(2, 3)
         return TickOutput(command, status)
+
+    def _external_force(self, q: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        """Update F_ext from the measured state; advance the force limit; return the force that drives
+        the model this tick ([N] (2, 3): tared, dead band removed; zero when no task runs)."""
+        st = self._measured()
+        dq = np.asarray(st.dq, dtype=np.float64)
+        tau = np.asarray(st.tau_est, dtype=np.float64)
+        if self._observer is None or not np.all(np.isfinite(tau)):
+            self._observer = self.wrench.start(q, dq, np.nan_to_num(tau)) if np.all(np.isfinite(tau)) else None
+            self.F_ext = np.zeros((2, 3))
+        else:
+            self._observer, est = self.wrench.update(self._observer, q, dq, tau, jac)
+            self.F_ext = est.F_ext
+        if self.task is None:
+            self.force_limited[:] = False
+            self.force_limited_ticks[:] = 0
+            return self._zeros23
+        F = self.F_ext - self.F_tare
+        self.force_offset, self.force_limited = force_limit_step(self.force_offset, F, self.F_max,
+                                                                 step=self.cfg.force_backoff_speed * self.dt)
+        self.force_limited_ticks = np.where(self.force_limited, self.force_limited_ticks + 1, 0)
+        self.force_limit_count += int(self.force_limited.any())
+        return deadband(F, self.cfg.force_deadband_n)
 
     # ---------------------------------------------------------------------------------- outputs
     def _hold(self, tick: int, mode: int, reason: str) -> TickOutput:
@@ -498,6 +556,7 @@ class Controller:
                       margin: np.ndarray, clipped: np.ndarray, residual: np.ndarray) -> list[arm_status_t]:
         """Telemetry of both arms (arrays of shape (2, ...), row = Arm), converted to lists once."""
         F_virt = virtual_force(self.K, self.D, e, de)
+        F_ext_l, F_max_l, limited_l = self.F_ext.tolist(), self.F_max.tolist(), self.force_limited.tolist()
         x_ref_l, x_cmd_l, x_l, e_l, de_l = x_ref.tolist(), x_cmd.tolist(), x.tolist(), e.tolist(), de.tolist()
         F_l, K_l, D_l, grip_l = F_virt.tolist(), self.K.tolist(), self.D.tolist(), self.gripper_cmd.tolist()
         margin_l, clipped_l, residual_l = margin.tolist(), clipped.tolist(), residual.tolist()
@@ -512,6 +571,7 @@ class Controller:
             s.gripper_q_des = float(grip_l[arm])
             s.workspace_clipped = bool(clipped_l[arm])
             s.ik_residual = float(residual_l[arm])
+            s.F_ext, s.F_max, s.force_limited = F_ext_l[arm], float(F_max_l[arm]), bool(limited_l[arm])
             arms.append(s)
         return arms
 

@@ -66,6 +66,7 @@ class ArmGains:
         gripper_close: [rad] gripper "close" target.
         gripper_effort: [N m] gripper effort limit from the gain set; 0 = the controller's default.
         gripper_below_floor: stage 2 found no gripper entry for this arm (grasp tasks are refused).
+        F_max: [N] force limit from the gain set; 0 = the controller's default.
     """
 
     K: np.ndarray
@@ -75,6 +76,7 @@ class ArmGains:
     gripper_close: float
     gripper_effort: float
     gripper_below_floor: bool = False
+    F_max: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,9 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
             raise GainSetError(
                 f"{where}: {arm.name} gripper_effort_max_nm = {g_effort!r} outside [0, {cfg.gripper_effort_bound:g}]"
             )
+        f_max = float(entry.F_max_N)
+        if not (math.isfinite(f_max) and f_max >= 0.0):
+            raise GainSetError(f"{where}: {arm.name} F_max_N = {f_max!r} must be finite and >= 0")
         below = bool(getattr(entry, "gripper_below_floor", False))
         if (below or interpolated) and str(entry.gripper_id):
             raise GainSetError(f"{where}: {arm.name} has gripper_id {entry.gripper_id!r} but "
@@ -191,7 +196,7 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
                     if not lo <= v <= hi:
                         raise GainSetError(f"{where}: interpolated {arm.name} {name}[{i}] = {v:g} outside its "
                                            f"database range [{lo:g}, {hi:g}]")
-        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated)
+        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated, f_max)
     return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out,
                    interpolated=interpolated, sources=sources)
 

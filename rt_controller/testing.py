@@ -12,7 +12,7 @@ __all__ = ["arm_gains", "gain_set", "interpolated_gain_set", "task_command"]
 
 def arm_gains(arm: Arm | int = Arm.RIGHT, K: Sequence[float] = (3.0, 3.0, 3.0), D: Sequence[float] = (2.0, 2.0, 2.0),
               *, gripper_open: float = 0.1, gripper_close: float = 0.9, gripper_id: str = "",
-              gripper_effort: float = 0.0, gripper_below_floor: bool = False) -> arm_gains_t:
+              gripper_effort: float = 0.0, gripper_below_floor: bool = False, F_max_N: float = 0.0) -> arm_gains_t:
     """One arm entry of a gain set."""
     a = arm_gains_t()
     a.arm = int(arm)
@@ -21,6 +21,7 @@ def arm_gains(arm: Arm | int = Arm.RIGHT, K: Sequence[float] = (3.0, 3.0, 3.0), 
     a.gripper_open_rad, a.gripper_close_rad = gripper_open, gripper_close
     a.gripper_effort_max_nm = gripper_effort
     a.gripper_below_floor = gripper_below_floor
+    a.F_max_N = F_max_N
     return a
 
 

@@ -32,6 +32,7 @@ from sim_bridge.motor_law import gripper_torque, motor_torque, slew
 from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
 from sim_bridge.scene_model import build_scene_model, held_pose_in_wrist, weld_name
 from sim_bridge.scenes import LIFT_HEIGHT_M, SceneVariation, sample_variation
+from sim_bridge.torque_sensing import TorqueSensing
 
 __all__ = ["CONTROL_PERIOD_S", "RELEASE_MARGIN_RAD", "G1Sim"]
 
@@ -45,17 +46,20 @@ class G1Sim:
     Args:
         scene: scene name (:func:`sim_bridge.scenes.scene_names`).
         seed: variation seed.
+        sensing: joint friction and ``tau_est`` noise (:mod:`sim_bridge.torque_sensing`; default on).
     """
 
-    def __init__(self, scene: str, seed: int) -> None:
+    def __init__(self, scene: str, seed: int, *, sensing: TorqueSensing | None = None) -> None:
         self.variation: SceneVariation = sample_variation(scene, seed)
+        self.sensing = sensing or TorqueSensing()
         self.model = build_scene_model(self.variation)
-        self.data = mujoco.MjData(self.model)
         m = self.model
-        self.n_substeps = round(CONTROL_PERIOD_S / m.opt.timestep)
         arm_joints = [m.joint(n) for n in ARM_JOINT_NAMES]
         self._arm_qadr = np.array([j.qposadr[0] for j in arm_joints])
         self._arm_dadr = np.array([j.dofadr[0] for j in arm_joints])
+        m.dof_frictionloss[self._arm_dadr] = self.sensing.arm_friction_nm
+        self.data = mujoco.MjData(self.model)
+        self.n_substeps = round(CONTROL_PERIOD_S / m.opt.timestep)
         self._arm_act = np.array([m.actuator(n).id for n in ARM_JOINT_NAMES])
         self._tau_limit = np.array([m.actuator(n).ctrlrange[1] for n in ARM_JOINT_NAMES])
         grip_joints = [m.joint(GRIPPER_JOINT[a]) for a in Arm]
@@ -131,6 +135,8 @@ class G1Sim:
         self.egg_broken = False
         self.egg_peak_force = 0.0
         self.last_arm_tau = np.zeros(NUM_ARM_JOINTS)
+        # tau_est noise: one generator per episode, seeded by the scene seed (same episode, same noise).
+        self._tau_rng = np.random.default_rng([int(self.variation.seed), 0x7A0E])
 
     # ---------------------------------------------------------- RobotSide API
     def write_command(self, command: MotorCommand) -> MotorCommand:
@@ -181,7 +187,10 @@ class G1Sim:
         msg.command_seq = self._command.seq
         msg.q = d.qpos[self._arm_qadr].tolist()
         msg.dq = d.qvel[self._arm_dadr].tolist()
-        msg.tau_est = d.actuator_force[self._arm_act].tolist()
+        tau = d.actuator_force[self._arm_act]
+        if self.sensing.tau_noise_nm > 0.0:
+            tau = tau + self._tau_rng.normal(0.0, self.sensing.tau_noise_nm, NUM_ARM_JOINTS)
+        msg.tau_est = tau.tolist()
         msg.gripper_q = d.qpos[self._grip_qadr].tolist()
         msg.gripper_dq = d.qvel[self._grip_dadr].tolist()
         msg.gripper_effort = d.actuator_force[self._grip_act].tolist()
@@ -235,10 +244,14 @@ class G1Sim:
             return False
         return bool(self.data.xpos[self._object_bodies[target]][2] - self._start_z[target] >= LIFT_HEIGHT_M)
 
-    def holding(self) -> dict[Arm, str]:
-        """What each hand holds: the welded object, else any free object that both jaws touch and is off the table."""
+    def holding(self, records: list[ContactRecord] | None = None) -> dict[Arm, str]:
+        """What each hand holds: the welded object, else any free object that both jaws touch and is off the table.
+
+        Args:
+            records: this instant's :meth:`contact_records` when the caller has them already.
+        """
         held: dict[Arm, str] = {arm: self.variation.held_by(arm).name for arm in self._welds}  # type: ignore[union-attr]
-        records = self.contact_records()
+        records = self.contact_records() if records is None else records
         for arm in Arm:
             if arm in held:
                 continue
@@ -251,10 +264,10 @@ class G1Sim:
                     held[arm] = name
         return held
 
-    def scene_description(self) -> dict[str, object]:
+    def scene_description(self, records: list[ContactRecord] | None = None) -> dict[str, object]:
         """The JSON-able scene description the scene-oracle perception backend reads."""
         tpl = self.variation.template
-        held = self.holding()
+        held = self.holding(records)
         objects = []
         for o in self.variation.objects:
             p = self.object_position(o.name)
@@ -268,6 +281,35 @@ class G1Sim:
                 "hands": {_side(a): held.get(a) for a in Arm},
                 "egg_broken": self.egg_broken}
 
+    def hand_external_forces(self, records: list[ContactRecord] | None = None) -> np.ndarray:
+        """[N] Net external force the environment applies on each hand *and what it holds*, world frame.
+
+        Per arm: the sum of every contact force on the hand's bodies and on the object it holds
+        (:meth:`holding`: welded, or pinched by both jaws off the table) from any other entity
+        (table, surface, plate, other objects, the robot's body), plus the held object's weight.
+        The gripper's internal squeeze on the held object cancels (both sides are "mine"). This is
+        what a wrist force sensor on the hand would measure, less the hand's own weight and inertia,
+        and what a joint-torque estimator can see at most.
+
+        Returns:
+            shape (2, 3), row = Arm.
+        """
+        m = self.model
+        records = self.contact_records() if records is None else records
+        held = self.holding(records)
+        out = np.zeros((2, 3))
+        for arm in Arm:
+            mine = {"left_hand" if arm == Arm.LEFT else "right_hand"}
+            if arm in held:
+                mine.add(held[arm])
+                out[arm] += m.body_subtreemass[self._object_bodies[held[arm]]] * m.opt.gravity
+            for r in records:
+                if r.entity_a in mine and r.entity_b not in mine:
+                    out[arm] += r.force_on_a
+                elif r.entity_b in mine and r.entity_a not in mine:
+                    out[arm] -= r.force_on_a
+        return out
+
     def ground_truth(self) -> sim_ground_truth_t:
         """The ``sim_ground_truth_t`` of the current state (``state_seq`` left 0 for the caller)."""
         d = self.data
@@ -278,20 +320,9 @@ class G1Sim:
         msg.state_seq = 0
         msg.scene = self.variation.scene
         msg.seed = self.variation.seed
-        hand_force = []
-        for arm in Arm:
-            hand = "left_hand" if arm == Arm.LEFT else "right_hand"
-            mine = {hand}
-            if arm in self._welds:
-                mine.add(self.variation.held_by(arm).name)  # type: ignore[union-attr]
-            total = np.zeros(3)
-            for r in records:
-                if r.entity_a in mine and r.entity_b not in mine:
-                    total += r.force_on_a
-                elif r.entity_b in mine and r.entity_a not in mine:
-                    total -= r.force_on_a
-            hand_force.append(float(np.linalg.norm(total)))
-        msg.hand_contact_force = hand_force
+        external = self.hand_external_forces(records)
+        msg.hand_external_force = external.ravel().tolist()
+        msg.hand_contact_force = np.linalg.norm(external, axis=1).tolist()
         msg.contacts = []
         for c in agg:
             ct = contact_t()
@@ -313,7 +344,7 @@ class G1Sim:
         msg.egg_peak_force = float(self.egg_peak_force)
         msg.egg_break_force = float(EGG_BREAK_FORCE_N)
         msg.object_lifted = self.object_lifted()
-        msg.scene_description = json.dumps(self.scene_description(), sort_keys=True)
+        msg.scene_description = json.dumps(self.scene_description(records), sort_keys=True)
         return msg
 
 

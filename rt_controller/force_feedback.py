@@ -1,0 +1,102 @@
+"""Force feedback into the impedance model, and the per-arm force limit, as pure functions.
+
+Force-feedback mode (``ControllerConfig.impedance_mode = "force"``)
+--------------------------------------------------------------------
+The paper's model per axis, with the estimated external force as its input:
+
+    M ë_c + D ė_c + K e_c = M ẍ_ref − F / s,       e_c = x_ref − x_cmd,
+
+where F is the force the environment applies on the hand (:mod:`rt_controller.wrench`, tared at
+the task start, dead band removed) and s = ``force_scale`` [N per virtual N]. In physical units
+this is the admittance (s M) δ̈ + (s D) δ̇ + (s K) δ = F for the deviation δ = x_cmd − x_ref of
+the command from the reference: the hand yields along F, and at rest on a contact it presses with
+F = s K × (how far the reference lies past the contact, less the servo's own deflection). The
+database keeps the paper's virtual gains; s = 100 maps them to 200-600 N/m (K 2-6), 100-300 N s/m
+and a 100 kg virtual mass. Why 100: (1) it reads the paper's reported F_virt of 0.1-0.33 at
+1-3.5 cm errors as 10-33 N, the range of the contact forces of its tasks; (2) the natural
+frequency and damping ratio of the model do not depend on s (√(K/M), D / 2√(KM)), so the
+reference lag the paper reports (Table 1) is unchanged; (3) a heavy virtual mass is what keeps an
+admittance loop stable against a stiff contact when the force is measured with a lag (the
+observer's 60 ms plus a tick): the contact closes a loop of stiffness k_env around the model, and
+with s D = 100-300 N s/m ≫ k_env × lag (≈ 1000 N/m × 0.08 s) that loop stays well damped.
+
+The input enters the exact ZOH update as a held acceleration (a_ref − F / (s M) over the tick),
+so the discretisation stays exact. Passivity: with constant gains the model is a passive map from
+F to the command velocity (storage V = ½ s (M ė² + K e²), V̇ = −s D ė² + δ̇ · F ≤ δ̇ · F). A
+varying gain adds ½ s K̇ e² to V̇: lowering K only removes energy; raising it is what the
+Kronander–Billard rate limit of :mod:`rt_controller.gain_schedule` bounds (K̇ + α Ḋ − 2 α K ≤ 0,
+D − α M ≻ 0), which makes the unforced model exponentially stable, hence the forced one
+input-to-state stable: a bounded F gives a bounded e (|e| ≤ sup |F| / (s K_min) at rest), and the
+force limit below bounds F.
+
+Force limit
+-----------
+Per arm an upper bound F_max [N] on |F| (``arm_gains_t.F_max_N``, else
+``force_max_default_n``). While |F| > F_max the command stops driving into the contact: an offset
+added to x_cmd grows along F̂ (away from what pushes) at ``force_backoff_speed``; once |F| falls
+10 % below F_max the offset returns toward zero at the same speed (so the hand presses again, at
+most to about F_max). Exceeding the limit for ``force_hold_s`` without a break holds the arm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["LIMIT_RELEASE_FRACTION", "deadband", "force_limit_step", "model_input"]
+
+LIMIT_RELEASE_FRACTION = 0.9  # the back-off returns once |F| < this × F_max
+
+
+def deadband(F: np.ndarray, band: float) -> np.ndarray:
+    """Radial dead band: F (1 − band / |F|) when |F| > band, else 0 (continuous in F).
+
+    Args:
+        F: [N] forces, shape (n, 3).
+        band: [N] >= 0.
+
+    Returns:
+        [N] shape (n, 3).
+    """
+    norm = np.linalg.norm(F, axis=-1, keepdims=True)
+    scale = np.where(norm > band, 1.0 - band / np.maximum(norm, 1e-300), 0.0)
+    return F * scale
+
+
+def model_input(a_ref: np.ndarray, F: np.ndarray, M: np.ndarray, scale: float) -> np.ndarray:
+    """The acceleration the impedance model is driven with: a_ref − F / (scale M).
+
+    Args:
+        a_ref: [m/s²] reference accelerations, shape (n, 3).
+        F: [N] driving forces (environment on hand), shape (n, 3).
+        M: [virtual kg] mass per axis, shape (3,).
+        scale: [N per virtual N] ``force_scale``.
+
+    Returns:
+        [m/s²] shape (n, 3).
+    """
+    return a_ref - F / (scale * M)
+
+
+def force_limit_step(offset: np.ndarray, F: np.ndarray, F_max: np.ndarray, *, step: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """One tick of the force limit's back-off offset.
+
+    Args:
+        offset: [m] current offset of x_cmd per arm, shape (n, 3).
+        F: [N] force per arm, shape (n, 3).
+        F_max: [N] limit per arm, shape (n,) (> 0).
+        step: [m] back-off distance per tick (speed × dt).
+
+    Returns:
+        (new offset (n, 3), limited (n,) bool: |F| > F_max this tick).
+    """
+    norm = np.linalg.norm(F, axis=-1)
+    limited = norm > F_max
+    out = offset.copy()
+    for i in range(len(F)):
+        if limited[i]:
+            out[i] = offset[i] + step * F[i] / norm[i]
+        elif norm[i] < LIMIT_RELEASE_FRACTION * F_max[i]:
+            size = float(np.linalg.norm(offset[i]))
+            out[i] = offset[i] * (max(0.0, size - step) / size) if size > 0.0 else offset[i]
+    return out, limited
