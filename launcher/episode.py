@@ -252,7 +252,8 @@ def _summarise(res: EpisodeResult, ls: _Listener, used: set[int], out: Any) -> N
                 continue  # an arm the task does not use holds still; its figures mean nothing
             name = ARM_NAMES[Arm(a.arm)]
             force = float(gt.hand_contact_force[a.arm]) if gt is not None else 0.0
-            recs.setdefault(name, EpisodeRecorder()).add(a, force)
+            vec = list(gt.hand_external_force[3 * a.arm:3 * a.arm + 3]) if gt is not None else None
+            recs.setdefault(name, EpisodeRecorder()).add(a, force, vec)
     outcome = judge(res.scene, [Sample(st.segment, gt) for st, gt in running if gt is not None])
     if not res.success_reason:
         res.success, res.success_reason = outcome.success, outcome.reason
@@ -261,10 +262,12 @@ def _summarise(res: EpisodeResult, ls: _Listener, used: set[int], out: Any) -> N
         m = arm_metrics(rec)
         res.arms[name] = asdict(m)
         res.series[name] = {"x_ref": rec.x_ref, "x": rec.x, "e": rec.e, "F_virt": rec.F_virt,
-                            "contact_force": [[c] for c in rec.contact_force]}
+                            "contact_force": [[c] for c in rec.contact_force], "F_ext": rec.F_ext,
+                            "F_true": rec.F_true}
         print(f"  {name:>5} arm: K_z {m.K_z:g}  D_z {m.D_z:g}  mean|e_z| {m.mean_abs_e_z_m * 100:.2f} cm  "
               f"max|e_z| {m.max_abs_e_z_m * 100:.2f} cm  max|F_virt,z| {m.max_abs_F_virt_z:.3f}  "
               f"peak contact {m.max_contact_force_N:.1f} N  corr(|F_virt|, contact) {m.f_virt_contact_corr:.2f}  "
+              f"corr(|F_ext|, contact) {m.f_ext_contact_corr:.2f}  F_ext rms error {m.f_ext_rms_error_N:.1f} N  "
               f"({m.ticks} ticks)", file=out)
     if res.faults:
         print(f"  controller faults: {res.faults}", file=out)

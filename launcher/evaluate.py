@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import itertools
 import json
 import math
 import os
@@ -104,6 +105,8 @@ def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, lo
                     "K_z": m["K_z"], "D_z": m["D_z"], "mean_abs_e_z_m": m["mean_abs_e_z_m"],
                     "max_abs_e_z_m": m["max_abs_e_z_m"], "max_abs_F_virt_z": m["max_abs_F_virt_z"],
                     "max_contact_force_N": m["max_contact_force_N"], "f_virt_contact_corr": m["f_virt_contact_corr"],
+                    "f_ext_contact_corr": m["f_ext_contact_corr"], "f_ext_rms_error_N": m["f_ext_rms_error_N"],
+                    "contact_ticks": m["contact_ticks"],
                     "success": bool(res["success"]), "success_reason": res["success_reason"], "ticks": m["ticks"],
                 })
             if not res["arms"]:
@@ -237,6 +240,111 @@ def _plots(out: Path, episodes: dict[str, Any], retrieval: dict[str, Any]) -> li
     return made
 
 
+# -- external force figures and the K sweep -------------------------------------------------------
+CONTACT_ROW_MIN_TICKS = 5  # a row "has contact" when the true external force exceeded 1 N on this many ticks
+
+
+def _median(values: list[float]) -> float:
+    vals = sorted(v for v in values if v is not None and not math.isnan(v))
+    if not vals:
+        return float("nan")
+    n = len(vals)
+    return vals[n // 2] if n % 2 else 0.5 * (vals[n // 2 - 1] + vals[n // 2])
+
+
+def _force_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Medians over the rows with contact (>= CONTACT_ROW_MIN_TICKS contact ticks) and the peak force."""
+    contact = [r for r in rows if r.get("contact_ticks", 0) >= CONTACT_ROW_MIN_TICKS]
+    return {"contact_rows": len(contact),
+            "median_f_ext_contact_corr": _median([r.get("f_ext_contact_corr") for r in contact]),
+            "median_f_ext_rms_error_N": _median([r.get("f_ext_rms_error_N") for r in contact]),
+            "median_f_virt_contact_corr": _median([r.get("f_virt_contact_corr") for r in contact]),
+            "max_contact_force_N": max((r.get("max_contact_force_N", 0.0) for r in rows), default=0.0)}
+
+
+def _force_summary(rows: list[dict[str, Any]], meta: dict[str, Any]) -> list[str]:
+    s = _force_stats(rows)
+    return [f"Controller impedance mode **{meta.get('impedance_mode', '?')}**. Over the {s['contact_rows']} rows with "
+            f"contact (true external force > 1 N on >= {CONTACT_ROW_MIN_TICKS} ticks): median corr(|F_ext|, contact) "
+            f"{s['median_f_ext_contact_corr']:.2f}, median F_ext rms error {s['median_f_ext_rms_error_N']:.1f} N, "
+            f"median corr(|F_virt|, contact) {s['median_f_virt_contact_corr']:.2f}; largest peak contact force "
+            f"{s['max_contact_force_N']:.1f} N. Contact force = |net external force on the hand and what it holds| "
+            "(every contact from another entity + the held object's weight; the grip's squeeze cancels)."]
+
+
+K_SWEEP_K_Z = (2.0, 5.0, 10.0)
+
+
+def run_k_sweep(seeds: list[int], modes: tuple[str, ...] = ("force", "paper"), log: Any = None) -> list[dict[str, Any]]:
+    """apply_pressure at K_z = 2, 5, 10 (paper units; D_z the database's), in process (``run_task_episode``).
+
+    Per (mode, K_z): the mean over seeds of the mean true contact force over the contact ticks
+    (> 1 N) of the task, and the peak over seeds."""
+    from launcher.sim_episode import run_task_episode
+    from rt_controller.config import ControllerConfig
+
+    out = []
+    for mode in modes:
+        for k_z in K_SWEEP_K_Z:
+            means, peaks, d_z = [], [], float("nan")
+
+            def adjust(gs: Any, k_z: float = k_z) -> None:
+                for a in gs.arms:
+                    a.K = [a.K[0], a.K[1], k_z]
+
+            for seed in seeds:
+                rec = run_task_episode("apply_pressure", seed, cfg=ControllerConfig(impedance_mode=mode), adjust=adjust)
+                arm = next(int(a.arm) for a in rec.gain_set.arms)
+                d_z = float(rec.gain_set.arms[0].D[2])
+                f = [float(s.gt.hand_contact_force[arm]) for s in rec.samples]
+                c = [v for v in f if v > 1.0]
+                means.append(sum(c) / len(c) if c else 0.0)
+                peaks.append(max(f, default=0.0))
+                if log is not None:
+                    print(f"  k_sweep {mode} K_z {k_z:g} seed {seed}: mean {means[-1]:.1f} N peak {peaks[-1]:.1f} N "
+                          f"({'ok' if rec.outcome.success else 'FAIL'})", file=log, flush=True)
+            out.append({"mode": mode, "K_z": k_z, "D_z": d_z, "seeds": list(seeds),
+                        "mean_contact_force_N": sum(means) / len(means), "peak_contact_force_N": max(peaks),
+                        "per_seed_mean_N": means, "per_seed_peak_N": peaks})
+    return out
+
+
+def _k_sweep_lines(sweep: list[dict[str, Any]] | None) -> list[str]:
+    if not sweep:
+        return []
+    lines = ["## K sweep (apply_pressure, in process, 3 seeds)", "",
+             "| mode | K_z | D_z | mean contact force [N] | peak contact force [N] |", "|---|---|---|---|---|"]
+    lines += [f"| {r['mode']} | {r['K_z']:g} | {r['D_z']:g} | {r['mean_contact_force_N']:.1f} | "
+              f"{r['peak_contact_force_N']:.1f} |" for r in sweep]
+    for mode in sorted({r["mode"] for r in sweep}):
+        m = [r["mean_contact_force_N"] for r in sweep if r["mode"] == mode]
+        rising = all(b > a for a, b in itertools.pairwise(m))
+        lines.append(f"\n{mode}: mean contact force {'rises strictly' if rising else 'does NOT rise strictly'} with K_z.")
+    return lines
+
+
+def _k_sweep_plot(out: Path, sweep: list[dict[str, Any]]) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for mode in sorted({r["mode"] for r in sweep}):
+        rs = [r for r in sweep if r["mode"] == mode]
+        ax.plot([r["K_z"] for r in rs], [r["mean_contact_force_N"] for r in rs], "o-", label=f"{mode}: mean")
+        ax.plot([r["K_z"] for r in rs], [r["peak_contact_force_N"] for r in rs], "x--", label=f"{mode}: peak")
+    ax.set_xlabel("K_z [virtual N/m]")
+    ax.set_ylabel("contact force [N]")
+    ax.set_title("apply_pressure: contact force vs K_z")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    name = "k_sweep.png"
+    fig.savefig(out / name, dpi=100)
+    plt.close(fig)
+    return name
+
+
 def _fmt(v: Any, scale: float = 1.0, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "–"
@@ -248,16 +356,21 @@ def write_report(out: Path, rows: list[dict[str, Any]], retrieval: dict[str, Any
     """``eval.json``, ``eval.md`` and the plots under ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     plots = _plots(out, episodes, retrieval)
-    (out / "eval.json").write_text(json.dumps({"meta": meta, "table1": rows, "retrieval": retrieval, "plots": plots},
+    sweep = meta.pop("k_sweep", None)
+    if sweep:
+        plots.append(_k_sweep_plot(out, sweep))
+    (out / "eval.json").write_text(json.dumps({"meta": meta, "table1": rows, "retrieval": retrieval, "plots": plots,
+                                               "k_sweep": sweep, "force_summary": _force_stats(rows)},
                                               indent=1, default=float))
+    meta = {**meta, "k_sweep": sweep}
     lines = [
         "# Evaluation in simulation", "",
         f"Generated by `make eval` ({meta['command']}) on {meta['date']}; perception backend "
         f"**{retrieval['backend']}**{' (ORACLE: ground truth, not a VLM)' if retrieval['is_oracle'] else ''}.", "",
         "## Table 1 reproduced (sim)", "",
         "| task | seed | arm | K_z | D_z | mean abs e_z [cm] | max abs e_z [cm] | max abs F_virt,z | peak contact [N] "
-        "| corr(F_virt, contact) | success | paper mean / max e_z [cm], max F |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| corr(F_virt, contact) | corr(F_ext, contact) | F_ext rms err [N] | success | paper mean / max e_z [cm], max F |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         paper = PAPER_TABLE1.get((r["task"], r["arm"]))
@@ -266,10 +379,13 @@ def write_report(out: Path, rows: list[dict[str, Any]], retrieval: dict[str, Any
                      f"{_fmt(r.get('D_z'), digits=1)} | "
                      f"{_fmt(r.get('mean_abs_e_z_m'), 100, 2)} | {_fmt(r.get('max_abs_e_z_m'), 100, 2)} | "
                      f"{_fmt(r.get('max_abs_F_virt_z'))} | {_fmt(r.get('max_contact_force_N'), digits=1)} | "
-                     f"{_fmt(r.get('f_virt_contact_corr'), digits=2)} | {'yes' if r['success'] else '**no**'} | {ptxt} |")
+                     f"{_fmt(r.get('f_virt_contact_corr'), digits=2)} | {_fmt(r.get('f_ext_contact_corr'), digits=2)} | "
+                     f"{_fmt(r.get('f_ext_rms_error_N'), digits=1)} | {'yes' if r['success'] else '**no**'} | {ptxt} |")
     within = [r for r in rows if r.get("max_abs_e_z_m") is not None and r["max_abs_e_z_m"] <= PAPER_MAX_E_Z_M]
     lines += ["", f"{len(within)}/{len(rows)} rows within the paper's band (max |e_z| ≤ 3.5 cm); "
               f"{sum(r['success'] for r in rows)}/{len(rows)} rows succeeded.", "",
+              *_force_summary(rows, meta), "",
+              *_k_sweep_lines(meta.get("k_sweep")), "",
               "## Retrieval over seeded image variations", "",
               f"{retrieval['correct']}/{retrieval['total']} correct ({retrieval['note']}): task scenes "
               f"{retrieval.get('task_correct', '-')}/{retrieval.get('task_total', '-')} (label, task entry and gripper "
@@ -292,6 +408,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", default="simcnn",
                         help="perception backend: simcnn[:WEIGHTS] | oracle | molmo[:DIR] | local:DIR")
     parser.add_argument("--no-recordings", action="store_true", help="no Rerun recording of each task's seed-0 episode")
+    parser.add_argument("--k-sweep-seeds", type=int, default=3, help="seeds of the apply_pressure K_z sweep (0: none)")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -311,6 +428,12 @@ def main(argv: list[str] | None = None) -> int:
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs,
             "recordings": [] if args.no_recordings else [name for s in scenes
                                                          if (args.out / (name := f"{s}_seed0.rrd")).exists()]}
+    from rt_controller.config import ControllerConfig
+
+    meta["impedance_mode"] = ControllerConfig().impedance_mode
+    if args.k_sweep_seeds > 0:
+        print(f"K sweep: apply_pressure K_z {K_SWEEP_K_Z} x {args.k_sweep_seeds} seeds x 2 modes (in process)", file=log)
+        meta["k_sweep"] = run_k_sweep(list(range(args.k_sweep_seeds)), log=log)
     write_report(args.out, rows, retrieval, episodes, meta)
     n_ok = sum(r["success"] for r in rows)
     print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "

@@ -12,7 +12,9 @@ import numpy as np
 
 from lcm_types.joints import Arm
 
-__all__ = ["ArmMetrics", "EpisodeRecorder", "arm_metrics", "pearson"]
+__all__ = ["CONTACT_THRESHOLD_N", "ArmMetrics", "EpisodeRecorder", "arm_metrics", "pearson"]
+
+CONTACT_THRESHOLD_N = 1.0  # [N] a tick is a contact tick when the true external force on the hand is above this
 
 
 @dataclass(frozen=True)
@@ -25,9 +27,16 @@ class ArmMetrics:
         mean_abs_e_z_m: [m] mean |e_z| over the task's ticks.
         max_abs_e_z_m: [m] max |e_z|.
         max_abs_F_virt_z: [virtual N] max |F_virt,z| (paper: "arb." units).
-        max_contact_force_N: [N] peak magnitude of the real contact force on the hand (sim only).
-        f_virt_contact_corr: Pearson correlation of |F_virt| and the contact force magnitude over
+        max_contact_force_N: [N] peak over the task of |net external force on the hand and what it
+            holds| (``sim_ground_truth_t.hand_external_force``: every contact force from another
+            entity plus the held object's weight; the grip's internal squeeze cancels) (sim only).
+        f_virt_contact_corr: Pearson correlation of |F_virt| and that force's magnitude over
             the task (nan when either is constant).
+        f_ext_contact_corr: Pearson correlation of |F_ext| (the controller's estimate) and the same
+            ground truth magnitude over the task (nan when either is constant).
+        f_ext_rms_error_N: [N] RMS of |F_ext − F_true| (vector error) over the contact ticks (true
+            magnitude > CONTACT_THRESHOLD_N); nan without contact ticks.
+        contact_ticks: number of contact ticks.
         ticks: number of samples.
     """
 
@@ -39,6 +48,9 @@ class ArmMetrics:
     max_contact_force_N: float
     f_virt_contact_corr: float
     ticks: int
+    f_ext_contact_corr: float = float("nan")
+    f_ext_rms_error_N: float = float("nan")
+    contact_ticks: int = 0
 
 
 def pearson(a: np.ndarray, b: np.ndarray) -> float:
@@ -59,9 +71,12 @@ class EpisodeRecorder:
     contact_force: list[float] = field(default_factory=list)  # [N], aligned with e (0 when unknown)
     x_ref: list[list[float]] = field(default_factory=list)  # [m]
     x: list[list[float]] = field(default_factory=list)  # [m]
+    F_ext: list[list[float]] = field(default_factory=list)  # [N] estimate (arm_status_t.F_ext)
+    F_true: list[list[float]] = field(default_factory=list)  # [N] ground truth vector (zeros when unknown)
 
-    def add(self, arm_status: object, contact_force_n: float) -> None:
-        """Append one tick of an ``arm_status_t`` and the hand's contact force [N]."""
+    def add(self, arm_status: object, contact_force_n: float, external_force: list[float] | None = None) -> None:
+        """Append one tick of an ``arm_status_t``, the hand's true external force magnitude [N] and,
+        when known, its vector [N] (world)."""
         s = arm_status
         self.e.append(list(s.e))  # type: ignore[attr-defined]
         self.F_virt.append(list(s.F_virt))  # type: ignore[attr-defined]
@@ -70,6 +85,8 @@ class EpisodeRecorder:
         self.x_ref.append(list(s.x_ref))  # type: ignore[attr-defined]
         self.x.append(list(s.x))  # type: ignore[attr-defined]
         self.contact_force.append(float(contact_force_n))
+        self.F_ext.append(list(getattr(s, "F_ext", (0.0, 0.0, 0.0))))
+        self.F_true.append(list(external_force) if external_force is not None else [0.0, 0.0, 0.0])
 
 
 def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
@@ -79,6 +96,9 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
     e = np.asarray(rec.e)
     f = np.asarray(rec.F_virt)
     contact = np.asarray(rec.contact_force)
+    f_ext, f_true = np.asarray(rec.F_ext), np.asarray(rec.F_true)
+    in_contact = contact > CONTACT_THRESHOLD_N
+    err = np.linalg.norm(f_ext[in_contact] - f_true[in_contact], axis=1)
     return ArmMetrics(
         K_z=float(rec.K[-1][2]),
         D_z=float(rec.D[-1][2]),
@@ -88,6 +108,9 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
         max_contact_force_N=float(np.max(contact)) if len(contact) else 0.0,
         f_virt_contact_corr=pearson(np.linalg.norm(f, axis=1), contact),
         ticks=len(e),
+        f_ext_contact_corr=pearson(np.linalg.norm(f_ext, axis=1), contact),
+        f_ext_rms_error_N=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
+        contact_ticks=int(in_contact.sum()),
     )
 
 

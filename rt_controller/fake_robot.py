@@ -41,6 +41,7 @@ class FakeRobot:
         self.tracking, self.dt = tracking, dt
         self.seq = 0
         self.command_seq = -1
+        self.tau = np.zeros(14)  # [N m] reported tau_est: the last command's feed-forward (no contact, no friction)
 
     def apply(self, cmd: joint_command_t) -> None:
         """Move toward a command."""
@@ -50,6 +51,7 @@ class FakeRobot:
         self.q = q_new
         self.gripper_q = np.asarray(cmd.gripper_q_des, dtype=float).copy()
         self.command_seq = cmd.seq
+        self.tau = np.asarray(cmd.tau_ff, dtype=float).copy()
 
     def state(self) -> robot_state_t:
         """The next state message (seq increases by one per call)."""
@@ -57,7 +59,7 @@ class FakeRobot:
         msg.utime = round(self.seq * self.dt * 1e6)
         msg.seq = self.seq
         msg.command_seq = self.command_seq
-        msg.q, msg.dq, msg.tau_est = self.q.tolist(), self.dq.tolist(), [0.0] * 14
+        msg.q, msg.dq, msg.tau_est = self.q.tolist(), self.dq.tolist(), self.tau.tolist()
         msg.gripper_q, msg.gripper_dq, msg.gripper_effort = self.gripper_q.tolist(), [0.0, 0.0], [0.0, 0.0]
         msg.source = robot_state_t.SOURCE_SIM
         msg.fault, msg.fault_reason = False, ""

@@ -306,7 +306,9 @@ def test_ik_failure_holds(model: ArmModel) -> None:
 # --------------------------------------------------------------------------- limits over tasks
 @pytest.mark.parametrize("name", sorted(TRAJECTORIES))
 def test_every_task_runs_within_joint_limits_slew_and_stability(model: ArmModel, name: str) -> None:
-    rig = Rig(model)
+    # The fake robot is kinematic (its tau_est is the feed-forward, without the torque its accelerations
+    # would take), so force-feedback mode would read its motion as a force: the paper's model here.
+    rig = Rig(model, ControllerConfig(impedance_mode="paper"))
     rig.step()
     first = rig.start(name, K=(4, 4, 4), D=(1.5, 1.5, 1.5))
     assert first.status.task == name
