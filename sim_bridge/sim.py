@@ -137,6 +137,7 @@ class G1Sim:
         self.last_arm_tau = np.zeros(NUM_ARM_JOINTS)
         # tau_est noise: one generator per episode, seeded by the scene seed (same episode, same noise).
         self._tau_rng = np.random.default_rng([int(self.variation.seed), 0x7A0E])
+        self._tau_sum, self._tau_count = np.zeros(NUM_ARM_JOINTS), 0  # motor torque since the last read_state
 
     # ---------------------------------------------------------- RobotSide API
     def write_command(self, command: MotorCommand) -> MotorCommand:
@@ -162,6 +163,8 @@ class G1Sim:
         d.ctrl[self._arm_act] = tau
         d.ctrl[self._grip_act] = tau_g
         self.last_arm_tau = tau
+        self._tau_sum += tau
+        self._tau_count += 1
         mujoco.mj_step(m, d)
         if self._egg_body is not None and not self.egg_broken:
             self._check_egg()
@@ -188,6 +191,9 @@ class G1Sim:
         msg.q = d.qpos[self._arm_qadr].tolist()
         msg.dq = d.qvel[self._arm_dadr].tolist()
         tau = d.actuator_force[self._arm_act]
+        if self.sensing.period_mean and self._tau_count > 0:
+            tau = self._tau_sum / self._tau_count
+        self._tau_sum, self._tau_count = np.zeros(NUM_ARM_JOINTS), 0
         if self.sensing.tau_noise_nm > 0.0:
             tau = tau + self._tau_rng.normal(0.0, self.sensing.tau_noise_nm, NUM_ARM_JOINTS)
         msg.tau_est = tau.tolist()

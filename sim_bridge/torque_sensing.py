@@ -8,9 +8,15 @@ therefore
 
 * sets MuJoCo's ``frictionloss`` (Coulomb friction, solved by the constraint solver: static and
   sliding) of every arm joint to :attr:`TorqueSensing.arm_friction_nm`, and
-* reports ``tau_est`` = the motor torque applied on the last physics step + white Gaussian noise of
-  standard deviation :attr:`TorqueSensing.tau_noise_nm`, drawn from a generator seeded by the
-  scene seed (deterministic: the same episode gives the same measurements).
+* reports ``tau_est`` = the motor torque + white Gaussian noise of standard deviation
+  :attr:`TorqueSensing.tau_noise_nm`, drawn from a generator seeded by the scene seed
+  (deterministic: the same episode gives the same measurements). With
+  :attr:`TorqueSensing.period_mean` (default) the motor torque is its mean over the control period
+  (the 10 physics steps of 2 ms since the last state), what a bridge that decimates the motors'
+  500 Hz reports to 50 Hz by averaging delivers (an anti-alias filter: the PD torque varies within a
+  tick, and a single sample of it is what made the 50 Hz estimate biased during motion, ~3.7 N vs
+  ~2.3 N rms free-space error in a check on apply_pressure seed 0); without it, the torque of the
+  last physics step.
 
 So an estimator fed from ``tau_est`` sees the friction as an unmodelled torque (a dead band of a
 few N at the hand) and the noise, as on the robot. Both are on by default; :meth:`TorqueSensing.ideal`
@@ -39,10 +45,12 @@ class TorqueSensing:
     Attributes:
         arm_friction_nm: [N m] MuJoCo ``frictionloss`` of each of the 14 arm joints (>= 0).
         tau_noise_nm: [N m] standard deviation of the white noise added to each ``tau_est`` (>= 0).
+        period_mean: report the motor torque's mean over the control period (else the last sample).
     """
 
     arm_friction_nm: float = ARM_FRICTION_NM
     tau_noise_nm: float = TAU_NOISE_NM
+    period_mean: bool = True
 
     def __post_init__(self) -> None:
         for name in ("arm_friction_nm", "tau_noise_nm"):
@@ -52,5 +60,5 @@ class TorqueSensing:
 
     @staticmethod
     def ideal() -> TorqueSensing:
-        """No noise and Menagerie's own friction: the perfect ``tau_est`` the sim reported before."""
-        return TorqueSensing(arm_friction_nm=MENAGERIE_FRICTION_NM, tau_noise_nm=0.0)
+        """No noise, Menagerie's own friction, the last sample: the ``tau_est`` the sim reported before."""
+        return TorqueSensing(arm_friction_nm=MENAGERIE_FRICTION_NM, tau_noise_nm=0.0, period_mean=False)
