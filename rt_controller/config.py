@@ -149,7 +149,7 @@ class ControllerConfig:
     force_backoff_speed: float = 0.05
     force_hold_s: float = 1.0
     wrench_tau_s: float = 0.06
-    wrench_damping: float = 1e-3
+    wrench_damping: float = 3e-4
     wrench_friction_nm: float = 0.6
     _alpha: float = field(init=False, repr=False, compare=False, default=0.0)
 
