@@ -1,0 +1,152 @@
+"""Force feedback and force limits in the controller (rt_controller.force_feedback + Controller).
+
+The fake robot tracks perfectly; a "push" is made by reporting the motor torques that would hold
+the arm against a force F at the right hand, tau_est = tau_ff − Jᵀ F, so the controller's
+estimator sees F while the robot does not move. The fake robot has no friction and its tau_est
+carries no inertial torque, so the estimator runs without friction correction here and the
+checks leave a few N for the accelerations of the trajectory.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lcm_types import controller_status_t
+from lcm_types.joints import Arm
+from launcher.sim_episode import run_task_episode
+from rt_controller.config import ControllerConfig
+from rt_controller.controller import Controller, TickInputs, TickOutput
+from rt_controller.errors import ConfigError
+from rt_controller.fake_robot import FakeRobot
+from rt_controller.force_feedback import deadband, force_limit_step, model_input
+from rt_controller.model import ArmModel
+from rt_controller.testing import arm_gains, gain_set, task_command
+
+MODE = controller_status_t
+
+
+@pytest.fixture(scope="module")
+def model() -> ArmModel:
+    return ArmModel()
+
+
+class PushRig:
+    """Controller + fake robot whose tau_est carries a push F [N] on the right hand."""
+
+    def __init__(self, model: ArmModel, cfg: ControllerConfig) -> None:
+        cfg = cfg.replace(wrench_friction_nm=0.0)  # the fake robot has no friction
+        self.model, self.c, self.robot, self.tick = model, Controller(cfg, model), FakeRobot(), 0
+        self.push = np.zeros(3)
+
+    def step(self, **kw: list[bytes]) -> TickOutput:
+        st = self.robot.state()
+        _, _, jac = self.model.jacobians(np.asarray(st.q))
+        tau = np.asarray(st.tau_est)
+        tau[7:] -= jac[Arm.RIGHT, :3, :].T @ self.push
+        st.tau_est = tau.tolist()
+        out = self.c.step(self.tick, TickInputs(states=[st.encode()], **kw))
+        self.tick += 1
+        if out.command is not None:
+            self.robot.apply(out.command)
+        return out
+
+    def start(self, f_max: float = 0.0) -> None:
+        self.step()
+        self.step(gain_sets=[gain_set(1, [arm_gains(Arm.RIGHT, (3, 3, 3), (2, 2, 2), F_max_N=f_max)],
+                                      trajectory="follow_surface").encode()])
+        self.step(task_commands=[task_command(1, "follow_surface").encode()])
+
+
+def _x_cmd_after(model: ArmModel, mode: str, push: np.ndarray, ticks: int = 60, **cfg: float) -> tuple[np.ndarray, list[TickOutput]]:
+    rig = PushRig(model, ControllerConfig(impedance_mode=mode, **cfg))
+    rig.start()
+    rig.push = push
+    outs = [rig.step() for _ in range(ticks)]
+    return np.asarray(outs[-1].status.arms[Arm.RIGHT].x_cmd), outs
+
+
+# ------------------------------------------------------------------------------ pure functions
+def test_deadband_is_radial_and_continuous() -> None:
+    F = np.array([[0.0, 0.0, 2.0], [0.0, 3.0, 4.0]])
+    out = deadband(F, 3.0)
+    np.testing.assert_allclose(out[0], 0.0)
+    np.testing.assert_allclose(out[1], F[1] * (1 - 3.0 / 5.0))  # same direction, magnitude |F| - band
+
+
+def test_model_input_turns_force_into_acceleration() -> None:
+    a = model_input(np.zeros((1, 3)), np.array([[0.0, 0.0, 10.0]]), np.ones(3), 100.0)
+    np.testing.assert_allclose(a, [[0.0, 0.0, -0.1]])  # e_c = x_ref - x_cmd decreases: x_cmd goes up
+
+
+def test_force_limit_backs_off_along_the_force_then_returns() -> None:
+    off = np.zeros((1, 3))
+    F_max = np.array([10.0])
+    off, lim = force_limit_step(off, np.array([[0.0, 0.0, 12.0]]), F_max, step=0.001)
+    assert lim[0] and np.allclose(off, [[0.0, 0.0, 0.001]])  # along F (away from what pushes)
+    off2, lim2 = force_limit_step(off, np.array([[0.0, 0.0, 9.5]]), F_max, step=0.001)
+    assert not lim2[0] and np.allclose(off2, off)  # between 0.9 F_max and F_max: stays
+    off3, _ = force_limit_step(off, np.array([[0.0, 0.0, 5.0]]), F_max, step=0.0004)
+    np.testing.assert_allclose(off3, [[0.0, 0.0, 0.0006]])  # well below: returns toward 0
+
+
+# ------------------------------------------------------------------------------------- modes
+def test_unknown_impedance_mode_is_rejected() -> None:
+    with pytest.raises(ConfigError, match="impedance_mode"):
+        ControllerConfig(impedance_mode="admittance")
+
+
+def test_force_mode_yields_to_a_push_and_paper_mode_does_not(model: ArmModel) -> None:
+    push = np.array([0.0, 0.0, 15.0])  # [N] up, below the default limit
+    base_force, _ = _x_cmd_after(model, "force", np.zeros(3))
+    pushed_force, outs = _x_cmd_after(model, "force", push)
+    base_paper, _ = _x_cmd_after(model, "paper", np.zeros(3))
+    pushed_paper, outs_p = _x_cmd_after(model, "paper", push)
+    # The estimate sees the push in both modes (published as F_ext).
+    for o in (outs, outs_p):
+        np.testing.assert_allclose(o[-1].status.arms[Arm.RIGHT].F_ext, push, atol=2.0)
+    # Paper mode: the command ignores it.
+    np.testing.assert_allclose(pushed_paper, base_paper, atol=1e-9)
+    # Force mode: the command yields up by about (|F| - dead band) / (force_scale K) = 12 / 300 m,
+    # and 1.2 s after the push the model (omega 1.7 rad/s, zeta 0.58) has covered most of it.
+    dz = pushed_force[2] - base_force[2]
+    assert 0.02 < dz < 0.06
+    assert abs(pushed_force[0] - base_force[0]) < 0.01 and abs(pushed_force[1] - base_force[1]) < 0.01
+    assert all(o.status.stability_ok for o in outs)
+
+
+# ------------------------------------------------------------------------------- force limit
+def test_force_limit_backs_off_reports_and_holds_when_persistent(model: ArmModel) -> None:
+    push = np.array([0.0, 0.0, 25.0])
+    base, _ = _x_cmd_after(model, "paper", np.zeros(3), ticks=20)
+    rig = PushRig(model, ControllerConfig(impedance_mode="paper", force_hold_s=1.0))
+    rig.start(f_max=20.0)
+    rig.push = push
+    outs = [rig.step() for _ in range(80)]
+    running = [o for o in outs if o.status.mode == MODE.MODE_RUNNING]
+    limited = [o for o in running if o.status.arms[Arm.RIGHT].force_limited]
+    assert limited and limited[0].status.arms[Arm.RIGHT].F_max == 20.0
+    # Backing off: x_cmd rises above where the unpushed run had it (along F, away from the contact).
+    assert running[18].status.arms[Arm.RIGHT].x_cmd[2] > base[2] + 0.01
+    holds = [o for o in outs if o.status.mode == MODE.MODE_HOLD_FAULT]
+    assert holds, "a force over the limit for force_hold_s must hold the arm"
+    assert "force limit" in holds[0].status.fault_reason and "RIGHT" in holds[0].status.fault_reason
+    first_hold = outs.index(holds[0])
+    assert 45 <= first_hold <= 55  # 1 s of limit at 50 Hz after the estimate crossed it
+    assert rig.c.task is None  # the task was aborted
+
+
+def test_gain_set_without_a_limit_uses_the_default(model: ArmModel) -> None:
+    rig = PushRig(model, ControllerConfig(force_max_default_n=33.0))
+    rig.start(f_max=0.0)
+    out = rig.step()
+    assert out.status.arms[Arm.RIGHT].F_max == 33.0
+
+
+# ----------------------------------------------------------------------------------- replay
+def test_force_mode_episode_in_the_sim_is_bit_identical_on_a_second_run() -> None:
+    a = run_task_episode("apply_pressure", 1, cfg=ControllerConfig(impedance_mode="force"))
+    b = run_task_episode("apply_pressure", 1, cfg=ControllerConfig(impedance_mode="force"))
+    assert a.outcome.success
+    assert [t.status.encode() for t in a.ticks] == [t.status.encode() for t in b.ticks]
+    assert max(abs(t.status.arms[Arm.RIGHT].F_ext[2]) for t in a.ticks if t.status.arms) > 3.0  # it felt the ball
