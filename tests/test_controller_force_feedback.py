@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from launcher.sim_episode import run_task_episode
 from lcm_types import controller_status_t
 from lcm_types.joints import Arm
-from launcher.sim_episode import run_task_episode
 from rt_controller.config import ControllerConfig
 from rt_controller.controller import Controller, TickInputs, TickOutput
 from rt_controller.errors import ConfigError
@@ -58,7 +58,8 @@ class PushRig:
         self.step(task_commands=[task_command(1, "follow_surface").encode()])
 
 
-def _x_cmd_after(model: ArmModel, mode: str, push: np.ndarray, ticks: int = 60, **cfg: float) -> tuple[np.ndarray, list[TickOutput]]:
+def _x_cmd_after(model: ArmModel, mode: str, push: np.ndarray, ticks: int = 60,
+                 **cfg: float) -> tuple[np.ndarray, list[TickOutput]]:
     rig = PushRig(model, ControllerConfig(impedance_mode=mode, **cfg))
     rig.start()
     rig.push = push

@@ -33,8 +33,8 @@ def _static_push(model: ArmModel, push: np.ndarray, sensing: TorqueSensing, tick
     sim = G1Sim("follow_surface", 0, sensing=sensing)
     m, d = sim.model, sim.data
     cfg = ControllerConfig()
-    est = WrenchEstimator(model, dt=cfg.dt_nominal, tau_s=cfg.wrench_tau_s, damping=cfg.wrench_damping if damping is None else damping,
-                          friction_nm=sensing.arm_friction_nm)
+    est = WrenchEstimator(model, dt=cfg.dt_nominal, tau_s=cfg.wrench_tau_s,
+                          damping=cfg.wrench_damping if damping is None else damping, friction_nm=sensing.arm_friction_nm)
     tcp_site = sim._tcp_site[Arm.RIGHT]
     body = int(m.site_bodyid[tcp_site])
     state = None
