@@ -94,7 +94,7 @@ def _fill_lowstate(msg: Any, phys: EmulatedG1Physics, tick_ms: int, fault: bool)
     msg.imu_state.quaternion = [1.0, 0.0, 0.0, 0.0]
     for i, motor in enumerate(WAIST_MOTORS):  # the model's waist is welded at 0; report a small real-looking pose
         msg.motor_state[motor].q = WAIST_Q[i]
-    q, dq, tau = phys.q, phys.dq, phys.tau_applied
+    q, dq, tau = phys.q, phys.dq, phys.tau_est()
     for i, motor in enumerate(ARM_MOTORS):
         s = msg.motor_state[motor]
         s.mode = 1

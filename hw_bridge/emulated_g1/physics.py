@@ -17,6 +17,11 @@ Grippers, two ways: a CAN command latches (q_des, effort) for the simulator's pi
 drives the same pincer joint as the Dex1 motor would: the motor PD law ``kp (q - q_m) + kd (dq - dq_m)
 + tau`` in motor coordinates (:mod:`hw_bridge.dex1_mapping`), clipped to :data:`DEX1_MOTOR_TAU_MAX`,
 through the mapping's transmission onto the hinge.
+
+Torque measurement (:mod:`sim_bridge.torque_sensing`, as the MuJoCo bridge): the arm joints have
+``frictionloss`` = ``sensing.arm_friction_nm`` (0.6 N m by default) and :meth:`EmulatedG1Physics.tau_est`
+reports the motor torque of the last step plus white noise (``sensing.tau_noise_nm``, seeded by
+``seed``), as the motors' ``tau_est`` in ``rt/lowstate``.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from hw_bridge.emulated_g1.arm_sdk_blend import MotorTargets, blend
 from hw_bridge.errors import ConfigError
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from sim_bridge.motor_law import gripper_torque, motor_torque
+from sim_bridge.torque_sensing import TorqueSensing
 
 __all__ = ["DEX1_MOTOR_TAU_MAX", "HOME_Q", "ROBOT_HOLD_KD", "ROBOT_HOLD_KP", "EmulatedG1Physics"]
 
@@ -51,13 +57,15 @@ class EmulatedG1Physics:
     Args:
         q0: [rad] shape (14,) initial arm joint positions (default :data:`HOME_Q`, or the scene's start pose).
         scene: a ``sim_bridge`` scene name (table and objects), or ``None`` for the robot alone.
-        seed: the scene variation.
+        seed: the scene variation (and the seed of the tau_est noise).
+        sensing: joint friction and tau_est noise (default: :class:`TorqueSensing` defaults, on).
 
     Raises:
         ConfigError: an unknown scene, or one whose hands start holding an object (not emulated here).
     """
 
-    def __init__(self, q0: np.ndarray | None = None, scene: str | None = None, seed: int = 0) -> None:
+    def __init__(self, q0: np.ndarray | None = None, scene: str | None = None, seed: int = 0, *,
+                 sensing: TorqueSensing | None = None) -> None:
         self.scene = scene
         self._target_body: int | None = None
         self._target_z0 = 0.0
@@ -75,11 +83,14 @@ class EmulatedG1Physics:
             self.variation = var
             self.model = build_scene_model(var)
             q0 = var.arm_q_start if q0 is None else q0
-        self.data = mujoco.MjData(self.model)
-        self.dt = float(self.model.opt.timestep)
         jids = [self.model.joint(n).id for n in ARM_JOINT_NAMES]
         self._qadr = np.array([self.model.jnt_qposadr[j] for j in jids])
         self._dadr = np.array([self.model.jnt_dofadr[j] for j in jids])
+        self.sensing = sensing or TorqueSensing()
+        self.model.dof_frictionloss[self._dadr] = self.sensing.arm_friction_nm
+        self._tau_rng = np.random.default_rng([int(seed), 0x7A0E])
+        self.data = mujoco.MjData(self.model)
+        self.dt = float(self.model.opt.timestep)
         self._act = np.array([self.model.actuator(n).id for n in ARM_JOINT_NAMES])
         self.tau_limit = np.array([self.model.actuator_ctrlrange[a][1] for a in self._act])
         gj = [self.model.joint(GRIPPER_JOINT[a]).id for a in Arm]
@@ -126,6 +137,12 @@ class EmulatedG1Physics:
     def gripper_effort(self) -> np.ndarray:
         """[N m] gripper actuator torques of the last step, shape (2,)."""
         return np.array(self.data.ctrl[self._gact])
+
+    def tau_est(self) -> np.ndarray:
+        """[N m] What the arm motors report as ``tau_est``: the last step's motor torque + noise, shape (14,)."""
+        if self.sensing.tau_noise_nm == 0.0:
+            return self.tau_applied.copy()
+        return self.tau_applied + self._tau_rng.normal(0.0, self.sensing.tau_noise_nm, 14)
 
     def set_arm_sdk(self, targets: MotorTargets, weight: float) -> None:
         """Latch the newest valid ``rt/arm_sdk`` command (it stays in effect until the next one)."""
