@@ -41,6 +41,7 @@ from rt_controller.model import ArmModel
 from rt_controller.testing import task_command
 from sim_bridge.command import MotorCommand
 from sim_bridge.sim import G1Sim
+from sim_bridge.torque_sensing import TorqueSensing
 
 __all__ = ["EpisodeRecord", "TickRecord", "database_gain_set", "run_task_episode"]
 
@@ -145,7 +146,8 @@ class EpisodeRecord:
 
 def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, *,
                      cfg: ControllerConfig | None = None, settle_ticks: int = 10, tail_ticks: int = 10,
-                     max_ticks: int = 2000, adjust: Callable[[gain_set_t], None] | None = None) -> EpisodeRecord:
+                     max_ticks: int = 2000, adjust: Callable[[gain_set_t], None] | None = None,
+                     sensing: TorqueSensing | None = None) -> EpisodeRecord:
     """Run the task of ``scene`` (seed ``seed``) with the controller in the loop and judge it.
 
     Args:
@@ -158,12 +160,13 @@ def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, 
         max_ticks: hard bound on the episode length.
         adjust: called on the gain set (after it is built for the scene's variation) to change it in
             place, e.g. a tuning trial's gains.
+        sensing: the simulator's joint friction and tau_est noise (default: on, TorqueSensing()).
 
     Returns:
         The record (``outcome`` is the launcher's success rule over the RUNNING ticks).
     """
     wall0 = time.perf_counter()
-    sim = G1Sim(scene, seed)
+    sim = G1Sim(scene, seed, sensing=sensing)
     ctrl = Controller(cfg or ControllerConfig(), _model())
     gs = gain_set if gain_set is not None else database_gain_set(scene, sim)
     if adjust is not None:
