@@ -29,8 +29,12 @@ __all__ = ["demo_stack"]
 
 
 def demo_stack(scene: str, seed: int, backend: str, *, json_out: Path | None = None, progress: bool = True,
-               python: str = sys.executable, record: Path | None = None) -> StackSpec:
-    """The processes of one episode, in start order (with ``record``: the live recorder first, writing that .rrd)."""
+               python: str = sys.executable, record: Path | None = None,
+               controller_config: Path | None = None) -> StackSpec:
+    """The processes of one episode, in start order (with ``record``: the live recorder first, writing that .rrd;
+    with ``controller_config``: the controller reads that config file)."""
+    controller = (python, "-m", "rt_controller", "--lockstep",
+                  *(("--config", str(controller_config)) if controller_config is not None else ()))
     episode = [python, "-m", "launcher.episode", "--scene", scene]
     if json_out is not None:
         episode += ["--json-out", str(json_out)]
@@ -41,7 +45,7 @@ def demo_stack(scene: str, seed: int, backend: str, *, json_out: Path | None = N
                     ready_line="recorder: listening"),)
     return StackSpec(processes=(
         *recorder,
-        ProcessSpec(name="controller", argv=(python, "-m", "rt_controller", "--lockstep")),
+        ProcessSpec(name="controller", argv=controller),
         # Each process below starts once the one before it has subscribed (ready_line), so no
         # one-shot message (the label, the gain set) is published before its subscriber exists.
         ProcessSpec(name="retrieval", argv=(python, "-m", "retrieval", "serve"), ready_line="ready: subscribed"),

@@ -75,7 +75,7 @@ def expected_grippers(scene_description: str) -> dict[str, str | None]:
 
 # -- Table 1 -------------------------------------------------------------------------------------
 def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, log: Any, *,
-               record_dir: Path | None = None) -> tuple[list[dict[str, Any]], dict]:
+               record_dir: Path | None = None, controller_config: Path | None = None) -> tuple[list[dict[str, Any]], dict]:
     """One full-pipeline episode per (scene, seed). Returns the rows and the raw episode results.
 
     With ``record_dir``, each scene's seed-0 episode is also recorded live to ``<scene>_seed0.rrd`` there.
@@ -88,7 +88,8 @@ def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, lo
             t0 = time.monotonic()
             buf = io.StringIO()
             record = record_dir / f"{scene}_seed0.rrd" if record_dir is not None and seed == 0 else None
-            rc = run_stack(demo_stack(scene, seed, backend, json_out=out_json, progress=False, record=record), out=buf,
+            rc = run_stack(demo_stack(scene, seed, backend, json_out=out_json, progress=False, record=record,
+                                      controller_config=controller_config), out=buf,
                            install_signal_handlers=False)
             wall = time.monotonic() - t0
             if not out_json.exists():
@@ -244,7 +245,7 @@ def _plots(out: Path, episodes: dict[str, Any], retrieval: dict[str, Any]) -> li
 CONTACT_ROW_MIN_TICKS = 5  # a row "has contact" when the true external force exceeded 1 N on this many ticks
 
 
-def _median(values: list[float]) -> float:
+def _median(values: list[Any]) -> float:
     vals = sorted(v for v in values if v is not None and not math.isnan(v))
     if not vals:
         return float("nan")
@@ -408,6 +409,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", default="simcnn",
                         help="perception backend: simcnn[:WEIGHTS] | oracle | molmo[:DIR] | local:DIR")
     parser.add_argument("--no-recordings", action="store_true", help="no Rerun recording of each task's seed-0 episode")
+    parser.add_argument("--impedance-mode", choices=("force", "paper"), default=None,
+                        help="controller impedance mode for Table 1 (default: the controller's default)")
     parser.add_argument("--k-sweep-seeds", type=int, default=3, help="seeds of the apply_pressure K_z sweep (0: none)")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -419,18 +422,22 @@ def main(argv: list[str] | None = None) -> int:
     log = sys.stdout
     with tempfile.TemporaryDirectory(prefix="hvlm-eval-") as tmp:
         print(f"Table 1: {len(scenes)} scenes x {args.table_seeds} seed(s), full pipeline as processes", file=log)
+        cfg_file = None
+        if args.impedance_mode is not None:
+            cfg_file = Path(tmp) / "controller.toml"
+            cfg_file.write_text(f'impedance_mode = "{args.impedance_mode}"\n')
         rows, episodes = run_table1(scenes, list(range(args.table_seeds)), args.backend, Path(tmp), log,
-                                    record_dir=None if args.no_recordings else args.out)
+                                    record_dir=None if args.no_recordings else args.out, controller_config=cfg_file)
         failed_logs = {p.name: p.read_text()[-4000:] for p in Path(tmp).glob("*.log")}
     print(f"Retrieval: {len(retrieval_scenes)} scenes x {args.retrieval_seeds} image variations", file=log)
     retrieval = run_retrieval_eval(retrieval_scenes, list(range(args.retrieval_seeds)), args.backend, log)
-    meta = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
+    meta: dict[str, Any] = {"command": " ".join(["python -m launcher.evaluate", *(argv if argv is not None else sys.argv[1:])]),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "failed_episode_logs": failed_logs,
             "recordings": [] if args.no_recordings else [name for s in scenes
                                                          if (args.out / (name := f"{s}_seed0.rrd")).exists()]}
     from rt_controller.config import ControllerConfig
 
-    meta["impedance_mode"] = ControllerConfig().impedance_mode
+    meta["impedance_mode"] = args.impedance_mode or ControllerConfig().impedance_mode
     if args.k_sweep_seeds > 0:
         print(f"K sweep: apply_pressure K_z {K_SWEEP_K_Z} x {args.k_sweep_seeds} seeds x 2 modes (in process)", file=log)
         meta["k_sweep"] = run_k_sweep(list(range(args.k_sweep_seeds)), log=log)
