@@ -268,6 +268,7 @@ def _summarise(res: EpisodeResult, ls: _Listener, used: set[int], out: Any) -> N
               f"max|e_z| {m.max_abs_e_z_m * 100:.2f} cm  max|F_virt,z| {m.max_abs_F_virt_z:.3f}  "
               f"peak contact {m.max_contact_force_N:.1f} N  corr(|F_virt|, contact) {m.f_virt_contact_corr:.2f}  "
               f"corr(|F_ext|, contact) {m.f_ext_contact_corr:.2f}  F_ext rms error {m.f_ext_rms_error_N:.1f} N  "
+              f"{f'over its force limit on {m.force_limited_ticks} ticks  ' if m.force_limited_ticks else ''}"
               f"({m.ticks} ticks)", file=out)
     if res.faults:
         print(f"  controller faults: {res.faults}", file=out)

@@ -107,7 +107,7 @@ def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, lo
                     "max_abs_e_z_m": m["max_abs_e_z_m"], "max_abs_F_virt_z": m["max_abs_F_virt_z"],
                     "max_contact_force_N": m["max_contact_force_N"], "f_virt_contact_corr": m["f_virt_contact_corr"],
                     "f_ext_contact_corr": m["f_ext_contact_corr"], "f_ext_rms_error_N": m["f_ext_rms_error_N"],
-                    "contact_ticks": m["contact_ticks"],
+                    "contact_ticks": m["contact_ticks"], "force_limited_ticks": m.get("force_limited_ticks", 0),
                     "success": bool(res["success"]), "success_reason": res["success_reason"], "ticks": m["ticks"],
                 })
             if not res["arms"]:

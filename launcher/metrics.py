@@ -37,6 +37,8 @@ class ArmMetrics:
         f_ext_rms_error_N: [N] RMS of |F_ext − F_true| (vector error) over the contact ticks (true
             magnitude > CONTACT_THRESHOLD_N); nan without contact ticks.
         contact_ticks: number of contact ticks.
+        force_limited_ticks: ticks on which the controller reported the arm over its force limit
+            (``arm_status_t.force_limited``: it backed off).
         ticks: number of samples.
     """
 
@@ -51,6 +53,7 @@ class ArmMetrics:
     f_ext_contact_corr: float = float("nan")
     f_ext_rms_error_N: float = float("nan")
     contact_ticks: int = 0
+    force_limited_ticks: int = 0
 
 
 def pearson(a: np.ndarray, b: np.ndarray) -> float:
@@ -73,6 +76,7 @@ class EpisodeRecorder:
     x: list[list[float]] = field(default_factory=list)  # [m]
     F_ext: list[list[float]] = field(default_factory=list)  # [N] estimate (arm_status_t.F_ext)
     F_true: list[list[float]] = field(default_factory=list)  # [N] ground truth vector (zeros when unknown)
+    force_limited: list[bool] = field(default_factory=list)
 
     def add(self, arm_status: object, contact_force_n: float, external_force: list[float] | None = None) -> None:
         """Append one tick of an ``arm_status_t``, the hand's true external force magnitude [N] and,
@@ -87,6 +91,7 @@ class EpisodeRecorder:
         self.contact_force.append(float(contact_force_n))
         self.F_ext.append(list(getattr(s, "F_ext", (0.0, 0.0, 0.0))))
         self.F_true.append(list(external_force) if external_force is not None else [0.0, 0.0, 0.0])
+        self.force_limited.append(bool(getattr(s, "force_limited", False)))
 
 
 def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
@@ -111,6 +116,7 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
         f_ext_contact_corr=pearson(np.linalg.norm(f_ext, axis=1), contact),
         f_ext_rms_error_N=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
         contact_ticks=int(in_contact.sum()),
+        force_limited_ticks=int(sum(rec.force_limited)),
     )
 
 
