@@ -18,7 +18,7 @@ directly. Entity tree (``ARM`` is ``left`` / ``right``, every vector in the worl
 - ``world/hands/ARM/{x_ref,x_cmd,x}``: reference / command / measured hand position (``Points3D``)
 - ``world/paths/ARM/{x_ref,x_cmd,x}``: the same as paths so far (``LineStrips3D``)
 - ``plots/ARM/{e,de,F_virt,K,D}``: impedance telemetry, 3 series each (``Scalars``)
-- ``plots/ARM/F_ext``: estimated external force, where ``arm_status_t`` carries it
+- ``plots/ARM/F_ext``: estimated external force [N] (``arm_status_t.F_ext``; skipped for an older contract without it)
 - ``plots/ARM/contact_force``: the simulator's true hand contact force [N]
 - ``plots/controller/{segment_index,mode}``: as numbers, to line events up with the plots
 

@@ -95,7 +95,7 @@ def test_a_batch_of_statuses_becomes_hand_points_and_time_series_per_arm() -> No
             assert len(cols[f"world/hands/{arm}/{kind}"]) == 6
         for field in ("e", "de", "F_virt", "K", "D"):
             assert len(cols[f"plots/{arm}/{field}"]) == 6
-        assert f"plots/{arm}/F_ext" not in cols  # this contract version has no F_ext
+        assert len(cols[f"plots/{arm}/F_ext"]) == 6  # arm_status_t carries the estimated F_ext (issue 12)
         assert list(cols[f"plots/{arm}/contact_force"].ticks) == [1, 3, 5]  # only ticks with ground truth
     assert list(cols["plots/controller/segment_index"].ticks) == list(range(6))
     np.testing.assert_allclose(cols["plots/right/e"].log_time_s, [100.0 + 0.02 * k for k in range(6)])
@@ -255,10 +255,9 @@ def test_a_logged_lockstep_episode_and_its_live_recording_hold_every_tick(tmp_pa
     rows = _rows(offline)
     for arm in ("left", "right"):  # the controller publishes both arms
         for entity in ("world/hands/{}/x_ref", "world/hands/{}/x_cmd", "world/hands/{}/x", "plots/{}/e", "plots/{}/de",
-                       "plots/{}/F_virt", "plots/{}/K", "plots/{}/D"):
+                       "plots/{}/F_virt", "plots/{}/F_ext", "plots/{}/K", "plots/{}/D"):
             assert rows["/" + entity.format(arm)] == ticks, entity
         assert rows[f"/plots/{arm}/contact_force"] == with_gt
-        assert f"/plots/{arm}/F_ext" not in rows
     assert rows["/camera/head"] == logged[channels.CAMERA_IMAGE]
     assert rows["/world/objects/curved_surface"] == with_gt and rows["/world/contacts"] == with_gt
     assert rows["/perception/label"] == 1 and rows["/perception/trace"] == 4  # 3 questions + the label
