@@ -118,15 +118,16 @@ class WrenchEstimator:
         self._pin = model.model
         self._data = self._pin.createData()
         self._perm = model._perm  # contract -> model index map
+        self._zero = np.zeros(14)
+        self._damp = damping * np.eye(3)
 
     def _terms(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(p = M q̇, β = Cᵀ q̇ − g), contract order, shape (14,) each."""
         qm, vm = self.model.to_model(q), self.model.to_model(dq)
-        M = pin.crba(self._pin, self._data, qm)
-        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
-        C = pin.computeCoriolisMatrix(self._pin, self._data, qm, vm)
         g = pin.computeGeneralizedGravity(self._pin, self._data, qm)
-        p, beta = M @ vm, C.T @ vm - g
+        p = pin.rnea(self._pin, self._data, qm, self._zero, vm) - g  # RNEA(q, 0, q̇) = M(q) q̇ + g(q)
+        C = pin.computeCoriolisMatrix(self._pin, self._data, qm, vm)
+        beta = C.T @ vm - g
         return p[self._perm], beta[self._perm]
 
     def start(self, q: np.ndarray, dq: np.ndarray, tau_est: np.ndarray) -> ObserverState:
@@ -152,7 +153,8 @@ class WrenchEstimator:
         integral = state.integral + (state.u + state.r) * self.dt
         r = self.k_o * (p - integral)
         tau_ext = r + self.friction_nm * np.tanh(dq / self.friction_v_s) if self.friction_nm > 0.0 else r
-        F = np.empty((2, 3))
-        for arm in (0, 1):
-            F[arm] = dls_force(jac[arm, :3, :], tau_ext[7 * arm:7 * arm + 7], self.damping)
+        # dls_force for both arms in one batched solve (the same arithmetic, one call).
+        J = jac[:, :3, :]  # (2, 3, 7)
+        A = J @ J.transpose(0, 2, 1) + self._damp
+        F = np.linalg.solve(A, (J @ tau_ext.reshape(2, 7, 1)))[..., 0]
         return ObserverState(integral, r, tau_est + beta), WrenchEstimate(F, r)
