@@ -63,9 +63,13 @@ class RelayLink:
 
 
 def demo_stack(scene: str, seed: int, backend: str, *, json_out: Path | None = None, progress: bool = True,
-               python: str = sys.executable, record: Path | None = None, relay: RelayLink | None = None) -> StackSpec:
+               python: str = sys.executable, record: Path | None = None, relay: RelayLink | None = None,
+               controller_config: Path | None = None) -> StackSpec:
     """The processes of one episode, in start order (with ``record``: the live recorder first, writing that .rrd;
-    with ``relay``: the two relay ends first, the robot side and the ground side on their own buses)."""
+    with ``relay``: the two relay ends first, the robot side and the ground side on their own buses; with
+    ``controller_config``: the controller reads that config file)."""
+    controller = (python, "-m", "rt_controller", "--lockstep",
+                  *(("--config", str(controller_config)) if controller_config is not None else ()))
     episode = [python, "-m", "launcher.episode", "--scene", scene]
     if json_out is not None:
         episode += ["--json-out", str(json_out)]
@@ -86,7 +90,7 @@ def demo_stack(scene: str, seed: int, backend: str, *, json_out: Path | None = N
     return StackSpec(processes=(
         *relays,
         *recorder,
-        ProcessSpec(name="controller", argv=(python, "-m", "rt_controller", "--lockstep"), env=robot_env),
+        ProcessSpec(name="controller", argv=controller, env=robot_env),
         # Each process below starts once the one before it has subscribed (ready_line), so no
         # one-shot message (the label, the gain set) is published before its subscriber exists.
         ProcessSpec(name="retrieval", argv=(python, "-m", "retrieval", "serve"), ready_line="ready: subscribed",
