@@ -22,7 +22,15 @@ Hold rules (always on): a non-finite state, a robot-side fault flag, no valid st
 command is the last safe joint target (``MODE_HOLD``, zero velocity), the running task is
 aborted, ``fault_reason`` says why. When the cause clears, the controller re-seeds from the
 measured pose (as at start) and goes idle; the first command after the hold moves at most one
-slew step from the held target. After a stale period, state ``seq`` may restart (bridge restart).
+slew step from the held target. The gripper target and effort limit are kept through every hold
+(a hold keeps the grasp). After a stale period, state ``seq`` may restart (bridge restart); a
+restart is also noticed without a gap (a confirmed re-based seq stream, :mod:`rt_controller.input_gate`)
+and then command and gripper target are re-seeded from the new measured state (no jump from the old pose).
+
+Freshness before content, on every input: seq (and, for gain sets / task commands, utime) must lie
+in a bounded window after the last *accepted* message (:class:`~rt_controller.input_gate.SeqGate`);
+a message out of it is rejected before its content is looked at, and only accepted messages advance
+the window (a refused START does not). The operator's STOP is honoured even out of the window.
 
 Gain sets (see :mod:`rt_controller.gains` for validation): an accepted set becomes *pending*; it is
 applied when no task runs, at a task start, or at the next segment end; pending sets expire after
@@ -52,11 +60,13 @@ from lcm_types import arm_status_t, channels, controller_status_t, joint_command
 from lcm_types.codec import decode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm, ArmJoint
+from lcm_types.text_limits import clip_text
 from rt_controller.config import ControllerConfig
 from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
-from rt_controller.gains import GainSet, GainSetError, validate_gain_set
+from rt_controller.gains import GainSet, GainSetError, validate_gain_content
 from rt_controller.ik import DlsIk
 from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretise, impedance_step, virtual_force
+from rt_controller.input_gate import STATE_SEQ_WINDOW, GateVerdict, SeqGate
 from rt_controller.model import ArmModel
 from rt_controller.safety import clip_workspace, first_non_finite, joint_target_bounds, slew_limit
 from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, closes_gripper, plan
@@ -78,6 +88,10 @@ def _blank(cls: type[_Msg]) -> _Msg:
     return cls.__new__(cls)
 
 _MODE = controller_status_t
+# [rad] After a hold, a measured pose farther than this from the held target means the robot did not
+# hold it (restarted, went limp): re-seed the command from the measured pose rather than slew from a
+# target the robot is not at (the first command would otherwise be that far from the real pose).
+_RESEED_TOLERANCE = 0.1
 _WRIST = {ArmJoint.left_wrist_roll_joint, ArmJoint.left_wrist_pitch_joint, ArmJoint.left_wrist_yaw_joint,
           ArmJoint.right_wrist_roll_joint, ArmJoint.right_wrist_pitch_joint, ArmJoint.right_wrist_yaw_joint}
 
@@ -153,9 +167,13 @@ class Controller:
         self.active: GainSet | None = None
         self.pending: GainSet | None = None
         self.pending_tick = -1
-        self.last_gain_seq, self.last_gain_utime = -1, 0
+        # Freshness windows (rt_controller.input_gate): checked before content; only accepted messages advance them.
+        self.gain_gate = SeqGate("gain set")
+        self.task_gate = SeqGate("task command")
+        self.state_gate = SeqGate("robot state", seq_window=STATE_SEQ_WINDOW, utime_window=None)
         self.ood_latched = False
-        self.last_task_seq = -1
+        self.robot_restarts = 0
+        self._robot_restarted = False  # a state re-based the stream (bridge restart): re-seed from it
         # --- task and reference
         self.task: TaskTrajectory | None = None
         self.task_start_tick = 0
@@ -183,18 +201,36 @@ class Controller:
             raise RuntimeError("no robot state yet")
         return self.state
 
+    @property
+    def last_gain_seq(self) -> int:
+        """Seq of the last accepted gain set (-1 before the first)."""
+        return -1 if self.gain_gate.last_seq is None else self.gain_gate.last_seq
+
+    @property
+    def last_task_seq(self) -> int:
+        """Seq of the last accepted task command (-1 before the first)."""
+        return -1 if self.task_gate.last_seq is None else self.task_gate.last_seq
+
     def _reject(self, tick: int, reason: str) -> None:
         self.rejected_count += 1
-        self.last_rejection_reason = reason
+        self.last_rejection_reason = clip_text(reason)  # a message's 1 MB string is never echoed whole
         self.last_rejection_utime = self._utime(tick)
 
     def _utime(self, tick: int) -> int:
         return round(tick * self.dt * 1e6)
 
     def _consume_states(self, tick: int, payloads: Sequence[bytes]) -> str | None:
-        """Keep the newest valid state; return a reason when the newest message was non-finite."""
+        """Keep the newest valid state; return a reason when the newest fresh message was non-finite.
+
+        Freshness comes before content: a non-finite state with an old seq is rejected as old and
+        forces nothing. After a stale gap the next state re-syncs the stream whatever its seq (the
+        bridge may have restarted); a state that re-bases the stream with a seq that is not after
+        the last one (a gap re-sync or a confirmed restart, :mod:`rt_controller.input_gate`) marks
+        a robot-side restart: the controller re-seeds from that state (no jump from the old pose).
+        """
         bad: str | None = None
         resync = self.state is not None and tick - self.state_tick >= self.cfg.stale_ticks
+        gate = self.state_gate
         for data in payloads:
             self.state_rx += 1
             try:
@@ -202,14 +238,22 @@ class Controller:
             except ContractError as exc:
                 self._reject(tick, f"robot state rejected: {exc}")
                 continue
+            verdict = gate.check(msg.seq)
+            if resync and not verdict.ok:
+                verdict = GateVerdict(True, restart=True)
+            if not verdict.ok:
+                gate.note_out_of_window(msg.seq)
+                self._reject(tick, f"{verdict.reason}; state ignored")
+                continue
             where = first_non_finite(q=msg.q, dq=msg.dq, gripper_q=msg.gripper_q, gripper_dq=msg.gripper_dq)
             if where is not None:
                 bad = f"non-finite robot state seq {msg.seq}: {where}"
                 self._reject(tick, bad)
                 continue
-            if self.state is not None and msg.seq <= self.state.seq and not resync:
-                self._reject(tick, f"robot state seq {msg.seq} not after {self.state.seq} (old or duplicate)")
-                continue
+            if verdict.restart and self.state is not None and msg.seq <= self.state.seq:
+                self._robot_restarted = True
+                self.robot_restarts += 1
+            gate.commit(msg.seq, restart=verdict.restart and self.state is not None)
             self.state, self.state_tick, bad, resync = msg, tick, None, False
         return bad
 
@@ -217,17 +261,24 @@ class Controller:
         for data in payloads:
             self.gain_rx += 1
             try:
-                gs = validate_gain_set(decode(channels.GAIN_SET, data), self.cfg, self.last_gain_seq,
-                                       self.last_gain_utime)
+                msg = decode(channels.GAIN_SET, data)
             except ContractError as exc:
                 self._reject(tick, f"gain set rejected: {exc}")
                 continue
+            verdict = self.gain_gate.check(msg.seq, msg.utime)  # freshness before content
+            if not verdict.ok:
+                self.gain_gate.note_out_of_window(msg.seq, msg.utime)
+                self._reject(tick, f"{verdict.reason}; gain set ignored")
+                continue
+            try:
+                gs = validate_gain_content(msg, self.cfg)
             except GainSetError as exc:
                 self._reject(tick, str(exc))
-                if exc.out_of_distribution:
+                if exc.out_of_distribution:  # a fresh "no task for this scene" report: accepted as such
+                    self.gain_gate.commit(msg.seq, msg.utime, restart=verdict.restart)
                     self.pending, self.ood_latched = None, True
                 continue
-            self.last_gain_seq, self.last_gain_utime = gs.seq, gs.utime
+            self.gain_gate.commit(gs.seq, gs.utime, restart=verdict.restart)
             self.pending, self.pending_tick, self.ood_latched = gs, tick, False
         if self.pending is not None and tick - self.pending_tick > self.cfg.pending_max_age_ticks:
             self._reject(tick, f"gain set {self.pending.seq} expired: no task boundary within "
@@ -255,18 +306,28 @@ class Controller:
             except ContractError as exc:
                 self._reject(tick, f"task command rejected: {exc}")
                 continue
-            if msg.seq <= self.last_task_seq:
-                self._reject(tick, f"task command {msg.seq}: seq not increasing (last {self.last_task_seq})")
-                continue
-            self.last_task_seq = msg.seq
+            verdict = self.task_gate.check(msg.seq, msg.utime)  # freshness before content
             if msg.command == task_command_t.COMMAND_STOP:
+                # Stopping only ever holds the pose, so a STOP is honoured even outside the window
+                # (a lock-out must never disarm the operator's STOP); only a fresh one advances the gate.
+                if verdict.ok:
+                    self.task_gate.commit(msg.seq, msg.utime, restart=verdict.restart)
+                else:
+                    self.task_gate.note_out_of_window(msg.seq, msg.utime)
                 if self.task is not None:
                     self._end_task(tick, abort=True)
-            elif msg.command == task_command_t.COMMAND_START:
+                continue
+            if not verdict.ok:
+                self.task_gate.note_out_of_window(msg.seq, msg.utime)
+                self._reject(tick, f"{verdict.reason}; task command ignored")
+                continue
+            if msg.command == task_command_t.COMMAND_START:
                 reason = self._start_refusal(msg)
-                if reason is not None:
-                    self._reject(tick, f"task command {msg.seq} START {msg.trajectory!r} refused: {reason}")
+                if reason is not None:  # refused: the stored seq does not advance
+                    self._reject(tick, f"task command {msg.seq} START {clip_text(repr(msg.trajectory), 80)} "
+                                       f"refused: {reason}")
                 else:
+                    self.task_gate.commit(msg.seq, msg.utime, restart=verdict.restart)
                     self._start_task(tick, TRAJECTORIES[msg.trajectory])
             else:
                 self._reject(tick, f"task command {msg.seq}: unknown command {msg.command}")
@@ -352,14 +413,24 @@ class Controller:
 
     # ------------------------------------------------------------------------------------ step
     def _seed(self) -> None:
-        """Latch reference, impedance model and IK seed from the measured pose (no jump)."""
+        """Latch reference, impedance model and IK seed from the measured pose (no jump).
+
+        After a hold the joint command stays the held target, so the first command after it moves at
+        most one slew step (the tick's own); the gripper target and effort stay what they were (a
+        hold keeps the grasp). On the first state, after a robot-side restart, or when the robot is
+        no longer near the held target (``reseed_tolerance``: it did not track it, e.g. it went limp
+        under a fault), command and gripper target are re-seeded from the measured state instead:
+        the slew limit then applies from where the robot really is.
+        """
         q = np.minimum(np.maximum(np.asarray(self._measured().q, dtype=np.float64), self.q_lo), self.q_hi)
         pos, rot = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))
         self.x_hold, self.R_ref, self.q_rest = pos, rot, q
         self.e, self.de = np.zeros((2, 3)), np.zeros((2, 3))
         self.task, self.segment_index = None, -1
-        self.gripper_cmd = np.clip(np.asarray(self._measured().gripper_q, dtype=np.float64), 0.0, GRIPPER_Q_MAX)
-        self.q_cmd = q if self.q_cmd is None else slew_limit(q, self.q_cmd, self.slew_step)
+        restarted, self._robot_restarted = self._robot_restarted, False
+        if self.q_cmd is None or restarted or float(np.max(np.abs(q - self.q_cmd))) > _RESEED_TOLERANCE:
+            self.gripper_cmd = np.clip(np.asarray(self._measured().gripper_q, dtype=np.float64), 0.0, GRIPPER_Q_MAX)
+            self.q_cmd = q
         self.needs_seed = False
 
     def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
@@ -406,7 +477,7 @@ class Controller:
             self._consume_gain_sets(tick, inputs.gain_sets)
             self._consume_task_commands(tick, inputs.task_commands)
             return self._hold(tick, *fault)
-        if self.needs_seed or self.holding:
+        if self.needs_seed or self.holding or self._robot_restarted:
             self.holding = False
             self._seed()
         self._consume_gain_sets(tick, inputs.gain_sets)

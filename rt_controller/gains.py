@@ -10,13 +10,15 @@ controller publishes in ``controller_status_t.last_rejection_reason``:
 * gripper effort limit (``gripper_effort_max_nm``) finite, >= 0 and <= ``gripper_effort_bound``
   (0 means "use the controller's ``gripper_effort_max``"; negative is rejected);
 * ``trajectory`` empty or a known task trajectory;
-* ``seq`` strictly greater than the last *accepted* seq (a rejected message cannot advance it, so
-  a forged huge seq in a bad message cannot lock the controller out);
-* fresh: ``utime`` > 0 and not earlier than the last accepted gain set's ``utime``. Publisher
-  clocks differ from the robot's (retrieval host vs sim time), so ``utime`` is only compared with
-  the same publisher's earlier messages; the age that matters is measured in the controller's own
-  time base: an accepted set waiting for a task boundary expires after
-  ``ControllerConfig.pending_max_age_s`` of controller ticks (see :mod:`rt_controller.controller`);
+* fresh, checked **before** any content rule (so an old replayed out-of-distribution set is refused
+  as old, not acted on): ``utime`` > 0, ``seq`` after the last *accepted* seq and ``utime`` not
+  before the last accepted one, both inside a bounded window ahead of them (or a confirmed
+  publisher restart); see :mod:`rt_controller.input_gate`. A rejected message advances nothing,
+  so a forged huge seq cannot lock the controller out. Publisher clocks differ from the robot's
+  (retrieval host vs sim time), so ``utime`` is only compared with the same publisher's earlier
+  messages; the age that matters is measured in the controller's own time base: an accepted set
+  waiting for a task boundary expires after ``ControllerConfig.pending_max_age_s`` of controller
+  ticks (see :mod:`rt_controller.controller`);
 * not ``out_of_distribution`` and not ``is_default``: retrieval found no task for this scene, so
   the controller must not start a task on these gains (it also drops any pending set and refuses
   task starts until an in-distribution set is accepted);
@@ -43,7 +45,7 @@ from rt_controller.config import ControllerConfig
 from rt_controller.errors import ControllerError
 from rt_controller.trajectories import TRAJECTORIES
 
-__all__ = ["ArmGains", "GainSet", "GainSetError", "validate_gain_set"]
+__all__ = ["ArmGains", "GainSet", "GainSetError", "validate_gain_content", "validate_gain_set"]
 
 
 class GainSetError(ControllerError):
@@ -115,6 +117,11 @@ def _vec3(name: str, value: Any) -> np.ndarray:
 def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime: int) -> GainSet:
     """Check a decoded ``gain_set_t`` against every rule in the module docstring.
 
+    Freshness (seq, utime) is checked before content, so an old replayed out-of-distribution set
+    is refused as old, not acted on as out of distribution. The controller itself gates freshness
+    with a bounded window (:mod:`rt_controller.input_gate`) and then calls
+    :func:`validate_gain_content`.
+
     Args:
         msg: the decoded message.
         cfg: bounds.
@@ -127,8 +134,24 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
     Raises:
         GainSetError: the first rule broken, as a reason string ("gain set 7: K[1] = 40 above max 20").
     """
+    where = f"gain set {int(msg.seq)}"
+    if int(msg.seq) <= last_seq:
+        raise GainSetError(f"{where}: seq not increasing (last accepted {last_seq})")
+    if int(msg.utime) <= 0 or int(msg.utime) < last_utime:
+        raise GainSetError(f"{where}: stale utime {msg.utime} (last accepted {last_utime})")
+    return validate_gain_content(msg, cfg)
+
+
+def validate_gain_content(msg: Any, cfg: ControllerConfig) -> GainSet:
+    """The content rules of the module docstring (everything but seq / utime freshness).
+
+    Raises:
+        GainSetError: the first rule broken; ``out_of_distribution`` set for an OOD / default set.
+    """
     seq = int(msg.seq)
     where = f"gain set {seq}"
+    if int(msg.utime) <= 0:
+        raise GainSetError(f"{where}: stale utime {msg.utime} (must be > 0)")
     interpolated = bool(getattr(msg, "interpolated", False))
     sources: tuple[tuple[str, float], ...] = ()
     if interpolated:
@@ -145,10 +168,6 @@ def validate_gain_set(msg: Any, cfg: ControllerConfig, last_seq: int, last_utime
             f"{where}: {what} (retrieval matched no task, score {msg.task_score:.3f}); no task starts on these gains",
             out_of_distribution=True,
         )
-    if seq <= last_seq:
-        raise GainSetError(f"{where}: seq not increasing (last accepted {last_seq})")
-    if int(msg.utime) <= 0 or int(msg.utime) < last_utime:
-        raise GainSetError(f"{where}: stale utime {msg.utime} (last accepted {last_utime})")
     arms = list(msg.arms)
     if int(msg.num_arms) != len(arms):
         raise GainSetError(f"{where}: num_arms {msg.num_arms} but {len(arms)} entries")
