@@ -80,9 +80,10 @@ def _image_paths(args: list[Path]) -> list[Path]:
 
 
 def _cmd_infer(args: argparse.Namespace) -> int:
-    from PIL import Image
-
+    from lcm_types.bounded_json import SCENE_LIMITS, BoundedInputError, read_bounded_text
     from perception.backends import Observation
+    from perception.errors import FrameError
+    from perception.image_limits import open_bounded
     from perception.infer import infer_task
     from perception.scene_description import parse_scene_description
     from perception.tree import load_question_tree
@@ -99,8 +100,8 @@ def _cmd_infer(args: argparse.Namespace) -> int:
     scene = None
     if args.scene_description is not None:
         try:
-            scene = parse_scene_description(Path(args.scene_description).read_text(encoding="utf-8"))
-        except OSError as exc:
+            scene = parse_scene_description(read_bounded_text(args.scene_description, max_bytes=SCENE_LIMITS.max_bytes))
+        except BoundedInputError as exc:
             print(f"perception infer: cannot read {args.scene_description}: {exc}", file=sys.stderr)
             return 2
     backend = _make(args)
@@ -110,10 +111,9 @@ def _cmd_infer(args: argparse.Namespace) -> int:
         return 2
     status = 0
     for path in paths:
-        try:
-            with Image.open(path) as img:
-                image = img.convert("RGB")
-        except (OSError, ValueError) as exc:
+        try:  # size checked from the header before decoding (perception.image_limits)
+            image = open_bounded(path, str(path))
+        except (OSError, FrameError) as exc:
             print(f"perception infer: cannot read image {path}: {exc}", file=sys.stderr)
             status = 2
             continue

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import time
 
 import numpy as np
@@ -10,6 +9,7 @@ from PIL import Image
 
 from lcm_types import camera_image_t
 from perception.errors import FrameError
+from perception.image_limits import open_bounded
 
 __all__ = ["frame_to_image", "image_to_frame"]
 
@@ -38,11 +38,8 @@ def frame_to_image(msg: camera_image_t) -> Image.Image:
         pixels = np.lib.stride_tricks.as_strided(rows, shape=(h, w, 3), strides=(stride, 3, 1))
         return Image.fromarray(np.ascontiguousarray(pixels))
     if fmt in (camera_image_t.PIXEL_PNG, camera_image_t.PIXEL_JPEG):
-        try:
-            with Image.open(io.BytesIO(data)) as img:
-                return img.convert("RGB")
-        except (OSError, ValueError) as exc:
-            raise FrameError(f"frame {msg.seq}: cannot decode {'PNG' if fmt == 1 else 'JPEG'} data: {exc}") from None
+        # Dimensions from the header first (a small PNG can decode to 9000 x 9000): image_limits.
+        return open_bounded(data, f"frame {msg.seq}", kind="PNG" if fmt == camera_image_t.PIXEL_PNG else "JPEG")
     raise FrameError(f"frame {msg.seq}: unknown pixel_format {fmt}")
 
 

@@ -27,11 +27,12 @@ answers "Is there a plate on the table?".
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from typing import Any
 
+from lcm_types.bounded_json import SCENE_LIMITS, BoundedInputError, loads_bounded
+from lcm_types.text_limits import clip_text
 from perception.errors import SceneDescriptionError
 
 __all__ = ["HANDS", "SceneDescription", "SceneObject", "parse_scene_description"]
@@ -74,7 +75,7 @@ class SceneDescription:
 
 
 def _fail(problem: str) -> SceneDescriptionError:
-    return SceneDescriptionError(f"scene_description: {problem}")
+    return SceneDescriptionError(clip_text(f"scene_description: {problem}"))
 
 
 def _position(raw: Any, where: str) -> tuple[float, float, float]:
@@ -103,10 +104,10 @@ def parse_scene_description(doc: str | dict[str, Any]) -> SceneDescription:
             ``objects``, or two hands/objects that disagree about who holds what.
     """
     if isinstance(doc, str):
-        try:
-            doc = json.loads(doc)
-        except json.JSONDecodeError as exc:
-            raise _fail(f"not valid JSON: {exc}") from None
+        try:  # bounded: size, nesting, numbers, duplicate keys (lcm_types.bounded_json.SCENE_LIMITS)
+            doc = loads_bounded(doc, source="scene_description", limits=SCENE_LIMITS)
+        except BoundedInputError as exc:
+            raise SceneDescriptionError(str(exc)) from None
     if not isinstance(doc, dict):
         raise _fail(f"expected a JSON object, got {type(doc).__name__}")
     scene = doc.get("scene")

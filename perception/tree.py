@@ -17,13 +17,13 @@ is reachable from the root.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any, Final
 
+from lcm_types.bounded_json import BoundedInputError, load_json_file
 from perception.errors import QuestionTreeError
 from perception.predicates import Predicate, parse_predicate
 
@@ -309,10 +309,8 @@ def load_question_tree(path: str | Path = DEFAULT_TREE) -> QuestionTree:
         QuestionTreeError: the file is missing, not JSON, or invalid (see :func:`parse_question_tree`).
     """
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise QuestionTreeError(str(path), None, f"cannot read: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise QuestionTreeError(str(path), None, f"not valid JSON: {exc}") from None
+    try:  # bounded: size, UTF-8, nesting, numbers, duplicate keys (lcm_types.bounded_json)
+        doc = load_json_file(path)
+    except BoundedInputError as exc:
+        raise QuestionTreeError(str(path), exc.field, exc.reason) from None
     return parse_question_tree(doc, str(path))

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any, Final
 
+from lcm_types.bounded_json import BoundedInputError, load_json_file
 from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB, parse_impedance_db
 from retrieval.errors import DatabaseError
 
@@ -61,12 +62,10 @@ def _fail(file: str, field: str | None, problem: str) -> DatabaseError:
 
 
 def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise _fail(path.name, None, f"cannot read: {exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise _fail(path.name, None, f"invalid JSON: {exc}") from exc
+    try:  # bounded: size, UTF-8, nesting, numbers, duplicate keys (lcm_types.bounded_json)
+        return load_json_file(path)
+    except BoundedInputError as exc:
+        raise _fail(path.name, exc.field, exc.reason) from None
 
 
 def _check_candidate(name: str, cand: Any) -> dict[str, Any]:

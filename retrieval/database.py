@@ -15,11 +15,14 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from g1_description.gripper import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture, gripper_max_width
+from lcm_types.bounded_json import FILE_LIMITS, BoundedInputError, load_json_file
+from lcm_types.gain_bounds import D_BOUNDS, K_BOUNDS, gain_violation
 from retrieval.errors import DatabaseError
 from retrieval.schema import (
     ARM_NAMES,
@@ -130,6 +133,15 @@ class _Ctx:
     def optional_texts(self, obj: Mapping[str, Any], key: str) -> tuple[str, ...]:
         return self.texts(obj, key) if key in obj else ()
 
+    def gains3(self, value: Any, field: str, bounds: tuple[float, float]) -> tuple[float, float, float]:
+        """A K or D vector, each component inside the controller's own bounds (lcm_types.gain_bounds)."""
+        vec = self.vector3(value, field)
+        for i, x in enumerate(vec):
+            why = gain_violation(x, bounds)
+            if why is not None:
+                raise self.error(f"{field}[{i}]", f"{why} (the controller would refuse it)")
+        return vec
+
     def vector3(self, value: Any, field: str) -> tuple[float, float, float]:
         if not isinstance(value, list) or len(value) != 3:
             n = len(value) if isinstance(value, list) else type(value).__name__
@@ -148,15 +160,16 @@ def _sha256(doc: Any) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
+# Non-finite numbers are kept for the validator, which names the entry and field of each.
+_DB_LIMITS = replace(FILE_LIMITS, allow_non_finite=True)
+
+
 def _read(path: Path) -> Any:
+    """The bounded JSON of ``path`` (size, UTF-8, nesting, numbers, duplicate keys: lcm_types.bounded_json)."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise DatabaseError(str(path), None, None, f"cannot read: {exc}") from exc
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise DatabaseError(str(path), None, None, f"invalid JSON: {exc}") from exc
+        return load_json_file(path, limits=_DB_LIMITS)
+    except BoundedInputError as exc:
+        raise DatabaseError(str(path), None, exc.field, exc.reason) from None
 
 
 def _header(ctx: _Ctx, doc: Any, schema: str) -> list[Any]:
@@ -201,8 +214,8 @@ def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
         cats = tuple(ctx.choice(c, f"{field}.gripper_categories[{i}]", CATEGORIES) for i, c in enumerate(cats_raw))
     return ArmGainSpec(
         arm=ARM_NAMES[name],
-        K=ctx.vector3(raw["K"], f"{field}.K"),
-        D=ctx.vector3(raw["D"], f"{field}.D"),
+        K=ctx.gains3(raw["K"], f"{field}.K", K_BOUNDS),
+        D=ctx.gains3(raw["D"], f"{field}.D", D_BOUNDS),
         provenance_K=ctx.provenance3(prov["K"], f"{field}.provenance.K"),
         provenance_D=ctx.provenance3(prov["D"], f"{field}.provenance.D"),
         gripper=ctx.choice(raw["gripper"], f"{field}.gripper", GRIPPER_MODES),

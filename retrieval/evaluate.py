@@ -18,12 +18,12 @@ The issue's acceptance thresholds are :data:`THRESHOLDS`; ``passed`` says whethe
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
 
+from lcm_types.bounded_json import BoundedInputError, loads_bounded, read_bounded_text
 from retrieval.errors import DatabaseError
 from retrieval.result import RetrievalResult, arm_name
 from retrieval.retriever import Retriever
@@ -59,18 +59,18 @@ def load_cases(path: str | Path, known_tasks: set[str] | None = None, known_grip
     """
     file = Path(path).name
     try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise DatabaseError(file, None, None, f"cannot read: {exc}") from exc
+        lines = read_bounded_text(path).splitlines()
+    except BoundedInputError as exc:
+        raise DatabaseError(file, None, None, exc.reason) from None
     cases = []
     for n, line in enumerate(lines, start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         where = f"line {n}"
         try:
-            raw = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise DatabaseError(file, where, None, f"invalid JSON: {exc}") from exc
+            raw = loads_bounded(line, source=f"{file} {where}")
+        except BoundedInputError as exc:
+            raise DatabaseError(file, where, exc.field, exc.reason) from None
         if not isinstance(raw, dict):
             raise DatabaseError(file, where, None, "expected a JSON object")
         for key in sorted({"text", "task_id"} - raw.keys()):

@@ -25,6 +25,7 @@ from typing import Any
 import faiss
 import numpy as np
 
+from lcm_types.bounded_json import load_json_file
 from retrieval.embedder import Embedder
 from retrieval.errors import IndexStoreError
 from retrieval.index import EntryIndex
@@ -83,7 +84,7 @@ def _try_load(folder: Path, key: str, expect: dict[str, tuple[int, int]]) -> dic
         log.info("no index at %s: building", folder)
         return None
     try:
-        meta: Any = json.loads(meta_path.read_text(encoding="utf-8"))
+        meta: Any = load_json_file(meta_path)  # bounded (lcm_types.bounded_json); BoundedInputError is a ValueError
         if meta.get("format") != _META_FORMAT or meta.get("key") != key:
             log.info("index at %s is stale (databases or model changed): rebuilding", folder)
             return None

@@ -8,14 +8,14 @@ internal ODE, see :mod:`rt_controller.impedance`). Load a file with :func:`load_
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from g1_description.gripper import GRIPPER_EFFORT_MAX
+from lcm_types.bounded_json import BoundedInputError, JsonLimits, load_json_file, load_toml_file
+from lcm_types.gain_bounds import D_BOUNDS, K_BOUNDS
 from rt_controller.errors import ConfigError
 
 __all__ = ["ControllerConfig", "load_config"]
@@ -95,8 +95,8 @@ class ControllerConfig:
     mass: Vec3 = (1.0, 1.0, 1.0)
     default_K: Vec3 = (2.0, 2.0, 2.0)
     default_D: Vec3 = (2.0, 2.0, 2.0)
-    k_bounds: Bounds = (0.5, 20.0)
-    d_bounds: Bounds = (0.5, 10.0)
+    k_bounds: Bounds = K_BOUNDS  # lcm_types.gain_bounds: shared with the database validator
+    d_bounds: Bounds = D_BOUNDS
     kb_alpha: float | None = None
     d_rate_max: float = 5.0
     k_rise_fraction: float = 0.9
@@ -131,6 +131,10 @@ class ControllerConfig:
             lo, hi = (float(v) for v in getattr(self, name))
             if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
                 raise ConfigError(f"{name}: need 0 < min <= max (finite), got {getattr(self, name)!r}")
+            c_lo, c_hi = K_BOUNDS if name == "k_bounds" else D_BOUNDS
+            if lo < c_lo or hi > c_hi:
+                raise ConfigError(f"{name}: ({lo:g}, {hi:g}) widens the contract's bounds ({c_lo:g}, {c_hi:g}) "
+                                  "(lcm_types.gain_bounds); a config may only narrow them")
             object.__setattr__(self, name, (lo, hi))
         for name in ("workspace_lo", "workspace_hi"):
             value = getattr(self, name)
@@ -193,6 +197,9 @@ class ControllerConfig:
         return dataclasses.replace(self, **changes)
 
 
+_CONFIG_LIMITS = JsonLimits(max_bytes=1024 * 1024, max_depth=8, max_items=1000, max_string_chars=4096)
+
+
 def load_config(path: str | Path) -> ControllerConfig:
     """Read a ``.toml`` or ``.json`` file whose keys are :class:`ControllerConfig` fields.
 
@@ -200,11 +207,10 @@ def load_config(path: str | Path) -> ControllerConfig:
         ConfigError: unreadable file, unknown key, or an invalid value (the message says which).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-        data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: cannot read controller config: {exc}") from exc
+    try:  # bounded: size, UTF-8, nesting, numbers, duplicate keys (lcm_types.bounded_json)
+        data = load_toml_file(path) if path.suffix == ".toml" else load_json_file(path, limits=_CONFIG_LIMITS)
+    except BoundedInputError as exc:
+        raise ConfigError(f"cannot read controller config: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a table/object of field names")
     known = {f.name for f in dataclasses.fields(ControllerConfig) if f.init}

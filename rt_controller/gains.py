@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from g1_description import GRIPPER_Q_MAX
+from lcm_types.gain_bounds import gain_violation
 from lcm_types.joints import Arm
 from rt_controller.config import ControllerConfig
 from rt_controller.errors import ControllerError
@@ -187,10 +188,11 @@ def validate_gain_content(msg: Any, cfg: ControllerConfig) -> GainSet:
             raise GainSetError(f"{where}: arm {arm.name} appears twice")
         K = _vec3(f"{where} {arm.name} K", entry.K)
         D = _vec3(f"{where} {arm.name} D", entry.D)
-        for name, vec, lo, hi in (("K", K, lo_k, hi_k), ("D", D, lo_d, hi_d)):
+        for name, vec, bounds in (("K", K, (lo_k, hi_k)), ("D", D, (lo_d, hi_d))):
             for i, v in enumerate(vec):
-                if not lo <= v <= hi:
-                    raise GainSetError(f"{where}: {arm.name} {name}[{i}] = {v:g} outside [{lo:g}, {hi:g}]")
+                why = gain_violation(float(v), bounds)  # the database validator's own check
+                if why is not None:
+                    raise GainSetError(f"{where}: {arm.name} {name}[{i}] = {why}")
         g_open, g_close = float(entry.gripper_open_rad), float(entry.gripper_close_rad)
         for name, v in (("gripper_open_rad", g_open), ("gripper_close_rad", g_close)):
             if not (math.isfinite(v) and 0.0 <= v <= GRIPPER_Q_MAX):

@@ -22,6 +22,16 @@ and the status. Two schedules:
 * **lockstep** (``--lockstep``): one tick per received ``robot_state_t`` (the sim bridge waits
   for the command before stepping). Messages of another type on the state channel do not trigger
   a tick; they are handed to the next tick and rejected there with a reason.
+* **What triggers a tick** (both schedules): a state-channel message that decodes as a
+  ``robot_state_t`` with a seq after the newest state the controller accepted (or after the last
+  trigger). Garbage with the state fingerprint, a replayed or duplicated state never drives a tick,
+  so a flood cannot run controller time faster than the robot; they still reach the next tick and
+  are rejected there. In lockstep a state that is not newer still triggers once
+  ``lockstep_resend_s`` passed without a tick (the sim bridge re-sends its first state as a
+  keep-alive; a restarted bridge starts from seq 0 again).
+* **Draining within a budget**: after the trigger, whatever is already queued goes into the tick,
+  for at most ``drain_budget`` periods; the rest waits for the next tick, so an input flood
+  cannot starve the loop (each tick still sees the newest state that arrived before it).
 """
 
 from __future__ import annotations
@@ -81,7 +91,8 @@ class ControllerNode:
     """
 
     def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = 50.0,
-                 watchdog_grace: float = 0.5, min_spacing: float = 0.5, gc: GcBetweenTicks | None = None) -> None:
+                 watchdog_grace: float = 0.5, min_spacing: float = 0.5, gc: GcBetweenTicks | None = None,
+                 drain_budget: float = 0.25, lockstep_resend_s: float = 0.25) -> None:
         if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0):
             raise ValueError(f"need watchdog_grace > 0 and 0 <= min_spacing < 1, got {watchdog_grace}, {min_spacing}")
         self.controller, self.lc, self.lockstep, self.period = controller, lc, lockstep, 1.0 / rate_hz
@@ -92,6 +103,10 @@ class ControllerNode:
         self._gains: list[bytes] = []
         self._tasks: list[bytes] = []
         self._state_ready = False
+        self.drain_budget, self.lockstep_resend_s = drain_budget, lockstep_resend_s
+        self._trigger_seq = -1  # seq of the newest state that triggered a tick (or the controller accepted)
+        self._last_tick_t = -math.inf  # time.monotonic() of the last tick
+        self.stats_ignored_triggers = 0
         self.stop_event = threading.Event()
         self.run_id = secrets.randbits(62)
         lc.subscribe(channels.ROBOT_STATE, self._on_state)
@@ -99,15 +114,36 @@ class ControllerNode:
         lc.subscribe(channels.TASK_COMMAND, lambda _c, data: self._tasks.append(bytes(data)))
 
     def _on_state(self, _channel: str, data: bytes) -> None:
-        self._states.append(bytes(data))
-        if type_for_fingerprint(data) is robot_state_t:
-            self._state_ready = True
+        data = bytes(data)
+        self._states.append(data)
+        if type_for_fingerprint(data) is not robot_state_t:
+            return
+        try:
+            seq = int(robot_state_t.decode(data).seq)
+        except Exception:
+            self.stats_ignored_triggers += 1
+            return
+        if seq > self._trigger_seq:
+            self._trigger_seq, self._state_ready = seq, True
+        elif self.lockstep and time.monotonic() - self._last_tick_t >= self.lockstep_resend_s:
+            self._state_ready = True  # a keep-alive re-send, or a restarted bridge (seq from 0)
+        else:
+            self.stats_ignored_triggers += 1
+
+    def _drain(self) -> None:
+        """Handle what is already queued, for at most ``drain_budget`` periods."""
+        end = time.monotonic() + self.drain_budget * self.period
+        while self._handle(0) > 0 and time.monotonic() < end:
+            pass
 
     def _tick(self, tick: int) -> TickOutput:
         inputs = TickInputs(states=self._states, gain_sets=self._gains, task_commands=self._tasks)
         self._states, self._gains, self._tasks, self._state_ready = [], [], [], False
+        self._last_tick_t = time.monotonic()
         t0 = time.perf_counter()
         out = self.controller.step(tick, inputs)
+        if self.controller.state is not None:  # follow the controller's stream (a restart re-based it)
+            self._trigger_seq = int(self.controller.state.seq)
         self.stats.compute_s.append(time.perf_counter() - t0)
         del self.stats.compute_s[:-1000]
         if out.command is not None:
@@ -175,8 +211,7 @@ class ControllerNode:
         tick = 0
         while not self.stop_event.is_set() and (max_ticks is None or tick < max_ticks):
             self._handle(100)
-            while self._handle(0) > 0:  # drain whatever else is queued
-                pass
+            self._drain()  # whatever else is queued, within the budget
             if not self._state_ready:
                 continue
             self._tick(tick)
@@ -197,8 +232,7 @@ class ControllerNode:
                 if now >= watchdog:
                     break
                 self._receive_until(earliest if self._state_ready else watchdog)
-            while self._handle(0) > 0:  # whatever else is already queued goes into this tick too
-                pass
+            self._drain()  # whatever else is already queued goes into this tick too (within the budget)
             if self.stop_event.is_set():
                 break
             start = time.monotonic()

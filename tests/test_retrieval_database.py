@@ -248,7 +248,7 @@ def test_unreadable_and_invalid_json_files(tmp_path: Path) -> None:
         load_impedance_db(tmp_path / "missing.json")
     bad = tmp_path / "broken.json"
     bad.write_text("{not json")
-    with pytest.raises(DatabaseError, match=r"broken\.json: invalid JSON"):
+    with pytest.raises(DatabaseError, match=r"broken\.json: (invalid|not valid) JSON"):
         load_gripper_db(bad)
 
 
