@@ -53,10 +53,12 @@ from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
+from lcm_types.text_limits import RateLimitedLog
 
 __all__ = ["BridgeOptions", "run_bridge"]
 
 log = logging.getLogger("hw_bridge")
+_rl = RateLimitedLog(log)  # bad input is logged at most once a second per kind, with a count
 _WRITER_CHECK_EVERY_TICKS = 25
 _MAX_CONSECUTIVE_ERRORS = 50  # then the loop cannot ramp anyway: stop with the error
 
@@ -138,7 +140,7 @@ def run_bridge(opts: BridgeOptions) -> int:
             msg = decode(channel, data)
         except ContractError as exc:
             contract_errors += 1
-            log.error("G1_COMMAND rejected: %s", exc)
+            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: %s", exc)
             return
         if starting:
             obs.note_command_seq(msg.seq)

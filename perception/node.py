@@ -27,6 +27,7 @@ from typing import Any
 from lcm_types import camera_image_t, channels
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.text_limits import RateLimitedLog
 from perception.backends.base import Backend, Observation
 from perception.camera_frame import frame_to_image
 from perception.errors import PerceptionError
@@ -37,6 +38,7 @@ from perception.tree import QuestionTree
 __all__ = ["NodeStats", "PerceptionNode"]
 
 _log = logging.getLogger(__name__)
+_rl = RateLimitedLog(_log)  # bad input is logged at most once a second per kind, with a count
 
 
 @dataclass
@@ -90,7 +92,7 @@ class PerceptionNode:
             msg = decode(channel, data)
         except ContractError as exc:
             self.stats.messages_rejected += 1
-            _log.warning("REJECTED %s", exc)
+            _rl.warning("rejected camera", "REJECTED %s", exc)
             return
         self.stats.frames_received += 1
         if self.done.is_set():
@@ -112,7 +114,7 @@ class PerceptionNode:
             scene = parse_scene_description(msg.scene_description)
         except (ContractError, PerceptionError) as exc:
             self.stats.messages_rejected += 1
-            _log.warning("REJECTED %s: %s", channel, exc)
+            _rl.warning("rejected truth", "REJECTED %s: %s", channel, exc)
             return
         key = (scene.scene, scene.seed if scene.seed is not None else int(msg.seed))
         with self._truth_lock:
@@ -146,7 +148,7 @@ class PerceptionNode:
             image = frame_to_image(frame)
         except PerceptionError as exc:
             self.stats.frames_skipped += 1
-            _log.warning("frame skipped: %s", exc)
+            _rl.warning("frame skipped", "frame skipped: %s", exc)
             return
         scene = None
         if self.backend.is_oracle:
@@ -179,7 +181,13 @@ class PerceptionNode:
         stop = stop or threading.Event()
         try:
             while not stop.is_set() and not self.done.is_set():
-                self.lc.handle_timeout(timeout_ms)
+                try:
+                    self.lc.handle_timeout(timeout_ms)
+                except OSError as exc:  # EINTR from the Ctrl-C / SIGTERM that set `stop`, or a receive error
+                    if stop.is_set():
+                        break
+                    _rl.warning("receive error", "LCM receive failed: %s", exc)
+                    time.sleep(0.001)
         finally:
             self.close()
         return self.stats

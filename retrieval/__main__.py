@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from retrieval.cli import main
+try:
+    from retrieval.cli import main
 
-sys.exit(main())
+    sys.exit(main())
+except KeyboardInterrupt:  # Ctrl-C during start-up (sentence-transformers import), before serve's handlers
+    sys.exit(0)

@@ -31,12 +31,14 @@ from typing import Any, Final
 from lcm_types import channels, gain_set_t
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.text_limits import RateLimitedLog
 from retrieval.gain_set import to_gain_set
 from retrieval.retriever import Retriever
 
 __all__ = ["MAX_LABEL_CHARS", "GainSetPublisher", "run_forever"]
 
 log = logging.getLogger(__name__)
+_rl = RateLimitedLog(log)  # bad input is logged at most once a second per kind, with a count
 
 MAX_LABEL_CHARS: Final = 1000
 MAX_CONSECUTIVE_LCM_ERRORS: Final = 100
@@ -76,11 +78,12 @@ class GainSetPublisher:
             label = decode(channels.TASK_LABEL, data)
         except ContractError as exc:
             self.skipped += 1
-            log.warning("skipped a bad message on %s: %s", channel, exc)
+            _rl.warning("bad message", "skipped a bad message on %s: %s", channel, exc)
             return None
         if len(label.label) > MAX_LABEL_CHARS:
             self.skipped += 1
-            log.warning("skipped label seq=%d: %d characters (max %d)", label.seq, len(label.label), MAX_LABEL_CHARS)
+            _rl.warning("long label", "skipped label seq=%d: %d characters (max %d)", label.seq, len(label.label),
+                        MAX_LABEL_CHARS)
             return None
         try:
             result = self.retriever.query(label.label)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
+import threading
 import time
 
 import numpy as np
@@ -84,25 +86,33 @@ def main(argv: list[str] | None = None) -> int:
             got.append(decode(channel, data))
 
     lc.subscribe(channels.JOINT_COMMAND, on_command)
-    time.sleep(args.start_delay)
+    stop = threading.Event()  # Ctrl-C / SIGTERM: leave the loop, exit 0 (no traceback)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+    def handle(timeout_ms: int) -> None:
+        with contextlib.suppress(OSError):  # EINTR when a signal interrupts the receive
+            lc.handle_timeout(timeout_ms)
+
+    stop.wait(args.start_delay)
     sent = 0
     next_t = time.monotonic()
     last_pub = time.monotonic()
-    while args.ticks == 0 or sent < args.ticks:
+    while (args.ticks == 0 or sent < args.ticks) and not stop.is_set():
         if args.lockstep:
-            lc.handle_timeout(50)
+            handle(50)
             if got:
                 robot.apply(got[-1])
                 got.clear()
                 # Pace like a real-time simulator: at most --rate states per second.
                 next_t = max(next_t + 1.0 / args.rate, time.monotonic() - 1.0 / args.rate)
-                time.sleep(max(0.0, next_t - time.monotonic()))
+                stop.wait(max(0.0, next_t - time.monotonic()))
             elif sent and time.monotonic() - last_pub < 0.5:
                 continue  # lockstep: wait for the command (re-send after 0.5 s in case one was lost)
         else:
             next_t += 1.0 / args.rate
-            while (wait := next_t - time.monotonic()) > 0:
-                lc.handle_timeout(max(1, int(wait * 1000)))
+            while (wait := next_t - time.monotonic()) > 0 and not stop.is_set():
+                handle(max(1, int(wait * 1000)))
             if got:
                 robot.apply(got[-1])
                 got.clear()
