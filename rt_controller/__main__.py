@@ -61,4 +61,4 @@ if __name__ == "__main__":
     try:
         raise SystemExit(main())
     except KeyboardInterrupt:  # Ctrl-C during start-up, before the node's own signal handlers: a clean exit
-        raise SystemExit(0)
+        raise SystemExit(0) from None
