@@ -8,15 +8,20 @@ export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 
-.PHONY: setup test demo eval bench train-perception spy spy-check hil-sim lint typecheck clean help
+.PHONY: setup test faults demo eval bench train-perception spy spy-check hil-sim lint typecheck clean help
 help:
-	@echo "make setup | test | demo | eval | bench | train-perception | spy | hil-sim | lint | typecheck | clean"
+	@echo "make setup | test | faults | demo | eval | bench | train-perception | spy | hil-sim | lint | typecheck | clean"
 
 setup:
 	@bash scripts/setup.sh
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# The fault-injection suite alone (every test marked @pytest.mark.fault_class, also part of `make test`),
+# then a table per fault class: cases, handled, crashes.
+faults: setup
+	$(PY) -m pytest -m fault_class --fault-table -q -p no:cacheprovider $(PYTEST_ARGS)
 
 # The main job: one full sim episode (image -> task -> gains -> controller -> MuJoCo) as separate
 # processes. Pick the task scene and variation with SCENE=... SEED=..., the perception backend

@@ -43,3 +43,46 @@ def _committed_databases_unchanged() -> Iterator[None]:
 def lcm_url() -> str:
     """The udpm:// URL of this test run's private bus."""
     return os.environ["LCM_DEFAULT_URL"]
+
+
+# ------------------------------------------------------------------ fault-injection table (make faults)
+# Every test marked ``@pytest.mark.fault_class("<class>")`` (here or in any other test file) is one
+# fault-injection case; ``--fault-table`` prints, per class, how many cases ran, how many were handled
+# (the test passed: the stack survived and did the right thing) and how many were not (crashes).
+_FAULT_ROWS: dict[str, dict[str, int]] = {}
+_FAULT_CLASS_OF: dict[str, str] = {}
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--fault-table", action="store_true", help="print the fault-injection table (make faults)")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        mark = item.get_closest_marker("fault_class")
+        if mark is not None:
+            _FAULT_CLASS_OF[item.nodeid] = str(mark.args[0]) if mark.args else "unnamed"
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    cls = _FAULT_CLASS_OF.get(report.nodeid)
+    if cls is None or report.skipped or not (report.when == "call" or (report.when == "setup" and report.failed)):
+        return  # one count per case: its call, or a set-up error (a crash of that case)
+    row = _FAULT_ROWS.setdefault(cls, {"cases": 0, "handled": 0, "crashes": 0})
+    row["cases"] += 1
+    row["handled" if report.passed else "crashes"] += 1
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    if not config.getoption("--fault-table"):
+        return
+    tr = terminalreporter
+    tr.write_sep("=", "fault-injection table")
+    tr.write_line(f"{'class':<28}{'cases':>7}{'handled':>9}{'crashes':>9}")
+    total = {"cases": 0, "handled": 0, "crashes": 0}
+    for cls in sorted(_FAULT_ROWS):
+        row = _FAULT_ROWS[cls]
+        tr.write_line(f"{cls:<28}{row['cases']:>7}{row['handled']:>9}{row['crashes']:>9}")
+        for k in total:
+            total[k] += row[k]
+    tr.write_line(f"{'total':<28}{total['cases']:>7}{total['handled']:>9}{total['crashes']:>9}")
