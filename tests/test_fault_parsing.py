@@ -113,7 +113,7 @@ def test_a_duplicate_key_in_a_database_does_not_silently_override_a_gain(tmp_pat
         text = json.dumps(doc)
         return text.replace('"K": [3.0, 3.0, 3.0]', '"K": [3.0, 3.0, 3.0], "K": [9.0, 9.0, 9.0]', 1)
 
-    with pytest.raises(DatabaseError, match="K.*duplicate key"):
+    with pytest.raises(DatabaseError, match=r"K.*duplicate key"):
         load_impedance_db(_db_with(tmp_path, mutate))
 
 
@@ -124,7 +124,8 @@ def test_retrieval_build_refuses_a_crafted_database_without_a_traceback(tmp_path
     path = tmp_path / "crafted.json"
     path.write_bytes(data if isinstance(data, bytes) else data.encode())
     proc = subprocess.run([sys.executable, "-m", "retrieval", "build", "--impedance-db", str(path),
-                           "--index-dir", str(tmp_path / "idx")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+                           "--index-dir", str(tmp_path / "idx")], check=False, cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr and "crafted.json" in proc.stderr and reason in proc.stderr
 
