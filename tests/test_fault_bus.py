@@ -81,7 +81,8 @@ class Bus:
 
 
 def _running_stack(lockstep: bool):
-    ctl = _spawn("-m", "rt_controller", "--no-rt", *(["--lockstep"] if lockstep else []))
+    # Real-time mode runs as in production (SCHED_FIFO when allowed); lockstep never uses it.
+    ctl = _spawn("-m", "rt_controller", *(["--lockstep"] if lockstep else []))
     robot = _spawn("-m", "rt_controller.fake_robot", *(["--lockstep", "--rate", "50"] if lockstep else []))
     bus = Bus()
     bus.wait_for(lambda s: s.mode == MODE.MODE_IDLE and s.tick > 10, timeout=60)
@@ -187,7 +188,7 @@ def test_perception_survives_crafted_scene_descriptions_and_a_png_bomb() -> None
         if proc.poll() is None:
             proc.kill()
     assert labels and "Traceback" not in err
-    assert "refused before decoding" in err and "levels deep" in err
+    assert "messages_rejected=4" in err and "frames_skipped=1" in err, err[-2000:]  # each refused, counted
 
 
 # ----------------------------------------------------------------------------------- Ctrl-C
