@@ -138,14 +138,19 @@ def test_lockstep_node_survives_bad_inputs_and_its_log_replays_bit_identically(l
 def test_realtime_node_holds_on_stale_state_and_resumes(logger) -> None:
     log_path, log_proc = logger
     bus = Bus()
-    robot = _spawn("-m", "rt_controller.fake_robot", "--rate", "50", "--ticks", "150")  # streams before the node is up
+    robot = _spawn("-m", "rt_controller.fake_robot", "--rate", "50")  # streams before the node is up
     node = _spawn("-m", "rt_controller", "--rate", "50", "--ticks", "300")
     robot2 = None
     try:
-        bus.wait_for(lambda s: s.mode == MODE.MODE_IDLE, timeout=30)
+        # The stream stops when the test says so, not after a fixed number of states: under CPU load the
+        # node's start-up can outlast any fixed stream (it then never saw a state: a timing-dependent test).
+        bus.wait_for(lambda s: s.mode == MODE.MODE_IDLE, timeout=60)
+        bus.pump(1.0)
+        robot.send_signal(signal.SIGINT)  # the state stream stops (keep reading)
         end = time.monotonic() + 20
-        while robot.poll() is None and time.monotonic() < end:  # the state stream stops (keep reading)
+        while robot.poll() is None and time.monotonic() < end:
             bus.pump(0.05)
+        assert robot.returncode == 0
         held = bus.wait_for(lambda s: s.mode == MODE.MODE_HOLD_STALE)
         assert "stale robot state" in held.fault_reason
         robot2 = _spawn("-m", "rt_controller.fake_robot", "--rate", "50", "--ticks", "60")  # restarts at seq 0

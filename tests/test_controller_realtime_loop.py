@@ -67,7 +67,11 @@ def test_each_state_is_answered_by_one_command_for_it(running_node) -> None:
         robot.apply(peer.commands[-1])
         time.sleep(0.02)  # the bridge's period
     answered = [c.state_seq for c in peer.commands]
-    assert answered == list(range(20))  # one command per state, in order, none for an old state
+    # One command per state, in order, none for an old state. Under CPU load this loop can take longer
+    # than the watchdog grace: a watchdog tick then repeats the newest state's seq (counted by the node),
+    # which is the loop's documented behaviour, not a second answer to a state.
+    assert sorted(set(answered)) == list(range(20)) and answered == sorted(answered)
+    assert len(answered) - 20 <= _node.stats.watchdog_ticks
     seqs = [c.seq for c in peer.commands]
     assert seqs == sorted(set(seqs))
 
