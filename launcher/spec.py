@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import shlex
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from lcm_types.bounded_json import BoundedInputError, load_toml_file
 
 __all__ = ["LaunchError", "ProcessSpec", "StackSpec", "load_stack"]
 
@@ -126,10 +127,10 @@ def load_stack(path: Path) -> StackSpec:
     Raises:
         LaunchError: unreadable file or invalid entries.
     """
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise LaunchError(f"{path}: {exc}") from exc
+    try:  # bounded: size, UTF-8, nesting (lcm_types.bounded_json); TOML itself refuses duplicate keys
+        data = load_toml_file(path)
+    except BoundedInputError as exc:
+        raise LaunchError(str(exc)) from None
     unknown = set(data) - {"process", "grace_s"}
     if unknown:
         raise LaunchError(f"{path}: unknown top-level keys {sorted(unknown)}")
