@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -83,7 +84,12 @@ class Bus:
 def _running_stack(lockstep: bool):
     # Real-time mode runs as in production (SCHED_FIFO when allowed); lockstep never uses it.
     ctl = _spawn("-m", "rt_controller", *(["--lockstep"] if lockstep else []))
-    robot = _spawn("-m", "rt_controller.fake_robot", *(["--lockstep", "--rate", "50"] if lockstep else []))
+    # The robot side of a deployment is real-time too (the bridges run SCHED_FIFO): without it, under CPU
+    # load the fake robot itself publishes late, which is a late robot, not the controller losing states.
+    rt = ["chrt", "-f", "40"] if not lockstep and shutil.which("chrt") and os.geteuid() == 0 else []
+    robot = subprocess.Popen([*rt, sys.executable, "-m", "rt_controller.fake_robot",
+                              *(["--lockstep", "--rate", "50"] if lockstep else [])],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     bus = Bus()
     bus.wait_for(lambda s: s.mode == MODE.MODE_IDLE and s.tick > 10, timeout=60)
     seq = int(time.time() * 1e6)
