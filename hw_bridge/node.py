@@ -54,10 +54,12 @@ from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, peek_seq
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
+from lcm_types.text_limits import RateLimitedLog
 
 __all__ = ["BridgeOptions", "run_bridge"]
 
 log = logging.getLogger("hw_bridge")
+_rl = RateLimitedLog(log)  # bad input is logged at most once a second per kind, with a count
 _WRITER_CHECK_EVERY_TICKS = 25
 _STATE_FINGERPRINT = robot_state_t._get_packed_fingerprint()
 _MAX_CONSECUTIVE_ERRORS = 50  # then the loop cannot ramp anyway: stop with the error
@@ -145,8 +147,7 @@ def run_bridge(opts: BridgeOptions) -> int:
             msg = decode(channel, data)
         except ContractError as exc:
             contract_errors += 1
-            if contract_errors <= 3 or contract_errors % 500 == 0:
-                log.error("G1_COMMAND rejected (#%d): %s", contract_errors, str(exc)[:300])
+            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: %s", exc)
             return
         if starting:
             obs.note_command_seq(msg.seq)
