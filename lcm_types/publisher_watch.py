@@ -47,11 +47,14 @@ class Observation:
         accepted: the message continues the adopted stream and no second publisher is seen.
         duplicate: the seq repeats its stream's last one.
         switched: it came from another stream than the message before.
+        adopted_new: this message made a stream other than the one adopted before it the adopted one
+            (a publisher restart, confirmed by ``adopt_after`` messages); never set for the first stream.
     """
 
     accepted: bool
     duplicate: bool = False
     switched: bool = False
+    adopted_new: bool = False
 
 
 @dataclass(eq=False)  # streams are told apart by identity, never by value
@@ -116,11 +119,13 @@ class PublisherWatch:
             self._recent.popleft()
         if switched:
             self.switches += 1
+        before = self._adopted
         if self._adopted is None or (self._adopted not in self._streams) or (
                 stream is not self._adopted and stream.run >= self.adopt_after):
             self._adopted = stream
         accepted = stream is self._adopted and advanced and not self.second_publisher
-        return Observation(accepted=accepted, switched=switched)
+        return Observation(accepted=accepted, switched=switched,
+                           adopted_new=before is not None and self._adopted is not before)
 
     @property
     def second_publisher(self) -> str:

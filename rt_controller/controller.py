@@ -69,7 +69,7 @@ from lcm_types import arm_status_t, channels, controller_status_t, joint_command
 from lcm_types.codec import decode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm, ArmJoint
-from lcm_types.publisher_watch import PublisherWatch, peek_seq
+from lcm_types.publisher_watch import PublisherWatch
 from lcm_types.text_limits import clip_text
 from rt_controller.config import ControllerConfig
 from rt_controller.force_feedback import deadband, force_limit_step, model_input
@@ -100,7 +100,6 @@ def _blank(cls: type[_Msg]) -> _Msg:
     return cls.__new__(cls)
 
 _MODE = controller_status_t
-_STATE_FINGERPRINT = robot_state_t._get_packed_fingerprint()
 
 # [rad] After a hold, a measured pose farther than this from the held target means the robot did not
 # hold it (restarted, went limp): re-seed the command from the measured pose rather than slew from a
@@ -246,50 +245,53 @@ class Controller:
     def _utime(self, tick: int) -> int:
         return round(tick * self.dt * 1e6)
 
-    def _watch_state_publishers(self, tick: int, payloads: Sequence[bytes]) -> tuple[list[bytes], str]:
-        """The state payloads to consume and, while one is seen, why a second publisher is assumed.
+    def _watch_state_publishers(self, tick: int, payloads: Sequence[bytes]) -> tuple[list[tuple[robot_state_t, bool]], str]:
+        """Decode the state payloads; return those of the robot side's stream and, while one is seen,
+        why a second publisher is assumed.
 
-        Every ``robot_state_t`` goes through :class:`lcm_types.publisher_watch.PublisherWatch`: one
-        that is neither of the adopted robot side's seq stream nor an exact re-send is refused here
-        (a spoofed or second robot side; a restarted one is adopted after three states), and while
-        a second publisher is seen no state is used at all (the controller holds).
+        Only a payload that decodes under the contract is a message of some publisher: garbage (even
+        with the state's fingerprint) is rejected with its reason and never reaches the watch, so a
+        flood cannot fake a second publisher. Every decoded ``robot_state_t`` goes through
+        :class:`lcm_types.publisher_watch.PublisherWatch`: one that is neither of the adopted robot
+        side's seq stream nor an exact re-send is refused here (a spoofed or second robot side); a
+        restarted one is adopted after three states, and that state is marked as a restart for the
+        freshness gate. While a second publisher is seen no state is used at all (the controller holds).
         """
-        kept: list[bytes] = []
+        kept: list[tuple[robot_state_t, bool]] = []
         for data in payloads:
-            seq = peek_seq(data, _STATE_FINGERPRINT)
-            if seq is None:
-                kept.append(data)  # not a robot_state_t: _consume_states rejects it with the reason
+            try:
+                msg = decode(channels.ROBOT_STATE, data)
+            except ContractError as exc:
+                self.state_rx += 1
+                self._reject(tick, f"robot state rejected: {exc}")
                 continue
-            seen = self.state_watch.observe(seq, data)
+            seen = self.state_watch.observe(msg.seq, data)
             if seen.accepted or seen.duplicate:
-                kept.append(data)
+                kept.append((msg, seen.adopted_new))
             else:
                 self.state_rx += 1
-                self._reject(tick, f"robot state seq {seq} not from the adopted robot side's seq stream")
+                self._reject(tick, f"robot state seq {msg.seq} not from the adopted robot side's seq stream")
         second = self.state_watch.second_publisher
         return ([], second) if second else (kept, "")
 
-    def _consume_states(self, tick: int, payloads: Sequence[bytes]) -> str | None:
+    def _consume_states(self, tick: int, states: Sequence[tuple[robot_state_t, bool]]) -> str | None:
         """Keep the newest valid state; return a reason when the newest fresh message was non-finite.
 
-        Freshness comes before content: a non-finite state with an old seq is rejected as old and
-        forces nothing. After a stale gap the next state re-syncs the stream whatever its seq (the
-        bridge may have restarted); a state that re-bases the stream with a seq that is not after
-        the last one (a gap re-sync or a confirmed restart, :mod:`rt_controller.input_gate`) marks
-        a robot-side restart: the controller re-seeds from that state (no jump from the old pose).
+        ``states`` are decoded states of the robot side's stream, each with whether the publisher
+        watch just adopted a restarted stream with it. Freshness comes before content: a non-finite
+        state with an old seq is rejected as old and forces nothing. After a stale gap the next state
+        re-syncs the stream whatever its seq (the bridge may have restarted); a state that re-bases
+        the stream with a seq that is not after the last one (a gap re-sync, a restart the publisher
+        watch adopted, or a confirmed restart, :mod:`rt_controller.input_gate`) marks a robot-side
+        restart: the controller re-seeds from that state (no jump from the old pose).
         """
         bad: str | None = None
         resync = self.state is not None and tick - self.state_tick >= self.cfg.stale_ticks
         gate = self.state_gate
-        for data in payloads:
+        for msg, adopted_new in states:
             self.state_rx += 1
-            try:
-                msg = decode(channels.ROBOT_STATE, data)
-            except ContractError as exc:
-                self._reject(tick, f"robot state rejected: {exc}")
-                continue
             verdict = gate.check(msg.seq)
-            if resync and not verdict.ok:
+            if (resync or adopted_new) and not verdict.ok:
                 verdict = GateVerdict(True, restart=True)
             if not verdict.ok:
                 gate.note_out_of_window(msg.seq)

@@ -143,7 +143,10 @@ def test_a_top_of_range_state_does_not_lock_out_the_bridge(model: ArmModel) -> N
     rig = Rig(model)
     rig.run(3)
     out = rig.step(states=[rig.state(seq=TOP)])
-    assert "ahead" in out.status.last_rejection_reason
+    # Refused before its content is used: by the publisher watch (not of the robot side's seq
+    # stream) or, past it, by the freshness window ("ahead").
+    reason = out.status.last_rejection_reason
+    assert f"seq {TOP}" in reason or "ahead" in reason, reason
     outs = rig.run(3)
     assert all(o.status.mode == MODE.MODE_IDLE for o in outs)
     assert outs[-1].status.state_seq == rig.robot.seq - 1

@@ -27,6 +27,14 @@ def test_a_restart_is_adopted_after_three_messages_and_not_flagged():
     assert w.second_publisher == "" and w.switches == 1
 
 
+def test_only_the_message_that_adopts_a_restarted_stream_says_so():
+    w = PublisherWatch("G1_STATE")
+    first = [w.observe(s, b"a%d" % s).adopted_new for s in range(100, 110)]
+    assert not any(first)  # the first stream is adopted, not a restart
+    again = [w.observe(s, b"b%d" % s).adopted_new for s in range(0, 6)]
+    assert again == [False, False, True, False, False, False]
+
+
 def test_one_stray_old_message_is_refused_and_not_flagged():
     w = PublisherWatch("G1_STATE")
     _feed(w, range(100, 120))
