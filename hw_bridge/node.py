@@ -52,7 +52,7 @@ from lcm_types import channels, robot_state_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
-from lcm_types.publisher_watch import PublisherWatch, peek_seq
+from lcm_types.publisher_watch import PublisherWatch, state_plausibility
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from lcm_types.text_limits import RateLimitedLog
 
@@ -61,7 +61,6 @@ __all__ = ["BridgeOptions", "run_bridge"]
 log = logging.getLogger("hw_bridge")
 _rl = RateLimitedLog(log)  # bad input is logged at most once a second per kind, with a count
 _WRITER_CHECK_EVERY_TICKS = 25
-_STATE_FINGERPRINT = robot_state_t._get_packed_fingerprint()
 _MAX_CONSECUTIVE_ERRORS = 50  # then the loop cannot ramp anyway: stop with the error
 
 
@@ -151,8 +150,16 @@ def run_bridge(opts: BridgeOptions) -> int:
             return
         if starting:
             obs.note_command_seq(msg.seq)
-        seen = command_watch.observe(msg.seq, bytes(data))
-        if seen.duplicate or command_watch.second_publisher:
+        kind = state_plausibility(msg.q_des, msg.dq_des)
+        if kind == "implausible":  # random bytes that decoded: not a publisher, never a command
+            contract_errors += 1
+            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: a target beyond any G1 arm joint")
+            return
+        if kind == "finite":  # a non-finite one goes on to the sanitiser, which refuses it with the reason
+            seen = command_watch.observe(msg.seq, bytes(data))
+            if seen.duplicate:
+                return
+        if command_watch.second_publisher:
             return
         pending["command"] = ArmCommand.from_lcm(msg)
 
@@ -163,8 +170,13 @@ def run_bridge(opts: BridgeOptions) -> int:
             except ContractError:
                 obs.note_robot_state(-1)
             return
-        seq = peek_seq(bytes(data), _STATE_FINGERPRINT)
-        state_watch.observe(-1 if seq is None else seq, bytes(data))
+        try:  # only a state that decodes is some publisher's: garbage cannot fake a second one
+            msg = decode(channel, data)
+        except ContractError as exc:
+            _rl.log(logging.WARNING, "state rejected", "G1_STATE (not ours) rejected: %s", exc)
+            return
+        if state_plausibility(msg.q, msg.dq) == "finite":  # random bytes that decode are not a publisher
+            state_watch.observe(msg.seq, bytes(data))
 
     lc.subscribe(channels.JOINT_COMMAND, on_command)
     state_sub = lc.subscribe(channels.ROBOT_STATE, on_state)

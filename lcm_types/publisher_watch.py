@@ -22,11 +22,13 @@ of the adopted stream that advance it are ``accepted``, and none while a second 
 from __future__ import annotations
 
 import hashlib
+import math
 import struct
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["Observation", "PublisherWatch", "peek_seq"]
+__all__ = ["Observation", "PublisherWatch", "peek_seq", "state_plausibility"]
 
 _I64 = struct.Struct(">q")
 
@@ -135,3 +137,22 @@ class PublisherWatch:
             return ""
         return (f"second {self.channel} publisher: its seq streams interleave ({n} switches in the last "
                 f"{len(self._recent)} messages)")
+
+
+# [rad], [rad/s] No G1 arm joint gets near these: a decoded state beyond them is not a robot's.
+_Q_ABS_MAX = 2.0 * math.pi
+_DQ_ABS_MAX = 100.0
+
+
+def state_plausibility(q: Sequence[float], dq: Sequence[float]) -> str:
+    """``"finite"`` for a pose a robot side could report, ``"non-finite"`` when a value is NaN/inf (a
+    faulty robot side: the consumer's own check holds on it), ``"implausible"`` when a finite value is
+    beyond any G1 arm joint (random bytes that happened to decode). Only ``"finite"`` states are
+    evidence of a publisher for :class:`PublisherWatch`; random payloads that decode are almost never
+    finite and in range (each of 28 random doubles is inside about half the time)."""
+    values = [*q, *dq]
+    if not all(math.isfinite(v) for v in values):
+        return "non-finite"
+    if max((abs(v) for v in q), default=0.0) > _Q_ABS_MAX or max((abs(v) for v in dq), default=0.0) > _DQ_ABS_MAX:
+        return "implausible"
+    return "finite"

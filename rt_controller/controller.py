@@ -69,7 +69,7 @@ from lcm_types import arm_status_t, channels, controller_status_t, joint_command
 from lcm_types.codec import decode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm, ArmJoint
-from lcm_types.publisher_watch import PublisherWatch
+from lcm_types.publisher_watch import PublisherWatch, state_plausibility
 from lcm_types.text_limits import clip_text
 from rt_controller.config import ControllerConfig
 from rt_controller.force_feedback import deadband, force_limit_step, model_input
@@ -251,7 +251,10 @@ class Controller:
 
         Only a payload that decodes under the contract is a message of some publisher: garbage (even
         with the state's fingerprint) is rejected with its reason and never reaches the watch, so a
-        flood cannot fake a second publisher. Every decoded ``robot_state_t`` goes through
+        flood cannot fake a second publisher; nor can random bytes that happen to decode: a state with
+        a joint value beyond any G1 joint is rejected here, a non-finite one skips the watch (it is no
+        evidence of a publisher) and only the freshness gate decides whether it forces a hold. Every
+        other decoded ``robot_state_t`` goes through
         :class:`lcm_types.publisher_watch.PublisherWatch`: one that is neither of the adopted robot
         side's seq stream nor an exact re-send is refused here (a spoofed or second robot side); a
         restarted one is adopted after three states, and that state is marked as a restart for the
@@ -264,6 +267,14 @@ class Controller:
             except ContractError as exc:
                 self.state_rx += 1
                 self._reject(tick, f"robot state rejected: {exc}")
+                continue
+            kind = state_plausibility(msg.q, msg.dq)
+            if kind == "implausible":
+                self.state_rx += 1
+                self._reject(tick, f"robot state seq {msg.seq} rejected: a joint value beyond any G1 arm joint")
+                continue
+            if kind == "non-finite":  # no evidence of a publisher; the freshness gate decides whether it holds
+                kept.append((msg, False))
                 continue
             seen = self.state_watch.observe(msg.seq, data)
             if seen.accepted or seen.duplicate:

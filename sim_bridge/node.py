@@ -55,7 +55,7 @@ from g1_description.command_checks import (
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
 from lcm_types.errors import ContractError
-from lcm_types.publisher_watch import PublisherWatch
+from lcm_types.publisher_watch import PublisherWatch, state_plausibility
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from sim_bridge.camera import HeadCamera
 from sim_bridge.command import MotorCommand
@@ -136,10 +136,14 @@ class SimBridgeNode:
         except ContractError as exc:
             self._refuse(str(exc))
             return
-        seen = self.watch.observe(msg.seq, bytes(data))
-        if seen.duplicate:
+        kind = state_plausibility(msg.q_des, msg.dq_des)
+        if kind == "implausible":  # random bytes that decoded: not a publisher, never a command
+            self._refuse("a joint target beyond any G1 arm joint")
             return
-        if not seen.accepted:
+        seen = self.watch.observe(msg.seq, bytes(data)) if kind == "finite" else None
+        if seen is not None and seen.duplicate:
+            return
+        if seen is not None and not seen.accepted:
             self.counters.rejected_seq += 1
             n = self.counters.rejected_seq
             if n <= 3 or n % 500 == 0:

@@ -46,3 +46,23 @@ def test_second_state_publisher_after_start_up_triggers_the_emergency_ramp(procs
     procs.stop(emu)
     weights = np.array([r["weight"] for r in procs.records()])
     assert weights[-1] == 0.0
+
+
+@pytest.mark.fault_class("flood")
+def test_garbage_with_the_state_fingerprint_is_not_a_second_publisher(procs: Procs) -> None:
+    emu = procs.emulator()
+    bridge = procs.bridge()
+    procs.wait_log("bridge", "RAMP_UP -> ACTIVE", timeout=60)
+    time.sleep(0.5)
+    lc = open_lcm()
+    fingerprint = robot_state_t._get_packed_fingerprint()
+    rng = np.random.default_rng(7)
+    for _ in range(300):  # random bytes after the type's fingerprint: no decodable message
+        lc.publish(channels.ROBOT_STATE, fingerprint + rng.bytes(int(rng.integers(16, 600))))
+        time.sleep(0.002)
+    procs.wait_log("bridge", "G1_STATE (not ours) rejected", timeout=10)
+    time.sleep(0.5)
+    procs.stop(bridge)
+    procs.stop(emu)
+    log = (procs.tmp / "bridge.log").read_text(errors="replace")
+    assert "second G1_STATE publisher" not in log, log

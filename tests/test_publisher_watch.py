@@ -69,3 +69,12 @@ def test_peek_seq_reads_the_seq_without_decoding():
     assert peek_seq(data, robot_state_t._get_packed_fingerprint()) == 123456789
     assert peek_seq(data, joint_command_t._get_packed_fingerprint()) is None
     assert peek_seq(data[:20], robot_state_t._get_packed_fingerprint()) is None
+
+
+def test_only_finite_in_range_states_count_as_a_publisher():
+    from lcm_types.publisher_watch import state_plausibility
+    q, dq = [0.1] * 14, [0.0] * 14
+    assert state_plausibility(q, dq) == "finite"
+    assert state_plausibility([*q[:13], float("nan")], dq) == "non-finite"
+    assert state_plausibility([*q[:13], 7.0], dq) == "implausible"
+    assert state_plausibility(q, [*dq[:13], 1e300]) == "implausible"
