@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from hw_bridge.__main__ import _options
 from hw_bridge.gripper_bus import GripperCanConfig
+from lcm_types.realtime import add_realtime_arguments, config_from_args
 
 __all__ = ["main"]
 
@@ -34,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stale-after-active-s", type=float, help="stop rt/lowstate this long after the bridge is ACTIVE")
     p.add_argument("--fault-after-active-s", type=float, help="report a motor fault this long after ACTIVE")
     p.add_argument("--log-level", default="INFO")
+    add_realtime_arguments(p)  # the robot's own low-level loop is real-time: so is its emulation, where permitted
     args = p.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from hw_bridge.emulated_g1.node import EmulatorOptions, run_emulator
@@ -49,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
                                         dex1=backend == "dex1", scene=args.scene, seed=args.seed, duration_s=args.duration_s,
                                         record_path=args.record, summary_path=args.summary,
                                         stale_after_active_s=args.stale_after_active_s,
-                                        fault_after_active_s=args.fault_after_active_s))
+                                        fault_after_active_s=args.fault_after_active_s,
+                                        realtime=replace(config_from_args(args), freeze_gc=False)))
 
 
 if __name__ == "__main__":

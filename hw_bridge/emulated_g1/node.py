@@ -23,7 +23,7 @@ import json
 import logging
 import signal
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ from hw_bridge.g1_motors import (
 from hw_bridge.gripper_bus import GripperCanConfig
 from hw_bridge.limits import arm_limits_from_model
 from hw_bridge.sdk import LowCmd_, LowState_, MotorCmds_, MotorStates_, crc_of, new_dex1_state, new_lowstate
+from lcm_types.realtime import RealtimeConfig, apply_realtime
 
 __all__ = ["EmulatorOptions", "run_emulator"]
 
@@ -85,6 +86,7 @@ class EmulatorOptions:
     summary_path: Path | None = None
     stale_after_active_s: float | None = None
     fault_after_active_s: float | None = None
+    realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False, freeze_gc=False))
 
 
 def _fill_lowstate(msg: Any, phys: EmulatedG1Physics, tick_ms: int, fault: bool) -> Any:
@@ -157,6 +159,7 @@ def run_emulator(opts: EmulatorOptions) -> int:
     k = 0
     next_gripper = 0.0
     msg = new_lowstate()
+    apply_realtime(opts.realtime, "emulated_g1")  # a stalled emulator reads to the bridge as a stale robot
     log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz; grippers: %s; scene: %s", opts.domain_id,
              opts.network_interface, 1.0 / period,
              "Dex1-1 service (rt/dex1/*)" if opts.dex1 else ("CAN" if opts.grippers else "none"), opts.scene or "none")
