@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.bridge_core import BridgeCore, TickInputs
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
@@ -49,7 +49,7 @@ def bench_tick(n: int) -> None:
         t0 = time.perf_counter()
         reading = arm_reading(low)
         q = 0.1 * np.sin(0.01 * k) * np.ones(14)
-        cmd = ArmCommand(q_des=q, dq_des=np.zeros(14), kp=np.full(14, 60.0), kd=np.full(14, 1.5), tau_ff=np.zeros(14),
+        cmd = JointCommand(q_des=q, dq_des=np.zeros(14), kp=np.full(14, 60.0), kd=np.full(14, 1.5), tau_ff=np.zeros(14),
                          gripper_q_des=np.zeros(2), gripper_effort_max=np.ones(2), seq=k)
         out = core.tick(TickInputs(reading=reading, command=cmd, activate=(k == 0)))
         if out.command is not None and out.weight is not None:
@@ -101,7 +101,7 @@ def bench_round_trip(n: int) -> None:
     time.sleep(1.0)  # discovery
     rtts, lost = [], 0
     for i in range(n):
-        msg = arm_sdk_lowcmd(ArmCommand.hold(np.full(14, float(i % 100) / 100 + 0.001), np.full(14, 60.0), np.full(14, 1.5),
+        msg = arm_sdk_lowcmd(JointCommand.hold(np.full(14, float(i % 100) / 100 + 0.001), np.full(14, 60.0), np.full(14, 1.5),
                                              np.zeros(2), np.zeros(2)), 0.0, 5)
         want = msg.motor_cmd[ARM_MOTORS[0]].q
         t0 = time.perf_counter()

@@ -18,10 +18,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco
 import numpy as np
 
+from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types import channels, codec, joint_command_t
 from lcm_types.bus import bus_url, open_lcm
 from sim_bridge.camera import HeadCamera
-from sim_bridge.sim import CONTROL_PERIOD_S, G1Sim
+from sim_bridge.sim import G1Sim
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -27,17 +27,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from g1_description.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
+from g1_description.robot import NUM_ARM_JOINTS, per_arm
 from lcm_types.joints import ARM_JOINT_NAMES
 
 __all__ = ["DEFAULT_KD_MAX", "DEFAULT_KD_MIN", "DEFAULT_KP_MAX", "DEFAULT_KP_MIN", "ArmLimits", "CommandBounds",
            "GripperLimits", "SanitiseResult", "arm_limits_from_model", "first_non_finite_field", "sanitise"]
 
 # [N m/rad], [N m s/rad] Bounds a controller command may use; more is clamped (shoulder/elbow, then wrists).
-DEFAULT_KP_MIN: tuple[float, ...] = (5.0,) * 14
-DEFAULT_KP_MAX: tuple[float, ...] = (150.0, 150.0, 150.0, 150.0, 60.0, 60.0, 60.0) * 2
-DEFAULT_KD_MIN: tuple[float, ...] = (0.2,) * 14
-DEFAULT_KD_MAX: tuple[float, ...] = (6.0, 6.0, 6.0, 6.0, 3.0, 3.0, 3.0) * 2
+DEFAULT_KP_MIN: tuple[float, ...] = (5.0,) * NUM_ARM_JOINTS
+DEFAULT_KP_MAX: tuple[float, ...] = per_arm(150.0, 150.0, 150.0, 150.0, 60.0, 60.0, 60.0)
+DEFAULT_KD_MIN: tuple[float, ...] = (0.2,) * NUM_ARM_JOINTS
+DEFAULT_KD_MAX: tuple[float, ...] = per_arm(6.0, 6.0, 6.0, 6.0, 3.0, 3.0, 3.0)
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,8 @@ class ArmLimits:
     def __post_init__(self) -> None:
         for name in ("q_min", "q_max", "tau_max"):
             arr = np.asarray(getattr(self, name), dtype=float).copy()
-            if arr.shape != (14,) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"ArmLimits.{name}: need 14 finite values, got shape {arr.shape}")
+            if arr.shape != (NUM_ARM_JOINTS,) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"ArmLimits.{name}: need {NUM_ARM_JOINTS} finite values, got shape {arr.shape}")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         if np.any(self.q_min >= self.q_max) or np.any(self.tau_max <= 0.0):
@@ -125,8 +126,8 @@ class CommandBounds:
             raise ValueError(f"CommandBounds: bad scalar bounds {self}")
         for name in ("kp_min", "kp_max", "kd_min", "kd_max"):
             arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (14,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise ValueError(f"CommandBounds.{name}: need 14 finite values >= 0")
+            if arr.shape != (NUM_ARM_JOINTS,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ValueError(f"CommandBounds.{name}: need {NUM_ARM_JOINTS} finite values >= 0")
             arr.setflags(write=False)
             self._arrays[name] = arr
 
@@ -145,12 +146,12 @@ class SanitiseResult:
         clamped: names of the clamps that changed it, e.g. ``("slew", "joint_limit")``.
     """
 
-    command: ArmCommand | None
+    command: JointCommand | None
     refused_reason: str = ""
     clamped: tuple[str, ...] = ()
 
 
-def first_non_finite_field(cmd: ArmCommand) -> str:
+def first_non_finite_field(cmd: JointCommand) -> str:
     """The first non-finite value of ``cmd`` as "field[i] (joint) is nan", or ``""``."""
     for name in ("q_des", "dq_des", "kp", "kd", "tau_ff"):
         arr = getattr(cmd, name)
@@ -167,7 +168,7 @@ def first_non_finite_field(cmd: ArmCommand) -> str:
     return ""
 
 
-def sanitise(cmd: ArmCommand, q_des_prev: np.ndarray, limits: ArmLimits, grippers: GripperLimits,
+def sanitise(cmd: JointCommand, q_des_prev: np.ndarray, limits: ArmLimits, grippers: GripperLimits,
              bounds: CommandBounds) -> SanitiseResult:
     """Make ``cmd`` safe to apply, or refuse it with a reason (the recipe in the module docstring).
 
@@ -202,6 +203,6 @@ def sanitise(cmd: ArmCommand, q_des_prev: np.ndarray, limits: ArmLimits, gripper
     tau_ff = clip("tau_ff", cmd.tau_ff, -tau_lim, tau_lim)
     gq = clip("gripper_limit", cmd.gripper_q_des, 0.0, grippers.q_max)
     ge = clip("gripper_effort", cmd.gripper_effort_max, 0.0, grippers.effort_max)
-    out = ArmCommand(q_des=q_des, dq_des=dq_des, kp=kp, kd=kd, tau_ff=tau_ff, gripper_q_des=gq, gripper_effort_max=ge,
+    out = JointCommand(q_des=q_des, dq_des=dq_des, kp=kp, kd=kd, tau_ff=tau_ff, gripper_q_des=gq, gripper_effort_max=ge,
                      seq=cmd.seq)
     return SanitiseResult(command=out, clamped=tuple(clamped))

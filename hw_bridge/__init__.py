@@ -19,7 +19,6 @@ with ``make hil-sim``. The bring-up guide is ``hw_bridge/README.md``.
 
 from __future__ import annotations
 
-from hw_bridge.arm_command import ArmCommand
 from hw_bridge.config import BridgeConfig
 from hw_bridge.errors import (
     ConfigError,
@@ -32,7 +31,6 @@ from hw_bridge.errors import (
 from hw_bridge.weight_ramp import BringUpState, WeightRamp
 
 __all__ = [
-    "ArmCommand",
     "BridgeConfig",
     "BringUpState",
     "ConfigError",

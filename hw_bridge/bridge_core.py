@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
+from g1_description.robot import NUM_ARM_JOINTS
 from hw_bridge.can_frames import GripperState
 from hw_bridge.config import BridgeConfig
 from hw_bridge.limits import ArmLimits
@@ -66,7 +67,7 @@ class TickInputs:
     """
 
     reading: ArmReading | None = None
-    command: ArmCommand | None = None
+    command: JointCommand | None = None
     grippers: tuple[GripperState | None, GripperState | None] = (None, None)
     activate: bool = False
     stop: bool = False
@@ -86,7 +87,7 @@ class TickOutput:
         waist: the waist hold to put in the command (constant from activation on), or ``None``.
     """
 
-    command: ArmCommand | None
+    command: JointCommand | None
     weight: float | None
     state: robot_state_t | None
     events: tuple[str, ...] = ()
@@ -95,7 +96,7 @@ class TickOutput:
 
 @dataclass
 class _Freshness:
-    command: ArmCommand | None = None
+    command: JointCommand | None = None
     tick: int = -1
     seq: int = -1
     seq_regressions: int = 0
@@ -132,8 +133,8 @@ class BridgeCore:
         self._reading: ArmReading | None = None
         self._reading_tick = -(10**9)
         self._fresh = _Freshness()
-        self._seed: ArmCommand | None = None
-        self._last_sent: ArmCommand | None = None
+        self._seed: JointCommand | None = None
+        self._last_sent: JointCommand | None = None
         self._q_prev: np.ndarray | None = None
         self._waist: WaistHold | None = None
         self._activate_pending = False
@@ -185,7 +186,7 @@ class BridgeCore:
             self._activate_pending = False
         if self._activate_pending and not lowstate_stale and self._reading is not None and not self._reading.fault_reason:
             if self.ramp.activate():
-                self._seed = ArmCommand.hold(self._reading.q, c.array("hold_kp"), c.array("hold_kd"),
+                self._seed = JointCommand.hold(self._reading.q, c.array("hold_kp"), c.array("hold_kd"),
                                              self._gripper_seed(), np.full(2, 0.5 * self.gripper_limits.effort_max))
                 self._q_prev = self._reading.q.copy()
                 if c.waist_hold and self._waist is None:  # latched once: the waist never moves
@@ -223,7 +224,7 @@ class BridgeCore:
         return TickOutput(command=command, weight=weight, state=self._state_message(lowstate_stale, t), events=tuple(events),
                           waist=self._waist if command is not None else None)
 
-    def _take_command(self, cmd: ArmCommand, t: int, events: list[str]) -> None:
+    def _take_command(self, cmd: JointCommand, t: int, events: list[str]) -> None:
         f = self._fresh
         if t - f.last_regression_tick > _SEQ_REGRESSION_WINDOW_TICKS:
             f.seq_regressions = 0
@@ -237,7 +238,7 @@ class BridgeCore:
                 self.ramp.stop()
                 events.append("second G1_COMMAND publisher suspected: ramping down")
             return
-        probe = sanitise(cmd, cmd.q_des if np.all(np.isfinite(cmd.q_des)) else np.zeros(14), self.limits,
+        probe = sanitise(cmd, cmd.q_des if np.all(np.isfinite(cmd.q_des)) else np.zeros(NUM_ARM_JOINTS), self.limits,
                          self.gripper_limits, self.config)
         if probe.command is None:
             self.counters["refused"] += 1
@@ -246,7 +247,7 @@ class BridgeCore:
             return
         f.command, f.tick, f.seq, f.held_announced = cmd, t, cmd.seq, False
 
-    def _choose_target(self, t: int, events: list[str]) -> ArmCommand | None:
+    def _choose_target(self, t: int, events: list[str]) -> JointCommand | None:
         state = self.ramp.state
         f = self._fresh
         if state in (BringUpState.INACTIVE, BringUpState.RELEASED):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.g1_motors import ARM_MOTORS, WAIST_MOTORS, WEIGHT_MOTOR
 from hw_bridge.sdk import crc_of, new_lowcmd
 from hw_bridge.waist_hold import WaistHold
@@ -21,7 +21,7 @@ __all__ = ["MOTOR_MODE_ENABLE", "arm_sdk_lowcmd"]
 MOTOR_MODE_ENABLE = 1  # MotorCmd_.mode: 1 = enable (servo), 0 = disable
 
 
-def arm_sdk_lowcmd(cmd: ArmCommand, weight: float, mode_machine: int, waist_hold: WaistHold | None = None) -> Any:
+def arm_sdk_lowcmd(cmd: JointCommand, weight: float, mode_machine: int, waist_hold: WaistHold | None = None) -> Any:
     """Build the ``rt/arm_sdk`` LowCmd_ for one tick.
 
     Args:

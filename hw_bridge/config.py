@@ -14,14 +14,11 @@ from typing import Any
 import numpy as np
 
 from g1_description.command_checks import DEFAULT_KD_MAX, DEFAULT_KD_MIN, DEFAULT_KP_MAX, DEFAULT_KP_MIN
+from g1_description.robot import CONTROL_PERIOD_S, DEFAULT_HOLD_KD, DEFAULT_HOLD_KP, NUM_ARM_JOINTS
 from hw_bridge.errors import ConfigError
 
-__all__ = ["DEFAULT_HOLD_KD", "DEFAULT_HOLD_KP", "BridgeConfig"]
+__all__ = ["BridgeConfig"]
 
-# [N m/rad], [N m s/rad] Gains of the seeded hold (activation, before the first controller command):
-# shoulder and elbow 80 / 3, wrists 40 / 1.5 per side, as a G1 teleoperation stack uses.
-DEFAULT_HOLD_KP = (80.0, 80.0, 80.0, 80.0, 40.0, 40.0, 40.0) * 2
-DEFAULT_HOLD_KD = (3.0, 3.0, 3.0, 3.0, 1.5, 1.5, 1.5) * 2
 # Bounds a controller command may use; more is clamped (one source: the checks both bridges share).
 _KP_MAX = DEFAULT_KP_MAX  # [N m/rad]
 _KD_MAX = DEFAULT_KD_MAX  # [N m s/rad]
@@ -69,7 +66,7 @@ class BridgeConfig:
         startup_window_s: [s] listening time for other writers / publishers before the first command.
     """
 
-    period_s: float = 0.02
+    period_s: float = CONTROL_PERIOD_S
     ramp_up_s: float = 2.0
     ramp_down_s: float = 2.0
     emergency_ramp_s: float = 0.5
@@ -119,8 +116,8 @@ class BridgeConfig:
             raise ConfigError("BridgeConfig.command_release_s must exceed command_hold_s")
         for name in ("kp_min", "kp_max", "kd_min", "kd_max", "hold_kp", "hold_kd"):
             arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (14,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
-                raise ConfigError(f"BridgeConfig.{name}: need 14 finite values >= 0, got {getattr(self, name)!r}")
+            if arr.shape != (NUM_ARM_JOINTS,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+                raise ConfigError(f"BridgeConfig.{name}: need {NUM_ARM_JOINTS} finite values >= 0, got {getattr(self, name)!r}")
             arr.setflags(write=False)
             self._arrays[name] = arr
         for lo, hi in (("kp_min", "kp_max"), ("kd_min", "kd_max")):

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.bridge_core import BridgeCore, TickInputs
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
@@ -111,7 +111,7 @@ def _gripper_limits() -> GripperLimits:
     return GripperLimits(q_max=float(GRIPPER_Q_MAX), effort_max=float(GRIPPER_EFFORT_MAX))
 
 
-def _describe(cmd: ArmCommand, weight: float, state: str, crc: int) -> str:
+def _describe(cmd: JointCommand, weight: float, state: str, crc: int) -> str:
     q = np.round(cmd.q_des, 3).tolist()
     return f"state={state} weight={weight:.3f} q_des L={q[:7]} R={q[7:]} kp0={cmd.kp[0]:g} crc=0x{crc:08x}"
 
@@ -154,7 +154,7 @@ def run_bridge(opts: BridgeOptions) -> int:
         seen = command_watch.observe(msg.seq, bytes(data))
         if seen.duplicate or command_watch.second_publisher:
             return
-        pending["command"] = ArmCommand.from_lcm(msg)
+        pending["command"] = JointCommand.from_lcm(msg)
 
     def on_state(channel: str, data: bytes) -> None:
         if starting:
@@ -369,7 +369,7 @@ def _poll_grippers(grippers: GripperBackend | None) -> tuple[Any, Any]:
         return (None, None)
 
 
-def _send_grippers(grippers: GripperBackend | None, cmd: ArmCommand) -> list[str]:
+def _send_grippers(grippers: GripperBackend | None, cmd: JointCommand) -> list[str]:
     if grippers is None:
         return []
     try:

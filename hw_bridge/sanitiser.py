@@ -12,7 +12,7 @@ import numpy as np
 
 from g1_description.command_checks import ArmLimits, CommandBounds, GripperLimits, SanitiseResult
 from g1_description.command_checks import sanitise as _sanitise
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.config import BridgeConfig
 
 __all__ = ["GripperLimits", "SanitiseResult", "bounds_of", "sanitise"]
@@ -26,7 +26,7 @@ def bounds_of(config: BridgeConfig) -> CommandBounds:
                          tau_ff_fraction=config.tau_ff_fraction)
 
 
-def sanitise(cmd: ArmCommand, q_des_prev: np.ndarray, limits: ArmLimits, grippers: GripperLimits,
+def sanitise(cmd: JointCommand, q_des_prev: np.ndarray, limits: ArmLimits, grippers: GripperLimits,
              config: BridgeConfig) -> SanitiseResult:
     """Make ``cmd`` safe to send, or refuse it with a reason (see :func:`g1_description.command_checks.sanitise`)."""
     return _sanitise(cmd, q_des_prev, limits, grippers, bounds_of(config))

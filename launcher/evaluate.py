@@ -206,12 +206,14 @@ def _plots(out: Path, episodes: dict[str, Any], retrieval: dict[str, Any]) -> li
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from g1_description.robot import CONTROL_PERIOD_S
+
     made = []
     follow = next((v for k, v in sorted(episodes.items()) if k.startswith("follow_surface/")), None)
     if follow and "right" in follow["series"]:
         s = follow["series"]["right"]
         x_ref, x = np.asarray(s["x_ref"]), np.asarray(s["x"])
-        t = np.arange(len(x)) * 0.02
+        t = np.arange(len(x)) * CONTROL_PERIOD_S
         fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
         for i, (ax, name) in enumerate(zip(axes, "xyz", strict=True)):
             ax.plot(t, x_ref[:, i], "--", label=f"desired {name}")

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from g1_description.joint_command import JointCommand
 from launcher.success import Outcome, Sample, judge
 from lcm_types import arm_gains_t, controller_status_t, gain_set_t, sim_ground_truth_t
 from lcm_types.joints import Arm
@@ -39,7 +40,6 @@ from rt_controller.config import ControllerConfig
 from rt_controller.controller import Controller, TickInputs
 from rt_controller.model import ArmModel
 from rt_controller.testing import task_command
-from sim_bridge.command import MotorCommand
 from sim_bridge.sim import G1Sim
 from sim_bridge.torque_sensing import TorqueSensing
 
@@ -199,7 +199,7 @@ def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, 
         if end_tick is not None and k - end_tick >= tail_ticks:
             break
         if out.command is not None:
-            sim.write_command(MotorCommand.from_lcm(out.command))
+            sim.write_command(JointCommand.from_lcm(out.command))
         sim.advance()
     rec.ran = started and not rec.faults
     rec.outcome = judge(scene, rec.samples) if rec.ran else Outcome(

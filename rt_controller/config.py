@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from g1_description.gripper import GRIPPER_EFFORT_MAX
+from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types.bounded_json import BoundedInputError, JsonLimits, load_json_file, load_toml_file
 from lcm_types.gain_bounds import D_BOUNDS, K_BOUNDS
 from rt_controller.errors import ConfigError
@@ -112,7 +113,7 @@ class ControllerConfig:
             joint slides (0.6: Unitree's static friction figure for the G1 arm actuators).
     """
 
-    dt_nominal: float = 0.02
+    dt_nominal: float = CONTROL_PERIOD_S
     mass: Vec3 = (1.0, 1.0, 1.0)
     default_K: Vec3 = (2.0, 2.0, 2.0)
     default_D: Vec3 = (2.0, 2.0, 2.0)

@@ -65,6 +65,7 @@ from typing import TypeVar
 import numpy as np
 
 from g1_description import GRIPPER_Q_MAX
+from g1_description.robot import NUM_ARM_JOINTS
 from lcm_types import arm_status_t, channels, controller_status_t, joint_command_t, robot_state_t, task_command_t
 from lcm_types.codec import decode
 from lcm_types.errors import ContractError
@@ -160,7 +161,7 @@ class Controller:
         self._disc_last: tuple[np.ndarray, np.ndarray, ZohDiscretisation] | None = None  # gains of the last lookup
         self._zeros23 = np.zeros((2, 3))
         self._zeros23.flags.writeable = False  # shared by every idle tick: must never be written
-        self._zeros14 = np.zeros(14)
+        self._zeros14 = np.zeros(NUM_ARM_JOINTS)
         self._zeros14.flags.writeable = False
         self._kp_list, self._kd_list = self.kp.tolist(), self.kd.tolist()  # constant: converted once
         # --- inputs and counters
@@ -200,7 +201,7 @@ class Controller:
         self.segment_progress = 0.0
         self.x_hold = np.zeros((2, 3))
         self.R_ref = np.tile(np.eye(3), (2, 1, 1))
-        self.q_rest = np.zeros(14)  # [rad] IK null-space rest posture (latched at seeding)
+        self.q_rest = np.zeros(NUM_ARM_JOINTS)  # [rad] IK null-space rest posture (latched at seeding)
         self.e = np.zeros((2, 3))  # impedance model error e_c = x_ref - x_cmd [m], at the current tick
         self.de = np.zeros((2, 3))  # [m/s]
         # --- external force (estimated from tau_est) and force limits
@@ -635,7 +636,7 @@ class Controller:
         if self.q_cmd is None:  # fault on the very first state: hold where the robot is
             self.q_cmd = np.minimum(np.maximum(np.asarray(self._measured().q, dtype=np.float64), self.q_lo), self.q_hi)
             self.gripper_cmd = np.clip(np.asarray(self._measured().gripper_q, dtype=np.float64), 0.0, GRIPPER_Q_MAX)
-        command = self._command(tick, self.q_cmd, np.zeros(14), self.model.gravity(self.q_cmd),
+        command = self._command(tick, self.q_cmd, np.zeros(NUM_ARM_JOINTS), self.model.gravity(self.q_cmd),
                                 joint_command_t.MODE_HOLD)
         return TickOutput(command, self._status(tick, mode, reason, None))
 

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from g1_description.robot import CONTROL_PERIOD_S, CONTROL_RATE_HZ, NUM_ARM_JOINTS
 from lcm_types import channels, joint_command_t, robot_state_t
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
@@ -36,14 +37,14 @@ class FakeRobot:
         dt: [s] time per state, for ``utime`` and ``dq``.
     """
 
-    def __init__(self, q0: np.ndarray | None = None, tracking: float = 1.0, dt: float = 0.02) -> None:
+    def __init__(self, q0: np.ndarray | None = None, tracking: float = 1.0, dt: float = CONTROL_PERIOD_S) -> None:
         self.q = np.array(READY_Q if q0 is None else q0, dtype=float)
-        self.dq = np.zeros(14)
+        self.dq = np.zeros(NUM_ARM_JOINTS)
         self.gripper_q = np.zeros(2)
         self.tracking, self.dt = tracking, dt
         self.seq = 0
         self.command_seq = -1
-        self.tau = np.zeros(14)  # [N m] reported tau_est: the last command's feed-forward (no contact, no friction)
+        self.tau = np.zeros(NUM_ARM_JOINTS)  # [N m] reported tau_est: the last command's feed-forward (no contact, no friction)
 
     def apply(self, cmd: joint_command_t) -> None:
         """Move toward a command."""
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m rt_controller.fake_robot", description=__doc__)
     parser.add_argument("--lockstep", action="store_true", help="publish one state per received command")
-    parser.add_argument("--rate", type=float, default=50.0, help="[Hz] state rate (lockstep: the most per second)")
+    parser.add_argument("--rate", type=float, default=CONTROL_RATE_HZ, help="[Hz] state rate (lockstep: the most per second)")
     parser.add_argument("--ticks", type=int, default=0, help="stop after this many states (0 = never)")
     parser.add_argument("--start-delay", type=float, default=0.0, help="[s] wait before the first state")
     args = parser.parse_args(argv)

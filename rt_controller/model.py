@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 import g1_description
+from g1_description.robot import NUM_ARM_JOINTS
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from rt_controller.errors import ModelError
 
@@ -67,11 +68,11 @@ class ArmModel:
         lock = [jid for jid in range(1, full.njoints) if full.names[jid] not in ARM_JOINT_NAMES]
         self.model = pin.buildReducedModel(full, lock, q_ref) if lock else full
         names = list(self.model.names)[1:]
-        if sorted(names) != sorted(ARM_JOINT_NAMES) or self.model.nq != 14 or self.model.nv != 14:
+        if sorted(names) != sorted(ARM_JOINT_NAMES) or self.model.nq != NUM_ARM_JOINTS or self.model.nv != NUM_ARM_JOINTS:
             raise ModelError(f"{self.source}: reduced model has joints {names}, expected the 14 arm joints")
         # Contract order -> model order (identical for Menagerie, but never assumed).
         self._perm = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in ARM_JOINT_NAMES])
-        self._identity = bool(np.all(self._perm == np.arange(14)))
+        self._identity = bool(np.all(self._perm == np.arange(NUM_ARM_JOINTS)))
         self.q_lower = self.model.lowerPositionLimit[self._perm].copy()
         self.q_upper = self.model.upperPositionLimit[self._perm].copy()
         self.tcp_frame: dict[Arm, int] = {arm: self._tcp_frame(arm) for arm in Arm}
@@ -80,7 +81,7 @@ class ArmModel:
         self._cols_left = self._perm[self.arm_slice[Arm.LEFT]]
         self._cols_right = self._perm[self.arm_slice[Arm.RIGHT]]
         self.data = self.model.createData()
-        self._zero = np.zeros(14)
+        self._zero = np.zeros(NUM_ARM_JOINTS)
 
     def _tcp_frame(self, arm: Arm) -> int:
         site = g1_description.TCP_SITE[arm]
@@ -100,8 +101,8 @@ class ArmModel:
         return q if self._identity else q[self._inv_perm()]
 
     def _inv_perm(self) -> np.ndarray:
-        inv = np.empty(14, dtype=int)
-        inv[self._perm] = np.arange(14)
+        inv = np.empty(NUM_ARM_JOINTS, dtype=int)
+        inv[self._perm] = np.arange(NUM_ARM_JOINTS)
         return inv
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

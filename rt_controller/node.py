@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 
 import lcm
 
+from g1_description.robot import CONTROL_RATE_HZ
 from lcm_types import channels, controller_status_t, robot_state_t
 from lcm_types.codec import decode, encode, type_for_fingerprint
 from lcm_types.errors import ContractError
@@ -90,7 +91,7 @@ class ControllerNode:
         gc: idle-time garbage collection (from :mod:`lcm_types.realtime`), ``None`` = Python's own.
     """
 
-    def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = 50.0,
+    def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = CONTROL_RATE_HZ,
                  watchdog_grace: float = 0.5, min_spacing: float = 0.5, gc: GcBetweenTicks | None = None,
                  drain_budget: float = 0.25, lockstep_resend_s: float = 0.25) -> None:
         if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0):

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from g1_description.robot import NUM_ARM_JOINTS
 from rt_controller.errors import ConfigError
 from rt_controller.model import ArmModel
 
@@ -118,7 +119,7 @@ class WrenchEstimator:
         self._pin = model.model
         self._data = self._pin.createData()
         self._perm = model._perm  # contract -> model index map
-        self._zero = np.zeros(14)
+        self._zero = np.zeros(NUM_ARM_JOINTS)
         self._damp = damping * np.eye(3)
 
     def _terms(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -133,7 +134,7 @@ class WrenchEstimator:
     def start(self, q: np.ndarray, dq: np.ndarray, tau_est: np.ndarray) -> ObserverState:
         """Latch the observer on a measurement (residual 0 there)."""
         p, beta = self._terms(q, dq)
-        return ObserverState(p, np.zeros(14), tau_est + beta)
+        return ObserverState(p, np.zeros(NUM_ARM_JOINTS), tau_est + beta)
 
     def update(self, state: ObserverState, q: np.ndarray, dq: np.ndarray, tau_est: np.ndarray,
                jac: np.ndarray) -> tuple[ObserverState, WrenchEstimate]:

@@ -44,7 +44,6 @@ import lcm
 import numpy as np
 
 from g1_description import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX
-from g1_description.arm_command import ArmCommand
 from g1_description.command_checks import (
     CommandBounds,
     GripperLimits,
@@ -52,15 +51,16 @@ from g1_description.command_checks import (
     first_non_finite_field,
     sanitise,
 )
+from g1_description.joint_command import JointCommand
+from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from sim_bridge.camera import HeadCamera
-from sim_bridge.command import MotorCommand
 from sim_bridge.errors import SimBridgeError
-from sim_bridge.sim import CONTROL_PERIOD_S, G1Sim
+from sim_bridge.sim import G1Sim
 
 __all__ = ["BridgeConfig", "SimBridgeNode"]
 
@@ -113,7 +113,7 @@ class SimBridgeNode:
         self.sim = G1Sim(config.scene, config.seed)
         self.lc = lc or open_lcm(config.lcm_url)
         self.counters = _Counters()
-        self._pending: list[ArmCommand | None] = []  # None: a refused command (lockstep: advance, hold)
+        self._pending: list[JointCommand | None] = []  # None: a refused command (lockstep: advance, hold)
         self.watch = PublisherWatch(channels.JOINT_COMMAND)
         self._limits = arm_limits_from_model()
         self._grippers = GripperLimits(q_max=GRIPPER_Q_MAX, effort_max=GRIPPER_EFFORT_MAX)
@@ -147,7 +147,7 @@ class SimBridgeNode:
                             self.watch.second_publisher or "not after the controller's last one")
             self._pending.append(None)
             return
-        cmd = ArmCommand.from_lcm(msg)
+        cmd = JointCommand.from_lcm(msg)
         bad = first_non_finite_field(cmd)
         if bad:
             self._refuse(f"non-finite command value: {bad}")
@@ -189,12 +189,12 @@ class SimBridgeNode:
         running = self._viewer is None or self._viewer.is_running()
         return not running or (d > 0 and self.sim.data.time >= d - 1e-9)
 
-    def step_once(self, command: ArmCommand | None) -> None:
+    def step_once(self, command: JointCommand | None) -> None:
         """Apply ``command`` (if any), advance one control period, publish the next state."""
         self._advance(command)
         self.publish_state()
 
-    def _apply(self, cmd: ArmCommand) -> None:
+    def _apply(self, cmd: JointCommand) -> None:
         """Sanitise against the q_des applied in the previous period (so several commands arriving
         in one period still move at most one slew step), then latch it in the simulator."""
         result = sanitise(cmd, self._q_applied, self._limits, self._grippers, self.config.command_bounds)
@@ -204,12 +204,10 @@ class SimBridgeNode:
             return
         if result.clamped:
             self.counters.clamped += 1
-        self.sim.write_command(MotorCommand(q_des=c.q_des, dq_des=c.dq_des, kp=c.kp, kd=c.kd, tau_ff=c.tau_ff,
-                                            gripper_q_des=c.gripper_q_des, gripper_effort_max=c.gripper_effort_max,
-                                            seq=c.seq))
+        self.sim.write_command(c)
         self._q_applied = np.array(c.q_des)
 
-    def _advance(self, command: ArmCommand | None) -> None:
+    def _advance(self, command: JointCommand | None) -> None:
         if command is not None:
             self._apply(command)
         self.sim.advance()

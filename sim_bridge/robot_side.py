@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Protocol
 
+from g1_description.joint_command import JointCommand
 from lcm_types import robot_state_t
-from sim_bridge.command import MotorCommand
 
 __all__ = ["RobotSide"]
 
@@ -18,7 +18,7 @@ __all__ = ["RobotSide"]
 class RobotSide(Protocol):
     """What a robot side must offer the bridge node."""
 
-    def write_command(self, command: MotorCommand) -> MotorCommand:
+    def write_command(self, command: JointCommand) -> JointCommand:
         """Latch ``command`` as the latest; return what will actually be applied."""
         ...
 

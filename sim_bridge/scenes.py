@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 
 from g1_description import TCP_SITE, WRIST_BODY, robot_mjcf_path
+from g1_description.robot import NUM_ARM_JOINTS
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.objects import CATALOGUE, DISTRACTORS
@@ -388,7 +389,8 @@ def sample_variation(scene: str, seed: int) -> SceneVariation:
         objects.append(PlacedObject(f"{kind}_{i}", kind, (x, y, TABLE_TOP_Z + DISTRACTORS[kind].rest_height_m),
                                     rng.uniform(-math.pi, math.pi), rgba=rgba))
     arm_q = np.concatenate([NOMINAL_ARM_Q[Arm.LEFT], NOMINAL_ARM_Q[Arm.RIGHT]])
-    arm_q = _keep_tcp_positions(arm_q + rng.uniform(-1.0, 1.0, size=14) * np.concatenate([_ARM_Q_JITTER, _ARM_Q_JITTER]))
+    jitter = rng.uniform(-1.0, 1.0, size=NUM_ARM_JOINTS) * np.concatenate([_ARM_Q_JITTER, _ARM_Q_JITTER])
+    arm_q = _keep_tcp_positions(arm_q + jitter)
     cam = tuple(rng.uniform(-_CAMERA_POS_JITTER, _CAMERA_POS_JITTER, size=3).tolist())
     pitch, yaw = rng.uniform(-_CAMERA_ANGLE_JITTER, _CAMERA_ANGLE_JITTER, size=2).tolist()
     arm_q.setflags(write=False)

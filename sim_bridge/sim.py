@@ -24,19 +24,20 @@ import numpy as np
 
 from g1_description import GRIPPER_JOINT, TCP_SITE, WRIST_BODY
 from g1_description import gripper as grip
+from g1_description.joint_command import JointCommand
+from g1_description.motor_law import gripper_torque, motor_torque, slew
+from g1_description.robot import CONTROL_PERIOD_S, DEFAULT_HOLD_KD, DEFAULT_HOLD_KP
 from lcm_types import contact_t, object_pose_t, robot_state_t, sim_ground_truth_t
 from lcm_types.joints import ARM_JOINT_NAMES, NUM_ARM_JOINTS, Arm
-from sim_bridge.command import MotorCommand
 from sim_bridge.contacts import ContactRecord, aggregate_contacts, max_normal_force_on
-from sim_bridge.motor_law import gripper_torque, motor_torque, slew
+from sim_bridge.errors import SimBridgeError
 from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
 from sim_bridge.scene_model import build_scene_model, held_pose_in_wrist, weld_name
 from sim_bridge.scenes import LIFT_HEIGHT_M, SceneVariation, sample_variation
 from sim_bridge.torque_sensing import TorqueSensing
 
-__all__ = ["CONTROL_PERIOD_S", "RELEASE_MARGIN_RAD", "G1Sim"]
+__all__ = ["RELEASE_MARGIN_RAD", "G1Sim"]
 
-CONTROL_PERIOD_S: Final = 0.02  # [s] one joint command per 20 ms (50 Hz)
 RELEASE_MARGIN_RAD: Final = 0.1  # [rad] a held object's weld goes once the gripper opens this much past it
 
 
@@ -128,8 +129,10 @@ class G1Sim:
         # Static gravity torque of the start pose (qvel = 0): the feed-forward of the start hold.
         tau_g = d.qfrc_bias[self._arm_dadr].copy()
         squeeze = np.array([0.03 if self.variation.held_by(a) is not None else 0.0 for a in Arm])
-        self._command = MotorCommand.hold(self.variation.arm_q_start, tau_g, grip_q + squeeze,
-                                          np.full(2, grip.GRIPPER_EFFORT_MAX))
+        # The start-pose hold: PD at the default hold gains toward the start pose, the static gravity
+        # torque as feed-forward, grippers held where they start.
+        self._command = JointCommand.hold(self.variation.arm_q_start, np.array(DEFAULT_HOLD_KP), np.array(DEFAULT_HOLD_KD),
+                                          grip_q + squeeze, np.full(2, grip.GRIPPER_EFFORT_MAX), tau_ff=tau_g)
         self._grip_setpoint = grip_q + squeeze
         self._start_z = {n: float(d.xpos[b][2]) for n, b in self._object_bodies.items()}
         self.egg_broken = False
@@ -140,13 +143,20 @@ class G1Sim:
         self._tau_sum, self._tau_count = np.zeros(NUM_ARM_JOINTS), 0  # motor torque since the last read_state
 
     # ---------------------------------------------------------- RobotSide API
-    def write_command(self, command: MotorCommand) -> MotorCommand:
-        """Latch ``command``; it is applied on every physics step until the next one."""
+    def write_command(self, command: JointCommand) -> JointCommand:
+        """Latch ``command``; it is applied on every physics step until the next one.
+
+        Raises:
+            SimBridgeError: a non-finite value or a negative gain/effort (the command is not latched).
+        """
+        reason = command.unfit_reason()
+        if reason:
+            raise SimBridgeError(reason)
         self._command = command
         return command
 
     @property
-    def command(self) -> MotorCommand:
+    def command(self) -> JointCommand:
         """The command in force (the start-pose hold, seq -1, before the first one)."""
         return self._command
 

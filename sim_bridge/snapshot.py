@@ -6,6 +6,7 @@ from pathlib import Path
 
 from PIL import Image
 
+from g1_description.robot import CONTROL_PERIOD_S
 from sim_bridge.camera import HeadCamera
 from sim_bridge.sim import G1Sim
 
@@ -15,7 +16,7 @@ __all__ = ["save_snapshot"]
 def save_snapshot(scene: str, seed: int, out_dir: Path, *, width: int = 640, height: int = 480, settle_s: float = 0.2) -> Path:
     """Render ``scene``/``seed`` from the head camera after ``settle_s`` [s] of start-pose hold; return the PNG path."""
     sim = G1Sim(scene, seed)
-    for _ in range(round(settle_s / 0.02)):
+    for _ in range(round(settle_s / CONTROL_PERIOD_S)):
         sim.advance()
     cam = HeadCamera(sim.model, width, height)
     try:

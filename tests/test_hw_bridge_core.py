@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.bridge_core import BridgeCore, TickInputs, TickOutput
 from hw_bridge.config import BridgeConfig
 from hw_bridge.limits import arm_limits_from_model
@@ -27,8 +27,8 @@ def _reading(q: np.ndarray = Q0, fault: str = "", tick: int = 0) -> ArmReading:
     return ArmReading(q=q, dq=np.zeros(14), tau_est=np.zeros(14), mode_machine=5, tick=tick, fault_reason=fault)
 
 
-def _cmd(seq: int, q: np.ndarray = Q0, dq: float = 0.0) -> ArmCommand:
-    return ArmCommand(q_des=q, dq_des=np.full(14, dq), kp=np.full(14, 60.0), kd=np.full(14, 1.5), tau_ff=np.full(14, 0.1),
+def _cmd(seq: int, q: np.ndarray = Q0, dq: float = 0.0) -> JointCommand:
+    return JointCommand(q_des=q, dq_des=np.full(14, dq), kp=np.full(14, 60.0), kd=np.full(14, 1.5), tau_ff=np.full(14, 0.1),
                       gripper_q_des=np.full(2, 0.3), gripper_effort_max=np.ones(2), seq=seq)
 
 

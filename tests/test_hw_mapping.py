@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.emulated_g1.arm_sdk_blend import targets_from_lowcmd, untouched_motor_fields, waist_fields
 from hw_bridge.g1_motors import ARM_MOTORS, WEIGHT_MOTOR
@@ -17,9 +17,9 @@ from lcm_types.codec import decode, encode
 from lcm_types.joints import UNITREE_ARM_MOTOR_OFFSET
 
 
-def _cmd() -> ArmCommand:
+def _cmd() -> JointCommand:
     i = np.arange(14, dtype=float)
-    return ArmCommand(q_des=0.01 * i, dq_des=0.001 * i, kp=40.0 + i, kd=1.0 + 0.1 * i, tau_ff=0.05 * i,
+    return JointCommand(q_des=0.01 * i, dq_des=0.001 * i, kp=40.0 + i, kd=1.0 + 0.1 * i, tau_ff=0.05 * i,
                       gripper_q_des=np.zeros(2), gripper_effort_max=np.ones(2), seq=7)
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
 from hw_bridge.config import BridgeConfig
 from hw_bridge.errors import ConfigError
 from hw_bridge.limits import arm_limits_from_model
@@ -20,11 +20,11 @@ GRIP = GripperLimits(q_max=1.2, effort_max=2.0)
 CFG = BridgeConfig()
 
 
-def _cmd(**over: object) -> ArmCommand:
+def _cmd(**over: object) -> JointCommand:
     base = {"q_des": np.zeros(14), "dq_des": np.zeros(14), "kp": np.full(14, 40.0), "kd": np.full(14, 1.5),
             "tau_ff": np.zeros(14), "gripper_q_des": np.zeros(2), "gripper_effort_max": np.ones(2), "seq": 3}
     base.update(over)
-    return ArmCommand(**base)  # type: ignore[arg-type]
+    return JointCommand(**base)  # type: ignore[arg-type]
 
 
 def test_limits_come_from_the_model_with_asymmetric_shoulder_roll() -> None:
@@ -93,7 +93,7 @@ def test_from_lcm_keeps_values_and_seq() -> None:
     msg = joint_command_t()
     msg.seq = 42
     msg.q_des = [0.1] * 14
-    cmd = ArmCommand.from_lcm(msg)
+    cmd = JointCommand.from_lcm(msg)
     assert cmd.seq == 42 and np.allclose(cmd.q_des, 0.1) and not cmd.q_des.flags.writeable
 
 

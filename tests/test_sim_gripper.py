@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from g1_description import GRIPPER_Q_MAX, TCP_SITE, gripper_angle_for_width
+from g1_description.joint_command import JointCommand
 from lcm_types.joints import Arm
-from sim_bridge.command import MotorCommand
 from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
 from sim_bridge.sim import G1Sim
 from tests.helpers.sim_grasp import GRASP_DZ, approach, command, ik, line, move, seed_with_target
@@ -75,7 +75,7 @@ def test_start_held_objects_are_released_when_the_gripper_opens() -> None:
     q = np.array(sim.variation.arm_q_start)
     z0 = {n: sim.object_position(n)[2] for n in ("sauce_bottle", "egg")}
     cmd = command(sim, q, 0.0)
-    sim.write_command(MotorCommand(q_des=cmd.q_des, dq_des=cmd.dq_des, kp=cmd.kp, kd=cmd.kd, tau_ff=cmd.tau_ff,
+    sim.write_command(JointCommand(q_des=cmd.q_des, dq_des=cmd.dq_des, kp=cmd.kp, kd=cmd.kd, tau_ff=cmd.tau_ff,
                                    gripper_q_des=np.zeros(2), gripper_effort_max=np.full(2, 2.0), seq=1))
     for _ in range(50):
         sim.advance()

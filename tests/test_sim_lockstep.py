@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from g1_description.joint_command import JointCommand
 from lcm_types import channels, codec, joint_command_t
 from lcm_types.bus import open_lcm
-from sim_bridge.command import MotorCommand
 from sim_bridge.sim import G1Sim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +40,7 @@ def _run_in_process(n: int) -> list[bytes]:
     sim = G1Sim("dual_placement", 3)
     stream = []
     for cmd in _commands(n, np.array(sim.variation.arm_q_start)):
-        sim.write_command(MotorCommand.from_lcm(cmd))
+        sim.write_command(JointCommand.from_lcm(cmd))
         sim.advance()
         stream.append(sim.read_state().encode() + sim.ground_truth().encode())
     return stream

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from g1_description.joint_command import JointCommand
+from g1_description.motor_law import gripper_torque, motor_torque
 from lcm_types.joints import ArmJoint
-from sim_bridge.command import MotorCommand
-from sim_bridge.motor_law import gripper_torque, motor_torque
+from sim_bridge.errors import SimBridgeError
 from sim_bridge.sim import G1Sim
 
 
@@ -22,7 +24,7 @@ def test_motor_law_formula_and_clipping() -> None:
 def test_sim_applies_the_motor_law_every_physics_step() -> None:
     sim = G1Sim("grasp_rigid", 1)
     rng = np.random.default_rng(0)
-    cmd = MotorCommand(q_des=np.array(sim.variation.arm_q_start) + rng.uniform(-0.3, 0.3, 14), dq_des=rng.uniform(-1, 1, 14),
+    cmd = JointCommand(q_des=np.array(sim.variation.arm_q_start) + rng.uniform(-0.3, 0.3, 14), dq_des=rng.uniform(-1, 1, 14),
                        kp=rng.uniform(20, 200, 14), kd=rng.uniform(0.5, 3, 14), tau_ff=rng.uniform(-2, 2, 14),
                        gripper_q_des=np.array([0.5, 0.2]), gripper_effort_max=np.array([1.0, 1.0]), seq=7)
     sim.write_command(cmd)
@@ -46,3 +48,12 @@ def test_before_first_command_holds_start_pose() -> None:
         sim.advance()
     q = np.array(sim.read_state().q)
     assert np.abs(q - sim.variation.arm_q_start).max() < 0.03
+
+
+def test_sim_refuses_a_command_the_motor_law_may_not_be_given() -> None:
+    sim = G1Sim("grasp_rigid", 1)
+    before = sim.command
+    bad = JointCommand.hold(np.array(sim.variation.arm_q_start), np.full(14, -1.0), np.full(14, 1.0), np.zeros(2), np.ones(2))
+    with pytest.raises(SimBridgeError, match="kp"):
+        sim.write_command(bad)
+    assert sim.command is before

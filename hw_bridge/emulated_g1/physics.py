@@ -2,7 +2,7 @@
 
 Model: ``g1_description.robot_mjcf_path()`` (fixed pelvis, 14 arm joints with torque motors whose
 limits are Menagerie's ``actuatorfrcrange``, two 1-DoF grippers). Every 2 ms physics step applies
-the G1 motor law (``sim_bridge.motor_law``, the one the MuJoCo bridge uses) to the **latest**
+the G1 motor law (``g1_description.motor_law``, the one the MuJoCo bridge uses) to the **latest**
 blended command, as the robot's motor drivers do; nothing is held from one command to the next.
 
 The robot's own arm controller (weight 0) is emulated as a PD hold of :data:`HOME_Q` with gravity
@@ -13,7 +13,7 @@ With a ``scene`` (a ``sim_bridge`` scene name, e.g. ``grasp_rigid``) the model i
 scene's arm start pose, as if the operator had put the hands above the table before starting.
 
 Grippers, two ways: a CAN command latches (q_des, effort) for the simulator's pincer servo
-(``sim_bridge.motor_law.gripper_torque``); a Dex1-1 command (:meth:`EmulatedG1Physics.set_gripper_motor`)
+(``g1_description.motor_law.gripper_torque``); a Dex1-1 command (:meth:`EmulatedG1Physics.set_gripper_motor`)
 drives the same pincer joint as the Dex1 motor would: the motor PD law ``kp (q - q_m) + kd (dq - dq_m)
 + tau`` in motor coordinates (:mod:`hw_bridge.dex1_mapping`), clipped to :data:`DEX1_MOTOR_TAU_MAX`,
 through the mapping's transmission onto the hinge.
@@ -33,19 +33,20 @@ import numpy as np
 
 from g1_description import GRIPPER_EFFORT_MAX, GRIPPER_JOINT, GRIPPER_Q_MAX, robot_mjcf_path
 from g1_description.gripper import GRIPPER_KD, GRIPPER_KP
+from g1_description.motor_law import gripper_torque, motor_torque
+from g1_description.robot import NUM_ARM_JOINTS, ONBOARD_HOLD_KD, ONBOARD_HOLD_KP
 from hw_bridge.dex1_mapping import Dex1Command, Dex1Mapping
 from hw_bridge.emulated_g1.arm_sdk_blend import MotorTargets, blend
 from hw_bridge.errors import ConfigError
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
-from sim_bridge.motor_law import gripper_torque, motor_torque
 from sim_bridge.torque_sensing import TorqueSensing
 
-__all__ = ["DEX1_MOTOR_TAU_MAX", "HOME_Q", "ROBOT_HOLD_KD", "ROBOT_HOLD_KP", "EmulatedG1Physics"]
+__all__ = ["DEX1_MOTOR_TAU_MAX", "HOME_Q", "EmulatedG1Physics"]
 
 # [rad] Arms hanging beside the body, elbows slightly bent (same pose as rt_controller's fake robot).
 HOME_Q: Final = np.array([0.0, 0.2, 0.0, -0.3, 0.0, 0.0, 0.0, 0.0, -0.2, 0.0, -0.3, 0.0, 0.0, 0.0])
-ROBOT_HOLD_KP: Final = np.array([60.0] * 4 + [30.0] * 3 + [60.0] * 4 + [30.0] * 3)  # [N m/rad]
-ROBOT_HOLD_KD: Final = np.array([2.0] * 4 + [1.0] * 3 + [2.0] * 4 + [1.0] * 3)  # [N m s/rad]
+_ONBOARD_KP: Final = np.array(ONBOARD_HOLD_KP)  # [N m/rad]
+_ONBOARD_KD: Final = np.array(ONBOARD_HOLD_KD)  # [N m s/rad]
 # [N m motor] torque limit of the emulated Dex1 motor (an assumption: above the 0.9 N m that
 # xr_teleoperate's kp 5 x 0.18 rad window can ask for, so the window, not this, bounds the squeeze).
 DEX1_MOTOR_TAU_MAX: Final = 1.0
@@ -106,11 +107,12 @@ class EmulatedG1Physics:
         self._dex1_cmd: list[Dex1Command | None] = [None, None]
         self.dex1_tau = np.zeros(2)  # [N m motor] last emulated Dex1 motor torques
         self.home_q = np.array(self.data.qpos[self._qadr])
-        self.sdk = MotorTargets(q=self.home_q.copy(), dq=np.zeros(14), kp=np.zeros(14), kd=np.zeros(14), tau=np.zeros(14))
+        zeros = np.zeros(NUM_ARM_JOINTS)
+        self.sdk = MotorTargets(q=self.home_q.copy(), dq=zeros.copy(), kp=zeros.copy(), kd=zeros.copy(), tau=zeros.copy())
         self.weight = 0.0
         self.gripper_q_des = np.zeros(2)
         self.gripper_effort_max = np.zeros(2)
-        self.tau_applied = np.zeros(14)
+        self.tau_applied = np.zeros(NUM_ARM_JOINTS)
         self.time = 0.0
 
     @property
@@ -142,7 +144,7 @@ class EmulatedG1Physics:
         """[N m] What the arm motors report as ``tau_est``: the last step's motor torque + noise, shape (14,)."""
         if self.sensing.tau_noise_nm == 0.0:
             return self.tau_applied.copy()
-        return self.tau_applied + self._tau_rng.normal(0.0, self.sensing.tau_noise_nm, 14)
+        return self.tau_applied + self._tau_rng.normal(0.0, self.sensing.tau_noise_nm, NUM_ARM_JOINTS)
 
     def set_arm_sdk(self, targets: MotorTargets, weight: float) -> None:
         """Latch the newest valid ``rt/arm_sdk`` command (it stays in effect until the next one)."""
@@ -194,7 +196,7 @@ class EmulatedG1Physics:
     def _robot_targets(self) -> MotorTargets:
         # The robot's own hold: PD on HOME_Q with the static gravity torque (qfrc_bias at dq ~ 0).
         gravity = np.array(self.data.qfrc_bias[self._dadr])
-        return MotorTargets(q=self.home_q, dq=np.zeros(14), kp=ROBOT_HOLD_KP, kd=ROBOT_HOLD_KD, tau=gravity)
+        return MotorTargets(q=self.home_q, dq=np.zeros(NUM_ARM_JOINTS), kp=_ONBOARD_KP, kd=_ONBOARD_KD, tau=gravity)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps, applying the blended motor law on every one."""

@@ -13,9 +13,10 @@ import mujoco
 import numpy as np
 
 from g1_description import TCP_SITE, gripper_angle_for_width
+from g1_description.joint_command import JointCommand
+from g1_description.robot import DEFAULT_HOLD_KD, DEFAULT_HOLD_KP
 from lcm_types.joints import Arm, ArmJoint
 from rt_controller.config import ControllerConfig
-from sim_bridge.command import DEFAULT_HOLD_KD, DEFAULT_HOLD_KP, MotorCommand
 from sim_bridge.objects import CATALOGUE
 from sim_bridge.scenes import sample_variation
 from sim_bridge.sim import G1Sim
@@ -96,13 +97,14 @@ def gravity(sim: G1Sim, q: np.ndarray) -> np.ndarray:
 
 
 def command(sim: G1Sim, q: np.ndarray, grip_right: float, effort: float = EFFORT, *, grip_left: float = 0.0,
-            effort_left: float | None = None) -> MotorCommand:
+            effort_left: float | None = None) -> JointCommand:
     """Hold ``q`` at the default hold gains; grippers at ``grip_left`` (default open) and ``grip_right``.
 
     ``effort`` [N m] is the right gripper's effort limit, ``effort_left`` the left's (default: ``effort``).
     """
     left = effort if effort_left is None else effort_left
-    return MotorCommand(q_des=q, dq_des=np.zeros(14), kp=DEFAULT_HOLD_KP, kd=DEFAULT_HOLD_KD, tau_ff=gravity(sim, q),
+    return JointCommand(q_des=q, dq_des=np.zeros(14), kp=np.array(DEFAULT_HOLD_KP), kd=np.array(DEFAULT_HOLD_KD),
+                        tau_ff=gravity(sim, q),
                         gripper_q_des=np.array([grip_left, grip_right]), gripper_effort_max=np.array([left, effort]), seq=0)
 
 

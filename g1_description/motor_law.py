@@ -1,5 +1,8 @@
 """The G1 joint motor law and the gripper servo, as pure functions (applied every physics step).
 
+Shared by the MuJoCo bridge (:mod:`sim_bridge.sim`) and the emulated G1 (:mod:`hw_bridge.emulated_g1`),
+so neither bridge imports the other for it.
+
 The simulator evaluates these on every physics step (2 ms) from the *latest* joint command, as the
 G1's motor drivers do at their own rate; it never holds a torque computed once per command.
 """
