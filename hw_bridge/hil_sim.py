@@ -188,7 +188,7 @@ def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float, emu: subproces
                             "last_fault": "", "segments": [], "gripper_faults": []}
 
     def on_status(channel: str, data: bytes) -> None:
-        st = decode(channel, data)
+        st = decode(channels.CONTROLLER_STATUS, data)
         seen["status"] = st
         seen["fault_count"] = st.fault_count
         seen["last_fault"] = st.last_fault_reason
@@ -205,7 +205,7 @@ def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float, emu: subproces
             seen["ended"] = True
 
     def on_state(channel: str, data: bytes) -> None:
-        st = decode(channel, data)
+        st = decode(channels.ROBOT_STATE, data)
         if st.fault and "gripper" in st.fault_reason and st.fault_reason not in seen["gripper_faults"]:
             seen["gripper_faults"].append(st.fault_reason)
 

@@ -144,7 +144,7 @@ def run_bridge(opts: BridgeOptions) -> int:
     def on_command(channel: str, data: bytes) -> None:
         nonlocal contract_errors
         try:
-            msg = decode(channel, data)
+            msg = decode(channels.JOINT_COMMAND, data)
         except ContractError as exc:
             contract_errors += 1
             _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: %s", exc)
@@ -159,7 +159,7 @@ def run_bridge(opts: BridgeOptions) -> int:
     def on_state(channel: str, data: bytes) -> None:
         if starting:
             try:
-                obs.note_robot_state(decode(channel, data).source)
+                obs.note_robot_state(decode(channels.ROBOT_STATE, data).source)
             except ContractError:
                 obs.note_robot_state(-1)
             return

@@ -79,7 +79,7 @@ class _Listener:
 
     def _on(self, channel: str, data: bytes) -> None:
         try:
-            msg = decode(channel, data)
+            msg: Any = decode(channel, data)  # one of four types, told apart by channel below
         except ContractError as exc:
             self.contract_errors.append(str(exc))
             return

@@ -30,7 +30,7 @@ __all__ = ["READY_LINE", "record", "start_recorder", "stop_recorder"]
 READY_LINE = "recorder: listening"
 # LCM drops a subscription's messages beyond its queue capacity (default 30) while the process is
 # not in handle(): a recorder descheduled for half a second on a busy machine would lose statuses.
-_QUEUE_CAPACITY = {channels.CAMERA_IMAGE: 20}
+_QUEUE_CAPACITY: dict[str, int] = {channels.CAMERA_IMAGE: 20}
 _DEFAULT_QUEUE_CAPACITY = 5000
 
 

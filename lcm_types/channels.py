@@ -1,12 +1,15 @@
 """Every LCM channel name of the stack, and the one message type each carries.
 
-Nothing else in the code base spells a channel name: import it from here. ``CHANNEL_TYPES`` is
-what :mod:`lcm_types.codec` uses to reject a message of the wrong type on a channel.
+Nothing else in the code base spells a channel name: import it from here. Each name is a
+:class:`Channel` (a ``str``, so it goes straight to ``lcm.publish`` / ``subscribe``) that also
+carries its message type, so ``codec.decode(channels.ROBOT_STATE, data)`` is typed
+``robot_state_t``. ``CHANNEL_TYPES`` is what :mod:`lcm_types.codec` uses to reject a message of the
+wrong type on a channel given by its plain name.
 """
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Any, Final, Generic, TypeVar
 
 from lcm_types import (
     camera_image_t,
@@ -20,6 +23,7 @@ from lcm_types import (
 )
 
 __all__ = [
+    "ALL_CHANNELS",
     "CAMERA_IMAGE",
     "CHANNEL_TYPES",
     "CONTROLLER_STATUS",
@@ -29,24 +33,35 @@ __all__ = [
     "SIM_GROUND_TRUTH",
     "TASK_COMMAND",
     "TASK_LABEL",
+    "Channel",
 ]
 
-ROBOT_STATE: Final = "G1_STATE"  # robot_state_t: sim_bridge | hw_bridge -> rt_controller
-JOINT_COMMAND: Final = "G1_COMMAND"  # joint_command_t: rt_controller -> sim_bridge | hw_bridge
-CAMERA_IMAGE: Final = "HEAD_CAMERA_RGB"  # camera_image_t: sim_bridge | camera -> perception
-TASK_LABEL: Final = "TASK_LABEL"  # task_label_t: perception -> retrieval
-GAIN_SET: Final = "GAIN_SET"  # gain_set_t: retrieval -> rt_controller
-TASK_COMMAND: Final = "TASK_COMMAND"  # task_command_t: operator / demo -> rt_controller
-CONTROLLER_STATUS: Final = "CONTROLLER_STATUS"  # controller_status_t: rt_controller -> monitoring
-SIM_GROUND_TRUTH: Final = "SIM_GROUND_TRUTH"  # sim_ground_truth_t: sim_bridge -> evaluation only
+_M = TypeVar("_M")
 
-CHANNEL_TYPES: Final[dict[str, type]] = {
-    ROBOT_STATE: robot_state_t,
-    JOINT_COMMAND: joint_command_t,
-    CAMERA_IMAGE: camera_image_t,
-    TASK_LABEL: task_label_t,
-    GAIN_SET: gain_set_t,
-    TASK_COMMAND: task_command_t,
-    CONTROLLER_STATUS: controller_status_t,
-    SIM_GROUND_TRUTH: sim_ground_truth_t,
-}
+
+class Channel(str, Generic[_M]):
+    """A channel name (the ``str`` itself) paired with the one message type it carries (``msg_type``)."""
+
+    msg_type: type[_M]
+
+    def __new__(cls, name: str, msg_type: type[_M]) -> Channel[_M]:
+        self = super().__new__(cls, name)
+        self.msg_type = msg_type
+        return self
+
+    def __getnewargs__(self) -> tuple[str, type[_M]]:  # type: ignore[override]  # pickle / copy keep the type
+        return (str(self), self.msg_type)
+
+
+ROBOT_STATE: Final = Channel("G1_STATE", robot_state_t)  # sim_bridge | hw_bridge -> rt_controller
+JOINT_COMMAND: Final = Channel("G1_COMMAND", joint_command_t)  # rt_controller -> sim_bridge | hw_bridge
+CAMERA_IMAGE: Final = Channel("HEAD_CAMERA_RGB", camera_image_t)  # sim_bridge | camera -> perception
+TASK_LABEL: Final = Channel("TASK_LABEL", task_label_t)  # perception -> retrieval
+GAIN_SET: Final = Channel("GAIN_SET", gain_set_t)  # retrieval -> rt_controller
+TASK_COMMAND: Final = Channel("TASK_COMMAND", task_command_t)  # operator / demo -> rt_controller
+CONTROLLER_STATUS: Final = Channel("CONTROLLER_STATUS", controller_status_t)  # rt_controller -> monitoring
+SIM_GROUND_TRUTH: Final = Channel("SIM_GROUND_TRUTH", sim_ground_truth_t)  # sim_bridge -> evaluation only
+
+ALL_CHANNELS: Final[tuple[Channel[Any], ...]] = (ROBOT_STATE, JOINT_COMMAND, CAMERA_IMAGE, TASK_LABEL, GAIN_SET,
+                                                 TASK_COMMAND, CONTROLLER_STATUS, SIM_GROUND_TRUTH)
+CHANNEL_TYPES: Final[dict[str, type]] = {str(ch): ch.msg_type for ch in ALL_CHANNELS}

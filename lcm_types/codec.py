@@ -7,11 +7,14 @@ bytes really are, so a node can log the mistake and keep running.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TypeVar, overload
 
 from lcm_types import channels
 from lcm_types import hvlm as _generated
+from lcm_types.channels import Channel
 from lcm_types.errors import ContractError
+
+_M = TypeVar("_M")
 
 __all__ = ["decode", "encode", "fingerprint", "type_for_fingerprint"]
 
@@ -40,8 +43,15 @@ def _expected(channel: str) -> type:
         raise ContractError(f"unknown channel {channel!r}; known: {sorted(channels.CHANNEL_TYPES)}") from None
 
 
-def decode(channel: str, data: bytes) -> Any:
+@overload
+def decode(channel: Channel[_M], data: bytes) -> _M: ...
+@overload
+def decode(channel: str, data: bytes) -> object: ...
+def decode(channel: str, data: bytes) -> object:
     """Decode ``data`` received on ``channel`` into that channel's message type.
+
+    Given a :class:`~lcm_types.channels.Channel` the result is typed as its message type; given a
+    plain name (a recorder's or a relay's channel string) it is an ``object`` to narrow.
 
     Raises:
         ContractError: the channel is unknown, the bytes are another type (fingerprint mismatch),
@@ -55,12 +65,13 @@ def decode(channel: str, data: bytes) -> Any:
         what = f"a {actual.__name__}" if actual is not None else f"an unknown type (fingerprint {bytes(data[:8]).hex()})"
         raise ContractError(f"{channel}: fingerprint mismatch: expected {expected.__name__}, got {what}")
     try:
-        return expected.decode(data)  # type: ignore[attr-defined]
+        decoded: object = expected.decode(data)  # type: ignore[attr-defined]
+        return decoded
     except Exception as exc:  # the generated decoder raises struct.error/ValueError/UnicodeDecodeError
         raise ContractError(f"{channel}: corrupt {expected.__name__} ({len(data)} bytes): {exc!r}") from exc
 
 
-def encode(channel: str, msg: Any) -> bytes:
+def encode(channel: str, msg: object) -> bytes:
     """Encode ``msg`` after checking it is the type ``channel`` carries.
 
     Raises:
@@ -70,8 +81,7 @@ def encode(channel: str, msg: Any) -> bytes:
     expected = _expected(channel)
     if not isinstance(msg, expected):
         raise ContractError(f"{channel} carries {expected.__name__}, not {type(msg).__name__}")
-    generated: Any = msg  # a generated LCM class: encode() -> bytes
     try:
-        return bytes(generated.encode())
+        return bytes(msg.encode())  # type: ignore[attr-defined]  # a generated LCM class: encode() -> bytes
     except Exception as exc:
         raise ContractError(f"{channel}: cannot encode {expected.__name__}: {exc!r}") from exc

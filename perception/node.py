@@ -89,7 +89,7 @@ class PerceptionNode:
     # -- LCM handlers: decode, check, hand over; never infer here ---------------------------
     def _on_camera(self, channel: str, data: bytes) -> None:
         try:
-            msg = decode(channel, data)
+            msg = decode(channels.CAMERA_IMAGE, data)
         except ContractError as exc:
             self.stats.messages_rejected += 1
             _rl.warning("rejected camera", "REJECTED %s", exc)
@@ -110,7 +110,7 @@ class PerceptionNode:
 
     def _on_truth(self, channel: str, data: bytes) -> None:
         try:
-            msg = decode(channel, data)
+            msg = decode(channels.SIM_GROUND_TRUTH, data)
             scene = parse_scene_description(msg.scene_description)
         except (ContractError, PerceptionError) as exc:
             self.stats.messages_rejected += 1

@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def on_command(channel: str, data: bytes) -> None:
         with contextlib.suppress(ContractError):  # a wrong message on the command channel is ignored here
-            got.append(decode(channel, data))
+            got.append(decode(channels.JOINT_COMMAND, data))
 
     lc.subscribe(channels.JOINT_COMMAND, on_command)
     stop = threading.Event()  # Ctrl-C / SIGTERM: leave the loop, exit 0 (no traceback)

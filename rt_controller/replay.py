@@ -65,7 +65,7 @@ def replay_log(path: str | Path, controller: Controller | None = None) -> Replay
     run_id: int | None = None
     for event in lcm.EventLog(str(path), "r"):
         if event.channel == channels.CONTROLLER_STATUS:
-            st = decode(event.channel, event.data)
+            st = decode(channels.CONTROLLER_STATUS, event.data)
             if run_id is None and st.tick == -1:  # the start marker: inputs before it were not seen
                 run_id = st.run_id
                 for stream in inputs.values():
@@ -87,7 +87,7 @@ def replay_log(path: str | Path, controller: Controller | None = None) -> Replay
     used = {name: 0 for name in inputs}
     replayed: list[bytes] = []
     for st in statuses:
-        counts = {channels.ROBOT_STATE: st.state_msgs_rx, channels.GAIN_SET: st.gain_msgs_rx,
+        counts: dict[str, int] = {channels.ROBOT_STATE: st.state_msgs_rx, channels.GAIN_SET: st.gain_msgs_rx,
                   channels.TASK_COMMAND: st.task_msgs_rx}
         batch = {}
         for name, upto in counts.items():

@@ -132,7 +132,7 @@ class SimBridgeNode:
 
     def _on_command(self, channel: str, data: bytes) -> None:
         try:
-            msg = codec.decode(channel, data)
+            msg = codec.decode(channels.JOINT_COMMAND, data)
         except ContractError as exc:
             self._refuse(str(exc))
             return
