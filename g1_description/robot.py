@@ -21,6 +21,8 @@ __all__ = [
     "NUM_GRIPPERS",
     "ONBOARD_HOLD_KD",
     "ONBOARD_HOLD_KP",
+    "WAIST_HOLD_KD",
+    "WAIST_HOLD_KP",
     "per_arm",
 ]
 
@@ -50,3 +52,8 @@ DEFAULT_HOLD_KD: Final = per_arm(3.0, 3.0, 3.0, 3.0, 1.5, 1.5, 1.5)
 # weight is below 1: shoulder and elbow 60 / 2, wrists 30 / 1.
 ONBOARD_HOLD_KP: Final = per_arm(60.0, 60.0, 60.0, 60.0, 30.0, 30.0, 30.0)
 ONBOARD_HOLD_KD: Final = per_arm(2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0)
+
+# [N m/rad], [N m s/rad] Gains of the hardware bridge's waist hold (yaw, roll, pitch at the angles
+# measured at activation) in every arm_sdk command: Unitree's arm_sdk example uses 60 / 1.5.
+WAIST_HOLD_KP: Final = 60.0
+WAIST_HOLD_KD: Final = 1.5

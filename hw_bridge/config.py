@@ -14,7 +14,14 @@ from typing import Any
 import numpy as np
 
 from g1_description.command_checks import DEFAULT_KD_MAX, DEFAULT_KD_MIN, DEFAULT_KP_MAX, DEFAULT_KP_MIN
-from g1_description.robot import CONTROL_PERIOD_S, DEFAULT_HOLD_KD, DEFAULT_HOLD_KP, NUM_ARM_JOINTS
+from g1_description.robot import (
+    CONTROL_PERIOD_S,
+    DEFAULT_HOLD_KD,
+    DEFAULT_HOLD_KP,
+    NUM_ARM_JOINTS,
+    WAIST_HOLD_KD,
+    WAIST_HOLD_KP,
+)
 from hw_bridge.errors import ConfigError
 
 __all__ = ["BridgeConfig"]
@@ -86,8 +93,8 @@ class BridgeConfig:
     max_weight: float = 1.0
     initial_weight: float = 0.0
     waist_hold: bool = True
-    waist_kp: float = 60.0
-    waist_kd: float = 1.5
+    waist_kp: float = WAIST_HOLD_KP
+    waist_kd: float = WAIST_HOLD_KD
     dry_run: bool = False
     check_lowstate_crc: bool = True
     fault_motorstate_mask: int = 0xFFFFFFFF

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from g1_description.joint_command import JointCommand
+from g1_description.robot import CONTROL_PERIOD_S
 from hw_bridge.bridge_core import BridgeCore, TickInputs
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
@@ -205,7 +206,7 @@ def run_bridge(opts: BridgeOptions) -> int:
              opts.domain_id, opts.network_interface)
     t_end = time.monotonic() + cfg.startup_window_s
     while time.monotonic() < t_end:
-        drain_lcm(0.02)
+        drain_lcm(CONTROL_PERIOD_S)
         take_lowstate()
     obs.arm_sdk_writers = dds.foreign_writers(ARM_SDK_TOPIC)
     obs.lowcmd_writers = dds.foreign_writers(LOWCMD_TOPIC)
@@ -224,7 +225,7 @@ def run_bridge(opts: BridgeOptions) -> int:
         raise SingleWriterError(f"refusing to start: {verdict}")
     t_end = time.monotonic() + opts.lowstate_wait_s
     while newest_low[0] is None and time.monotonic() < t_end:
-        drain_lcm(0.02)
+        drain_lcm(CONTROL_PERIOD_S)
         take_lowstate()
     if newest_low[0] is None:
         reason = (f"no rt/lowstate on DDS domain {opts.domain_id} via {opts.network_interface!r} within "
