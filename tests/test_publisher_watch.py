@@ -27,6 +27,14 @@ def test_a_restart_is_adopted_after_three_messages_and_not_flagged():
     assert w.second_publisher == "" and w.switches == 1
 
 
+def test_only_the_message_that_adopts_a_restarted_stream_says_so():
+    w = PublisherWatch("G1_STATE")
+    first = [w.observe(s, b"a%d" % s).adopted_new for s in range(100, 110)]
+    assert not any(first)  # the first stream is adopted, not a restart
+    again = [w.observe(s, b"b%d" % s).adopted_new for s in range(0, 6)]
+    assert again == [False, False, True, False, False, False]
+
+
 def test_one_stray_old_message_is_refused_and_not_flagged():
     w = PublisherWatch("G1_STATE")
     _feed(w, range(100, 120))
@@ -61,3 +69,12 @@ def test_peek_seq_reads_the_seq_without_decoding():
     assert peek_seq(data, robot_state_t._get_packed_fingerprint()) == 123456789
     assert peek_seq(data, joint_command_t._get_packed_fingerprint()) is None
     assert peek_seq(data[:20], robot_state_t._get_packed_fingerprint()) is None
+
+
+def test_only_finite_in_range_states_count_as_a_publisher():
+    from lcm_types.publisher_watch import state_plausibility
+    q, dq = [0.1] * 14, [0.0] * 14
+    assert state_plausibility(q, dq) == "finite"
+    assert state_plausibility([*q[:13], float("nan")], dq) == "non-finite"
+    assert state_plausibility([*q[:13], 7.0], dq) == "implausible"
+    assert state_plausibility(q, [*dq[:13], 1e300]) == "implausible"
