@@ -172,7 +172,7 @@ def run_bridge(opts: BridgeOptions) -> int:
                 obs.note_robot_state(-1)
             return
         try:  # only a state that decodes is some publisher's: garbage cannot fake a second one
-            msg = decode(channel, data)
+            msg = decode(channels.ROBOT_STATE, data)
         except ContractError as exc:
             _rl.log(logging.WARNING, "state rejected", "G1_STATE (not ours) rejected: %s", exc)
             return
