@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from hw_bridge.arm_command import ArmCommand
+from g1_description.joint_command import JointCommand
+from g1_description.robot import CONTROL_PERIOD_S
 from hw_bridge.bridge_core import BridgeCore, TickInputs
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
@@ -110,7 +111,7 @@ def _gripper_limits() -> GripperLimits:
     return GripperLimits(q_max=float(GRIPPER_Q_MAX), effort_max=float(GRIPPER_EFFORT_MAX))
 
 
-def _describe(cmd: ArmCommand, weight: float, state: str, crc: int) -> str:
+def _describe(cmd: JointCommand, weight: float, state: str, crc: int) -> str:
     q = np.round(cmd.q_des, 3).tolist()
     return f"state={state} weight={weight:.3f} q_des L={q[:7]} R={q[7:]} kp0={cmd.kp[0]:g} crc=0x{crc:08x}"
 
@@ -143,7 +144,7 @@ def run_bridge(opts: BridgeOptions) -> int:
     def on_command(channel: str, data: bytes) -> None:
         nonlocal contract_errors
         try:
-            msg = decode(channel, data)
+            msg = decode(channels.JOINT_COMMAND, data)
         except ContractError as exc:
             contract_errors += 1
             _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: %s", exc)
@@ -161,17 +162,17 @@ def run_bridge(opts: BridgeOptions) -> int:
                 return
         if command_watch.second_publisher:
             return
-        pending["command"] = ArmCommand.from_lcm(msg)
+        pending["command"] = JointCommand.from_lcm(msg)
 
     def on_state(channel: str, data: bytes) -> None:
         if starting:
             try:
-                obs.note_robot_state(decode(channel, data).source)
+                obs.note_robot_state(decode(channels.ROBOT_STATE, data).source)
             except ContractError:
                 obs.note_robot_state(-1)
             return
         try:  # only a state that decodes is some publisher's: garbage cannot fake a second one
-            msg = decode(channel, data)
+            msg = decode(channels.ROBOT_STATE, data)
         except ContractError as exc:
             _rl.log(logging.WARNING, "state rejected", "G1_STATE (not ours) rejected: %s", exc)
             return
@@ -217,7 +218,7 @@ def run_bridge(opts: BridgeOptions) -> int:
              opts.domain_id, opts.network_interface)
     t_end = time.monotonic() + cfg.startup_window_s
     while time.monotonic() < t_end:
-        drain_lcm(0.02)
+        drain_lcm(CONTROL_PERIOD_S)
         take_lowstate()
     obs.arm_sdk_writers = dds.foreign_writers(ARM_SDK_TOPIC)
     obs.lowcmd_writers = dds.foreign_writers(LOWCMD_TOPIC)
@@ -236,7 +237,7 @@ def run_bridge(opts: BridgeOptions) -> int:
         raise SingleWriterError(f"refusing to start: {verdict}")
     t_end = time.monotonic() + opts.lowstate_wait_s
     while newest_low[0] is None and time.monotonic() < t_end:
-        drain_lcm(0.02)
+        drain_lcm(CONTROL_PERIOD_S)
         take_lowstate()
     if newest_low[0] is None:
         reason = (f"no rt/lowstate on DDS domain {opts.domain_id} via {opts.network_interface!r} within "
@@ -381,7 +382,7 @@ def _poll_grippers(grippers: GripperBackend | None) -> tuple[Any, Any]:
         return (None, None)
 
 
-def _send_grippers(grippers: GripperBackend | None, cmd: ArmCommand) -> list[str]:
+def _send_grippers(grippers: GripperBackend | None, cmd: JointCommand) -> list[str]:
     if grippers is None:
         return []
     try:
