@@ -1,7 +1,10 @@
 """Real-time process set-up shared by the controller and both bridges, and a precise LCM wait.
 
-:func:`apply_realtime` makes the calling process (its main thread and threads started later)
-real-time where the OS allows it, once, after start-up and before the loop:
+:func:`apply_realtime` makes the calling process real-time where the OS allows it, once, after
+start-up and before the loop. Scheduling policy and affinity are per thread on Linux, so they are set
+on **every thread the process already has** (``/proc/self/task``: e.g. the DDS receive threads that
+cyclonedds started when the bridge opened its participant, which would otherwise stay ordinary and
+starve under load while the loop thread is real-time) as well as inherited by threads started later:
 
 * **SCHED_FIFO** at ``priority`` (1-99): the loop preempts ordinary processes the moment its
   input arrives instead of waiting for a time slice (on a shared 2-core machine this is most of the
@@ -36,12 +39,14 @@ import gc
 import logging
 import os
 import select
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_arguments", "apply_realtime",
-           "config_from_args", "handle_until"]
+           "config_from_args", "handle_until", "process_threads"]
 
 log = logging.getLogger("realtime")
 
@@ -116,7 +121,7 @@ def apply_realtime(cfg: RealtimeConfig, name: str) -> RealtimeReport:
         return rep
     if cfg.cpus:
         try:
-            os.sched_setaffinity(0, set(cfg.cpus))
+            _each_thread(lambda tid: os.sched_setaffinity(tid, set(cfg.cpus)))
         except OSError as exc:
             rep.failures.append(f"affinity {list(cfg.cpus)}: {exc.strerror}")
     rep.cpus = tuple(sorted(os.sched_getaffinity(0)))
@@ -127,7 +132,7 @@ def apply_realtime(cfg: RealtimeConfig, name: str) -> RealtimeReport:
         else:
             rep.failures.append(f"mlockall: {os.strerror(ctypes.get_errno())}")
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.priority))
+        _each_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(cfg.priority)))
         rep.fifo_priority = cfg.priority
     except OSError as exc:
         rep.failures.append(f"SCHED_FIFO {cfg.priority}: {exc.strerror}")
@@ -142,6 +147,25 @@ def apply_realtime(cfg: RealtimeConfig, name: str) -> RealtimeReport:
     else:
         log.info("%s: %s", name, rep.summary())
     return rep
+
+
+def process_threads() -> list[int]:
+    """Thread ids of this process, the calling thread first (``/proc/self/task``; just 0 without /proc)."""
+    try:
+        others = sorted(int(t) for t in os.listdir("/proc/self/task") if int(t) != threading.get_native_id())
+    except OSError:
+        return [0]
+    return [0, *others]
+
+
+def _each_thread(apply: Callable[[int], None]) -> None:
+    """``apply(tid)`` for every thread of this process; the calling thread's refusal raises (OSError),
+    a thread that ended meanwhile is skipped."""
+    for tid in process_threads():
+        try:
+            apply(tid)
+        except ProcessLookupError:
+            continue
 
 
 class GcBetweenTicks:

@@ -9,8 +9,11 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -105,3 +108,26 @@ def test_realtime_config_validates_and_off_changes_nothing() -> None:
     rep = apply_realtime(RealtimeConfig(enabled=False), "test")
     assert rep.fifo_priority == 0 and not rep.memory_locked and not rep.gc_frozen and not rep.failures
     assert rep.cpus
+
+
+_THREADS_SCRIPT = """
+import os, threading
+from lcm_types.realtime import RealtimeConfig, apply_realtime
+stop = threading.Event()
+early = threading.Thread(target=stop.wait, daemon=True)
+early.start()                      # as cyclonedds starts its receive threads before the loop goes real time
+rep = apply_realtime(RealtimeConfig(lock_memory=False, freeze_gc=False, priority=7), "test")
+late = threading.Thread(target=stop.wait, daemon=True)
+late.start()
+print(rep.fifo_priority, os.sched_getscheduler(early.native_id) == os.SCHED_FIFO,
+      os.sched_getparam(early.native_id).sched_priority, os.sched_getscheduler(late.native_id) == os.SCHED_FIFO)
+stop.set()
+"""
+
+
+def test_realtime_scheduling_covers_threads_started_before_it() -> None:
+    out = subprocess.run([sys.executable, "-c", _THREADS_SCRIPT], capture_output=True, text=True, timeout=60,
+                         cwd=Path(__file__).resolve().parents[1], check=True).stdout.split()
+    if out[0] == "0":
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert out == ["7", "True", "7", "True"]

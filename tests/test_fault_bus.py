@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import random
 import shutil
 import signal
 import subprocess
@@ -198,6 +199,7 @@ def test_perception_survives_crafted_scene_descriptions_and_a_png_bomb() -> None
 
 
 # ----------------------------------------------------------------------------------- Ctrl-C
+_DDS_DOMAIN = str(random.SystemRandom().randint(1, 230))  # this run's own DDS domain (parallel runs on lo)
 NODES = {
     "rt_controller": (["-m", "rt_controller", "--no-rt"], None),
     "rt_controller lockstep": (["-m", "rt_controller", "--lockstep"], None),
@@ -206,9 +208,13 @@ NODES = {
     "sim_bridge lockstep": (["-m", "sim_bridge", "--lockstep", "--camera-hz", "0"], None),
     "perception serve": (["-m", "perception", "serve", "--backend", "oracle"], None),
     "retrieval serve": (["-m", "retrieval", "serve"], None),
-    "hw_bridge.emulated_g1": (["-m", "hw_bridge.emulated_g1", "--network-interface", "lo"], None),
-    "hw_bridge": (["-m", "hw_bridge", "--network-interface", "lo", "--no-rt"],
-                  ["-m", "hw_bridge.emulated_g1", "--network-interface", "lo"]),
+    "hw_bridge.emulated_g1": (["-m", "hw_bridge.emulated_g1", "--network-interface", "lo", "--domain-id", _DDS_DOMAIN],
+                              None),
+    # The hardware bridge as on the robot: real-time scheduling where permitted (its DDS reader threads
+    # included), so a loaded machine does not starve its rt/lowstate reader into a stale-robot emergency
+    # during the ramp-down that Ctrl-C starts.
+    "hw_bridge": (["-m", "hw_bridge", "--network-interface", "lo", "--domain-id", _DDS_DOMAIN],
+                  ["-m", "hw_bridge.emulated_g1", "--network-interface", "lo", "--domain-id", _DDS_DOMAIN]),
     "launcher": (["-m", "launcher", "--proc", "a=sleep 60"], None),
 }
 
