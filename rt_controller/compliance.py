@@ -1,0 +1,87 @@
+"""The impedance model's state: the compliant hand target x_cmd = x_ref − e_c, both arms.
+
+Holds the model error e_c = x_ref − x_cmd and its rate (shape (2, 3) each, row = Arm), forms the
+compliant target inside the workspace box (no wind-up: when the box clips, the model rests on the
+box face), keeps x_cmd continuous when the reference switches (:meth:`Compliance.rebase`), and
+advances the model one tick with the exact ZOH update of :mod:`rt_controller.impedance`
+(discretisations cached per gain pair).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rt_controller.config import ControllerConfig
+from rt_controller.force_feedback import model_input
+from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretise, impedance_step
+from rt_controller.safety import clip_workspace
+
+__all__ = ["Compliance"]
+
+
+class Compliance:
+    """Model error (e_c, ė_c) of both arms and the compliant target built from it.
+
+    Args:
+        cfg: configuration (mass, tick, workspace box, impedance mode, force scale).
+    """
+
+    def __init__(self, cfg: ControllerConfig) -> None:
+        self.cfg = cfg
+        self.dt = cfg.dt_nominal
+        self.M = np.asarray(cfg.mass)
+        self.M6 = np.tile(self.M, 2)
+        self.ws_lo = np.asarray(cfg.workspace_lo)
+        self.ws_hi = np.asarray(cfg.workspace_hi)
+        self.e = np.zeros((2, 3))  # impedance model error e_c = x_ref - x_cmd [m], at the current tick
+        self.de = np.zeros((2, 3))  # [m/s]
+        self._disc_cache: dict[bytes, ZohDiscretisation] = {}
+        self._disc_last: tuple[np.ndarray, np.ndarray, ZohDiscretisation] | None = None  # gains of the last lookup
+
+    def reset(self) -> None:
+        """At rest on the reference (seeding)."""
+        self.e, self.de = np.zeros((2, 3)), np.zeros((2, 3))
+
+    def target(self, x_ref: np.ndarray, v_ref: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """x_cmd = x_ref − e_c + offset, clipped into the workspace box.
+
+        Args:
+            x_ref: [m] reference, shape (2, 3).
+            v_ref: [m/s] reference velocity, shape (2, 3).
+            offset: [m] the force limit's back-off, shape (2, 3).
+
+        Returns:
+            (x_cmd (2, 3), clipped mask (2, 3)).
+        """
+        x_cmd, clipped = clip_workspace(x_ref - self.e + offset, self.ws_lo, self.ws_hi)
+        if clipped.any():  # no wind-up: the model rests on the box face
+            self.e = x_ref - x_cmd + offset
+            self.de = np.where(clipped, v_ref, self.de)
+        return x_cmd, clipped
+
+    def rebase(self, x_old: np.ndarray, v_old: np.ndarray, x_new: np.ndarray, v_new: np.ndarray) -> None:
+        """Switch the reference while keeping x_cmd and its velocity continuous."""
+        x_cmd, v_cmd = x_old - self.e, v_old - self.de
+        self.e, self.de = x_new - x_cmd, v_new - v_cmd
+
+    def advance(self, a_ref: np.ndarray, F_drive: np.ndarray, K: np.ndarray, D: np.ndarray) -> None:
+        """Advance to the next tick: exact ZOH of ẍ_ref − F / (s M) held over the tick (``a_ref`` alone
+        in ``impedance_mode = "paper"``)."""
+        cfg = self.cfg
+        a_in = model_input(a_ref, F_drive, self.M, cfg.force_scale) if cfg.impedance_mode == "force" else a_ref
+        nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_in.ravel(), self._disc(K, D))
+        self.e, self.de = nxt.e.reshape(2, 3), nxt.de.reshape(2, 3)
+
+    def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
+        last = self._disc_last
+        # Same (read-only) gain arrays as last tick: constant gains, same discretisation.
+        if last is not None and last[0] is K and last[1] is D and not (K.flags.writeable or D.flags.writeable):
+            return last[2]
+        key = K.tobytes() + D.tobytes()
+        disc = self._disc_cache.get(key)
+        if disc is None:
+            if len(self._disc_cache) > 512:  # transitions create many; keep the cache bounded
+                self._disc_cache.clear()
+            disc = self._disc_cache[key] = discretise(K.ravel(), D.ravel(), self.M6, self.dt)
+        self._disc_last = (K, D, disc)
+        return disc

@@ -1,0 +1,103 @@
+"""The external force on each hand, per tick, and the force limit that acts on it.
+
+Every tick with a valid state the momentum observer (:mod:`rt_controller.wrench`) turns ``tau_est``
+into F_ext per hand (world frame, published as ``arm_status_t.F_ext``). During a task, F = F_ext −
+F_ext at the task start (the tare: a held object's weight and the estimator's bias at rest) is
+checked against the arm's force limit (:func:`rt_controller.force_feedback.force_limit_step`: over the
+limit the command backs off along F) and, after a dead band, is the force that drives the impedance
+model in ``impedance_mode = "force"``. Over the limit for ``force_hold_s`` without a break →
+:meth:`ForceMonitor.persistent_arm` names the arm, and the controller holds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lcm_types.joints import Arm
+from rt_controller.config import ControllerConfig
+from rt_controller.force_feedback import deadband, force_limit_step
+from rt_controller.gains import GainSet
+from rt_controller.model import ArmModel
+from rt_controller.wrench import ObserverState, WrenchEstimator
+
+__all__ = ["ForceMonitor"]
+
+
+class ForceMonitor:
+    """Force estimate, tare, limit and back-off of both hands (arrays of shape (2, ...), row = Arm).
+
+    Args:
+        cfg: configuration (estimator, dead band, limits, back-off speed, hold time).
+        model: the arm model the estimator uses.
+    """
+
+    def __init__(self, cfg: ControllerConfig, model: ArmModel) -> None:
+        self.cfg = cfg
+        self.dt = cfg.dt_nominal
+        self.wrench = WrenchEstimator(model, dt=self.dt, tau_s=cfg.wrench_tau_s, damping=cfg.wrench_damping,
+                                      friction_nm=cfg.wrench_friction_nm)
+        self._observer: ObserverState | None = None  # None: latch on the next state
+        self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
+        self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
+        self.F_max = np.full(2, cfg.force_max_default_n)  # [N] limit per arm of the running task
+        self.offset = np.zeros((2, 3))  # [m] back-off of x_cmd along F while over the limit
+        self.limited = np.zeros(2, dtype=bool)
+        self.limited_ticks = np.zeros(2, dtype=np.int64)  # consecutive ticks over the limit
+        self.limit_count = 0  # ticks any arm spent over its limit since start
+        self._hold_ticks = max(1, math.ceil(cfg.force_hold_s / self.dt - 1e-9))
+        self._zeros23 = np.zeros((2, 3))
+        self._zeros23.flags.writeable = False  # returned on every idle tick: must never be written
+
+    def reset(self) -> None:
+        """Seeding: no back-off; the observer latches again on the next state."""
+        self.offset = np.zeros((2, 3))
+        self._observer = None
+
+    def start_task(self, active: GainSet | None) -> None:
+        """Tare on the current estimate and take the force limits of the gain set in force."""
+        if active is not None:
+            for arm in Arm:
+                entry = active.arms.get(arm)
+                self.F_max[arm] = entry.F_max if entry is not None and entry.F_max > 0.0 \
+                    else self.cfg.force_max_default_n
+        self.F_tare = self.F_ext.copy()
+        self.offset = np.zeros((2, 3))
+        self.limited_ticks = np.zeros(2, dtype=np.int64)
+
+    def update(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, jac: np.ndarray, *, task_running: bool
+               ) -> np.ndarray:
+        """Update F_ext from the measured state; advance the force limit.
+
+        Args:
+            q, dq, tau: [rad], [rad/s], [N m] measured now, shape (14,).
+            jac: world-aligned Jacobians at ``q``, shape (2, 6, 7).
+            task_running: the limit and the drive act only during a task.
+
+        Returns:
+            [N] (2, 3) the force that drives the model this tick (tared, dead band removed; zero when
+            no task runs).
+        """
+        if self._observer is None or not np.all(np.isfinite(tau)):
+            self._observer = self.wrench.start(q, dq, np.nan_to_num(tau)) if np.all(np.isfinite(tau)) else None
+            self.F_ext = np.zeros((2, 3))
+        else:
+            self._observer, est = self.wrench.update(self._observer, q, dq, tau, jac)
+            self.F_ext = est.F_ext
+        if not task_running:
+            self.limited[:] = False
+            self.limited_ticks[:] = 0
+            return self._zeros23
+        F = self.F_ext - self.F_tare
+        self.offset, self.limited = force_limit_step(self.offset, F, self.F_max,
+                                                     step=self.cfg.force_backoff_speed * self.dt)
+        self.limited_ticks = np.where(self.limited, self.limited_ticks + 1, 0)
+        self.limit_count += int(self.limited.any())
+        return deadband(F, self.cfg.force_deadband_n)
+
+    def persistent_arm(self) -> int | None:
+        """The arm over its limit for ``force_hold_s`` without a break (``None`` when none is)."""
+        if np.any(self.limited_ticks >= self._hold_ticks):
+            return int(np.argmax(self.limited_ticks))
+        return None
