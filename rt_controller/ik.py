@@ -21,12 +21,21 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numpy.linalg import _umath_linalg
 
 from rt_controller.model import ArmModel
 
 __all__ = ["DlsIk", "IkResult"]
 
 _MAX_STEP = 0.2  # [rad] per iteration: keeps each linearisation local
+
+
+def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(A, B)`` for float64 (stacked) square A and matrix B: the same LAPACK call
+    (bit-identical results) without the wrapper's per-call checks and error-state set-up (~10 us a
+    tick). A here is J Jᵀ + λ² I with λ² > 0, positive definite; were it ever singular the result
+    would be NaN (not an exception), which the solve's finiteness check turns into a hold."""
+    return _umath_linalg.solve(A, B, signature="dd->d")  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,11 @@ class DlsIk:
         self._eye6 = np.eye(6)
         self._w_col = self.w[:, None]
         self._lo2, self._hi2 = self.lower.reshape(2, 7), self.upper.reshape(2, 7)
+        # Per-solve starting values, shared (never written: every update makes a new array).
+        self._inf2, self._ones2, self._zeros27 = np.full(2, np.inf), np.ones(2), np.zeros((2, 7))
+        self._no2 = np.zeros(2, dtype=bool)
+        for a in (self._inf2, self._ones2, self._zeros27, self._no2):
+            a.flags.writeable = False
 
     def _limit_pass(self, q_arm: np.ndarray, *, lo: np.ndarray, hi: np.ndarray, Jw: np.ndarray, ew: np.ndarray,
                     lam2: float, null: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -89,7 +103,7 @@ class DlsIk:
         if not free.any():
             return out
         Jf = Jw[:, free]
-        pinv = np.linalg.solve(Jf @ Jf.T + lam2 * self._eye6, Jf).T
+        pinv = _solve(Jf @ Jf.T + lam2 * self._eye6, Jf).T
         nf = null[free]
         out[free] = pinv @ ew + nf - pinv @ (Jf @ nf)
         return out
@@ -97,8 +111,9 @@ class DlsIk:
     def _errors(self, x_t: np.ndarray, R_t: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         ew = np.empty((2, 6))
         ew[:, :3] = x_t - pos
-        for arm in (0, 1):
-            ew[arm, 3:] = pin.log3(R_t[arm] @ rot[arm].T)
+        R_err = R_t @ rot.transpose(0, 2, 1)  # both arms in one call (the same products as one per arm)
+        ew[0, 3:] = pin.log3(R_err[0])
+        ew[1, 3:] = pin.log3(R_err[1])
         return ew * self.w
 
     def solve(self, q_seed: np.ndarray, x_target: np.ndarray, R_target: np.ndarray,
@@ -118,26 +133,28 @@ class DlsIk:
         q = np.minimum(np.maximum(np.asarray(q_seed, dtype=np.float64).reshape(2, 7), lo), hi)
         rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=np.float64).reshape(2, 7)
         q_best = q
-        cost_best = np.full(2, np.inf)
-        scale = np.ones(2)
-        step = np.zeros((2, 7))
-        for _ in range(self.iterations):
+        cost_best = self._inf2
+        scale = self._ones2
+        scaled = False  # some arm's step length was halved (scale != 1)
+        step = self._zeros27
+        for it in range(self.iterations):
             pos, rot, jac = self.model.jacobians(q.ravel())
             ew = self._errors(x_target, R_target, pos, rot)
             cost = (ew * ew).sum(axis=1)
-            worse = cost > cost_best
-            any_worse = bool(worse.any())
+            worse = self._no2 if it == 0 else cost > cost_best  # nothing is worse than the first (inf) cost
+            any_worse = it > 0 and bool(worse.any())
             if any_worse:  # rare: an arm's last step made things worse: undo it, retry at half length
                 better = ~worse
                 q_best = np.where(better[:, None], q, q_best)
                 cost_best = np.where(better, cost, cost_best)
                 scale = np.where(worse, 0.5 * scale, scale)
+                scaled = True
             else:
                 q_best, cost_best = q, cost
             Jw = jac * self._w_col
             lam2 = self.lam2 + cost_best
             A = Jw @ Jw.transpose(0, 2, 1) + lam2[:, None, None] * self._eye6
-            pinv = np.linalg.solve(A, Jw).transpose(0, 2, 1)  # damped pseudo-inverses, (2, 7, 6)
+            pinv = _solve(A, Jw).transpose(0, 2, 1)  # damped pseudo-inverses, (2, 7, 6)
             null = self.posture_gain * (rest - q)
             # Task step plus the posture pull projected into the (damped) null space of the task.
             r = ew - (Jw @ null[:, :, None])[:, :, 0]
@@ -152,19 +169,23 @@ class DlsIk:
                                                    lam2=float(lam2[arm]), null=null[arm], dq=dq[arm])
                 dq = np.where(worse[:, None], dq, dq * scale[:, None])
                 q = np.where(worse[:, None], q_best, q)
-            elif scale[0] != 1.0 or scale[1] != 1.0:
+            elif scaled and (scale[0] != 1.0 or scale[1] != 1.0):
                 dq *= scale[:, None]
-            peak = np.abs(dq).max(axis=1)
-            if peak.max() > _MAX_STEP:
-                dq *= np.minimum(1.0, _MAX_STEP / peak)[:, None]
+            abs_dq = np.abs(dq)
+            if abs_dq.max() > _MAX_STEP:
+                dq *= np.minimum(1.0, _MAX_STEP / abs_dq.max(axis=1))[:, None]
             step = dq
             q = np.minimum(np.maximum(q + dq, lo), hi)
-        # Keep the best iterate of each arm (the last step may not have helped).
+        return self._best(q, q_best, cost_best, x_target, R_target)
+
+    def _best(self, q: np.ndarray, q_best: np.ndarray, cost_best: np.ndarray, x_target: np.ndarray,
+              R_target: np.ndarray) -> IkResult:
+        """Keep the best iterate of each arm (the last step may not have helped); its residuals."""
         pos, rot = self.model.fk(q.ravel())
         ew = self._errors(x_target, R_target, pos, rot)
         e2 = ew * ew
         worse = e2.sum(axis=1) > cost_best
-        if worse.any():
+        if worse[0] or worse[1]:
             q = np.where(worse[:, None], q_best, q)
             pos, rot = self.model.fk(q.ravel())
             ew = self._errors(x_target, R_target, pos, rot)

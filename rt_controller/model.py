@@ -78,10 +78,17 @@ class ArmModel:
         self.tcp_frame: dict[Arm, int] = {arm: self._tcp_frame(arm) for arm in Arm}
         self.arm_slice: dict[Arm, slice] = {arm: slice(7 * int(arm), 7 * int(arm) + 7) for arm in Arm}
         self._tcp_left, self._tcp_right = self.tcp_frame[Arm.LEFT], self.tcp_frame[Arm.RIGHT]
-        self._cols_left = self._perm[self.arm_slice[Arm.LEFT]]
-        self._cols_right = self._perm[self.arm_slice[Arm.RIGHT]]
+        self._cols_left: np.ndarray | slice = self._perm[self.arm_slice[Arm.LEFT]]
+        self._cols_right: np.ndarray | slice = self._perm[self.arm_slice[Arm.RIGHT]]
         self.data = self.model.createData()
         self._zero = np.zeros(NUM_ARM_JOINTS)
+        # The last kinematics and gravity evaluated, per joint vector (bytes of q): a repeated q is not recomputed.
+        self._kin_key: bytes | None = None
+        self._kin: tuple[np.ndarray, np.ndarray, np.ndarray | None] = (self._zero, self._zero, None)
+        self._grav_key: bytes | None = None
+        self._grav = self._zero
+        if self._identity:  # the arms' columns as slices: a view instead of a gather
+            self._cols_left, self._cols_right = slice(0, 7), slice(7, 14)
 
     def _tcp_frame(self, arm: Arm) -> int:
         site = g1_description.TCP_SITE[arm]
@@ -105,8 +112,12 @@ class ArmModel:
         inv[self._perm] = np.arange(NUM_ARM_JOINTS)
         return inv
 
+    def _key(self, q: np.ndarray) -> bytes | None:
+        """The cache key of a joint vector (``None``: not cached, e.g. not float64)."""
+        return q.tobytes() if isinstance(q, np.ndarray) and q.dtype == np.float64 else None
+
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """TCP poses of both hands.
+        """TCP poses of both hands (read-only arrays: the same ones for a repeated ``q``).
 
         Args:
             q: [rad] joint positions, shape (14,), contract order.
@@ -114,20 +125,27 @@ class ArmModel:
         Returns:
             (positions (2, 3) [m] world, rotations (2, 3, 3) world-from-TCP), row = Arm.
         """
+        key = self._key(q)
+        if key is not None and key == self._kin_key:
+            return self._kin[0], self._kin[1]
         pin.framesForwardKinematics(self.model, self.data, self.to_model(q))
-        return self._poses()
+        pos, rot = self._poses()
+        self._kin_key, self._kin = key, (pos, rot, None)
+        return pos, rot
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
-        pos = np.empty((2, 3))
-        rot = np.empty((2, 3, 3))
-        for i, fid in ((0, self._tcp_left), (1, self._tcp_right)):
-            H = self.data.oMf[fid].homogeneous
-            pos[i] = H[:3, 3]
-            rot[i] = H[:3, :3]
+        oMf = self.data.oMf
+        H = np.array((oMf[self._tcp_left].homogeneous, oMf[self._tcp_right].homogeneous))
+        pos, rot = H[:, :3, 3].copy(), H[:, :3, :3].copy()
+        pos.flags.writeable = rot.flags.writeable = False
         return pos, rot
 
     def jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """TCP poses and world-aligned 6×7 Jacobians of each arm (forward kinematics included).
+
+        Computed once per joint vector: a caller that asks again with the same ``q`` (same bytes) gets
+        the same read-only arrays (e.g. the controller's measured pose and the IK's first iterate
+        when the robot sits exactly at the last command).
 
         Args:
             q: [rad] joint positions, shape (14,), contract order.
@@ -136,16 +154,26 @@ class ArmModel:
             (positions (2, 3) [m], rotations (2, 3, 3), jacobians (2, 6, 7): rows [linear; angular],
             columns the arm's 7 joints in contract order).
         """
-        qm = self.to_model(q)
-        pin.computeJointJacobians(self.model, self.data, qm)
-        pin.updateFramePlacements(self.model, self.data)
+        key = self._key(q)
+        if key is not None and key == self._kin_key and self._kin[2] is not None:
+            return self._kin  # type: ignore[return-value]  # jac checked above
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, self.to_model(q))
+        pin.updateFramePlacements(model, data)
         pos, rot = self._poses()
-        jac = np.empty((2, 6, 7))
-        jac[0] = pin.getFrameJacobian(self.model, self.data, self._tcp_left, _LWA)[:, self._cols_left]
-        jac[1] = pin.getFrameJacobian(self.model, self.data, self._tcp_right, _LWA)[:, self._cols_right]
+        jac = np.array((pin.getFrameJacobian(model, data, self._tcp_left, _LWA)[:, self._cols_left],
+                        pin.getFrameJacobian(model, data, self._tcp_right, _LWA)[:, self._cols_right]))
+        jac.flags.writeable = False
+        self._kin_key, self._kin = key, (pos, rot, jac)
         return pos, rot, jac
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
-        """Gravity torque tau_ff = RNEA(q, 0, 0), shape (14,) [N m], contract order."""
-        tau = pin.rnea(self.model, self.data, self.to_model(q), self._zero, self._zero)
-        return np.asarray(tau)[self._perm]
+        """Gravity torque tau_ff = RNEA(q, 0, 0), shape (14,) [N m], contract order (read-only; cached
+        for a repeated ``q``, e.g. every tick of a hold)."""
+        key = self._key(q)
+        if key is not None and key == self._grav_key:
+            return self._grav
+        tau = np.asarray(pin.rnea(self.model, self.data, self.to_model(q), self._zero, self._zero))[self._perm]
+        tau.flags.writeable = False
+        self._grav_key, self._grav = key, tau
+        return tau
