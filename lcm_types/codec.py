@@ -7,12 +7,14 @@ bytes really are, so a node can log the mistake and keep running.
 
 from __future__ import annotations
 
+import struct
 from typing import TypeVar, overload
 
 from lcm_types import channels
 from lcm_types import hvlm as _generated
 from lcm_types.channels import Channel
 from lcm_types.errors import ContractError
+from lcm_types.hvlm import robot_state_t
 
 _M = TypeVar("_M")
 
@@ -34,6 +36,30 @@ _BY_FINGERPRINT: dict[bytes, type] = {fingerprint(t): t for t in _ALL_TYPES}
 def type_for_fingerprint(data: bytes) -> type | None:
     """The contract type whose fingerprint starts ``data``, or ``None`` if it is none of ours."""
     return _BY_FINGERPRINT.get(bytes(data[:8]))
+
+
+# robot_state_t is decoded every controller tick: one precompiled unpack of its fixed part instead of the
+# generated decoder's BytesIO reads (the same values, field by field; tests/test_lcm_contract.py compares
+# both). Anything irregular (too short, a string running past the end) goes to the generated decoder.
+_STATE_FIXED = struct.Struct(">8xqqq14d14d14d2d2d2dbbI")
+
+
+def _decode_robot_state(data: bytes) -> robot_state_t | None:
+    size = _STATE_FIXED.size
+    if len(data) < size:
+        return None
+    v = _STATE_FIXED.unpack_from(data)
+    end = size + v[53]
+    if len(data) < end:
+        return None
+    msg = robot_state_t.__new__(robot_state_t)
+    msg.utime, msg.seq, msg.command_seq = v[0], v[1], v[2]
+    # tuples, as the generated decoder's struct.unpack gives them (its type hints say list)
+    msg.q, msg.dq, msg.tau_est = v[3:17], v[17:31], v[31:45]  # type: ignore[assignment]
+    msg.gripper_q, msg.gripper_dq, msg.gripper_effort = v[45:47], v[47:49], v[49:51]  # type: ignore[assignment]
+    msg.source, msg.fault = v[51], bool(v[52])
+    msg.fault_reason = bytes(data[size:end - 1]).decode("utf-8", "replace") if end > size else ""
+    return msg
 
 
 def _expected(channel: str) -> type:
@@ -65,7 +91,9 @@ def decode(channel: str, data: bytes) -> object:
         what = f"a {actual.__name__}" if actual is not None else f"an unknown type (fingerprint {bytes(data[:8]).hex()})"
         raise ContractError(f"{channel}: fingerprint mismatch: expected {expected.__name__}, got {what}")
     try:
-        decoded: object = expected.decode(data)  # type: ignore[attr-defined]
+        decoded: object = _decode_robot_state(data) if expected is robot_state_t else None
+        if decoded is None:
+            decoded = expected.decode(data)  # type: ignore[attr-defined]
         return decoded
     except Exception as exc:  # the generated decoder raises struct.error/ValueError/UnicodeDecodeError
         raise ContractError(f"{channel}: corrupt {expected.__name__} ({len(data)} bytes): {exc!r}") from exc

@@ -59,6 +59,9 @@ class Observation:
     adopted_new: bool = False
 
 
+_DUPLICATE = Observation(accepted=False, duplicate=True)
+
+
 @dataclass(eq=False)  # streams are told apart by identity, never by value
 class _Stream:
     last: int
@@ -93,14 +96,16 @@ class PublisherWatch:
     _streams: list[_Stream] = field(default_factory=list)  # most recently used first
     _adopted: _Stream | None = None
     _recent: deque[bool] = field(default_factory=deque)  # switch flag per message in the window
+    _recent_switches: int = 0  # sum(_recent), kept as messages enter and leave the window
 
     def observe(self, seq: int, data: bytes = b"") -> Observation:
         """Sort one received message (its ``seq`` and encoded bytes) into its stream and say whether
         the consumer may use it."""
         seq, digest = int(seq), _digest(data)
         prev = self._streams[0] if self._streams else None
-        if any(seq == s.last and digest == s.digest for s in self._streams):
-            return Observation(accepted=False, duplicate=True)
+        for s in self._streams:
+            if seq == s.last and digest == s.digest:
+                return _DUPLICATE
         stream, gap = None, self.max_gap + 1
         for s in self._streams:  # the nearest stream below; ties go to the most recently used
             if s.last < seq and seq - s.last < gap:
@@ -117,8 +122,9 @@ class PublisherWatch:
         stream.run = 1 if switched or stream.run == 0 else stream.run + 1
         stream.last, stream.digest = seq, digest
         self._recent.append(switched)
+        self._recent_switches += switched
         if len(self._recent) > self.window:
-            self._recent.popleft()
+            self._recent_switches -= self._recent.popleft()
         if switched:
             self.switches += 1
         before = self._adopted
@@ -132,7 +138,7 @@ class PublisherWatch:
     @property
     def second_publisher(self) -> str:
         """Why a second publisher is assumed (``""`` when not)."""
-        n = sum(self._recent)
+        n = self._recent_switches
         if n < self.switches_for_second:
             return ""
         return (f"second {self.channel} publisher: its seq streams interleave ({n} switches in the last "
@@ -150,9 +156,12 @@ def state_plausibility(q: Sequence[float], dq: Sequence[float]) -> str:
     beyond any G1 arm joint (random bytes that happened to decode). Only ``"finite"`` states are
     evidence of a publisher for :class:`PublisherWatch`; random payloads that decode are almost never
     finite and in range (each of 28 random doubles is inside about half the time)."""
-    values = [*q, *dq]
-    if not all(math.isfinite(v) for v in values):
-        return "non-finite"
-    if max((abs(v) for v in q), default=0.0) > _Q_ABS_MAX or max((abs(v) for v in dq), default=0.0) > _DQ_ABS_MAX:
+    if not math.isfinite(sum(q) + sum(dq)):  # a finite sum means every value is finite (fast path)
+        values = [*q, *dq]
+        if not all(math.isfinite(v) for v in values):
+            return "non-finite"
+    if len(q) and (max(q) > _Q_ABS_MAX or min(q) < -_Q_ABS_MAX):  # max |v| > limit, without abs() per value
+        return "implausible"
+    if len(dq) and (max(dq) > _DQ_ABS_MAX or min(dq) < -_DQ_ABS_MAX):
         return "implausible"
     return "finite"

@@ -47,8 +47,10 @@ class ForceMonitor:
         self.limited_ticks = np.zeros(2, dtype=np.int64)  # consecutive ticks over the limit
         self.limit_count = 0  # ticks any arm spent over its limit since start
         self._hold_ticks = max(1, math.ceil(cfg.force_hold_s / self.dt - 1e-9))
-        self._zeros23 = np.zeros((2, 3))
-        self._zeros23.flags.writeable = False  # returned on every idle tick: must never be written
+        # Shared by every idle tick (no drive, nothing limited): read-only, replaced, never written.
+        self._zeros23, self._false2, self._zero_ticks = np.zeros((2, 3)), np.zeros(2, dtype=bool), np.zeros(2, np.int64)
+        for a in (self._zeros23, self._false2, self._zero_ticks):
+            a.flags.writeable = False
 
     def reset(self) -> None:
         """Seeding: no back-off; the observer latches again on the next state."""
@@ -79,15 +81,15 @@ class ForceMonitor:
             [N] (2, 3) the force that drives the model this tick (tared, dead band removed; zero when
             no task runs).
         """
-        if self._observer is None or not np.all(np.isfinite(tau)):
-            self._observer = self.wrench.start(q, dq, np.nan_to_num(tau)) if np.all(np.isfinite(tau)) else None
+        finite = math.isfinite(float(tau.sum())) or bool(np.isfinite(tau).all())  # a finite sum: all finite
+        if self._observer is None or not finite:
+            self._observer = self.wrench.start(q, dq, np.nan_to_num(tau)) if finite else None
             self.F_ext = np.zeros((2, 3))
         else:
             self._observer, est = self.wrench.update(self._observer, q, dq, tau, jac)
             self.F_ext = est.F_ext
         if not task_running:
-            self.limited[:] = False
-            self.limited_ticks[:] = 0
+            self.limited, self.limited_ticks = self._false2, self._zero_ticks
             return self._zeros23
         F = self.F_ext - self.F_tare
         self.offset, self.limited = force_limit_step(self.offset, F, self.F_max,
@@ -98,6 +100,7 @@ class ForceMonitor:
 
     def persistent_arm(self) -> int | None:
         """The arm over its limit for ``force_hold_s`` without a break (``None`` when none is)."""
-        if np.any(self.limited_ticks >= self._hold_ticks):
-            return int(np.argmax(self.limited_ticks))
+        ticks = self.limited_ticks
+        if int(ticks.max()) >= self._hold_ticks:
+            return int(np.argmax(ticks))
         return None

@@ -88,8 +88,8 @@ class DlsIk:
         self._lo2, self._hi2 = self.lower.reshape(2, 7), self.upper.reshape(2, 7)
         # Per-solve starting values, shared (never written: every update makes a new array).
         self._inf2, self._ones2, self._zeros27 = np.full(2, np.inf), np.ones(2), np.zeros((2, 7))
-        self._no2 = np.zeros(2, dtype=bool)
-        for a in (self._inf2, self._ones2, self._zeros27, self._no2):
+        self._no2, self._zeros26, self._eye3x2 = np.zeros(2, dtype=bool), np.zeros((2, 6)), np.tile(np.eye(3), (2, 1, 1))
+        for a in (self._inf2, self._ones2, self._zeros27, self._no2, self._zeros26, self._eye3x2):
             a.flags.writeable = False
 
     def _limit_pass(self, q_arm: np.ndarray, *, lo: np.ndarray, hi: np.ndarray, Jw: np.ndarray, ew: np.ndarray,
@@ -133,6 +133,7 @@ class DlsIk:
         q = np.minimum(np.maximum(np.asarray(q_seed, dtype=np.float64).reshape(2, 7), lo), hi)
         rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=np.float64).reshape(2, 7)
         q_best = q
+        ew_best, rot_best = self._zeros26, self._eye3x2  # the best iterate's weighted errors and orientations
         cost_best = self._inf2
         scale = self._ones2
         scaled = False  # some arm's step length was halved (scale != 1)
@@ -146,11 +147,12 @@ class DlsIk:
             if any_worse:  # rare: an arm's last step made things worse: undo it, retry at half length
                 better = ~worse
                 q_best = np.where(better[:, None], q, q_best)
+                ew_best, rot_best = np.where(better[:, None], ew, ew_best), np.where(better[:, None, None], rot, rot_best)
                 cost_best = np.where(better, cost, cost_best)
                 scale = np.where(worse, 0.5 * scale, scale)
                 scaled = True
             else:
-                q_best, cost_best = q, cost
+                q_best, cost_best, ew_best, rot_best = q, cost, ew, rot
             Jw = jac * self._w_col
             lam2 = self.lam2 + cost_best
             A = Jw @ Jw.transpose(0, 2, 1) + lam2[:, None, None] * self._eye6
@@ -176,19 +178,23 @@ class DlsIk:
                 dq *= np.minimum(1.0, _MAX_STEP / abs_dq.max(axis=1))[:, None]
             step = dq
             q = np.minimum(np.maximum(q + dq, lo), hi)
-        return self._best(q, q_best, cost_best, x_target, R_target)
+        return self._best(q, (q_best, ew_best, rot_best, cost_best), x_target, R_target)
 
-    def _best(self, q: np.ndarray, q_best: np.ndarray, cost_best: np.ndarray, x_target: np.ndarray,
+    def _best(self, q: np.ndarray, best: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], x_target: np.ndarray,
               R_target: np.ndarray) -> IkResult:
-        """Keep the best iterate of each arm (the last step may not have helped); its residuals."""
+        """Keep the best iterate of each arm (the last step may not have helped); its residuals.
+
+        ``best`` is (q, weighted errors, orientations, cost) of the best iterate so far. An arm's pose
+        depends on its own 7 joints only, so the best iterate's errors of an arm are what FK at the
+        mixed configuration would give again for it (no second FK)."""
+        q_best, ew_best, rot_best, cost_best = best
         pos, rot = self.model.fk(q.ravel())
         ew = self._errors(x_target, R_target, pos, rot)
         e2 = ew * ew
         worse = e2.sum(axis=1) > cost_best
         if worse[0] or worse[1]:
             q = np.where(worse[:, None], q_best, q)
-            pos, rot = self.model.fk(q.ravel())
-            ew = self._errors(x_target, R_target, pos, rot)
+            ew, rot = np.where(worse[:, None], ew_best, ew), np.where(worse[:, None, None], rot_best, rot)
             e2 = ew * ew
         q_out = q.ravel()
         pos_res = np.sqrt(e2[:, :3].sum(axis=1))

@@ -58,6 +58,10 @@ class GateVerdict:
     reason: str = ""
 
 
+_ACCEPTED = GateVerdict(True)  # the common verdict, shared (immutable)
+_FIRST = GateVerdict(True, restart=True)
+
+
 @dataclass
 class _Track:
     seq: int
@@ -119,10 +123,10 @@ class SeqGate:
         """Would ``(seq, utime)`` be accepted now? Changes nothing."""
         seq, utime = int(seq), int(utime)
         if self.last_seq is None:
-            return GateVerdict(True, restart=True)
+            return _FIRST
         why = self._follows(seq, utime, self.last_seq, self.last_utime)
         if not why:
-            return GateVerdict(True)
+            return _ACCEPTED
         t = self._track_for(seq, utime)
         if t is not None and t.count + 1 >= self.restart_confirm:
             return GateVerdict(True, restart=True)
@@ -133,7 +137,8 @@ class SeqGate:
         if restart and self.last_seq is not None:
             self.restarts += 1
         self.last_seq, self.last_utime = int(seq), int(utime)
-        self._tracks.clear()
+        if self._tracks:
+            self._tracks.clear()
 
     def note_out_of_window(self, seq: int, utime: int = 0) -> None:
         """Record a message :meth:`check` found out of window: it starts or extends a restart candidate."""

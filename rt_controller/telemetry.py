@@ -10,7 +10,7 @@ set: a missed one fails ``encode()`` loudly). Nothing here decides anything.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -59,8 +59,7 @@ class EventLog:
         self.last_rejection_utime = utime_of(tick, self.dt)
 
 
-@dataclass(frozen=True)
-class StatusFields:
+class StatusFields(NamedTuple):
     """The task / gain part of a status (what the task runner and the gain scheduler report)."""
 
     task: str
@@ -91,9 +90,8 @@ def build_command(tick: int, dt: float, *, state_seq: int, q_des: np.ndarray, dq
     return cmd
 
 
-@dataclass(frozen=True)
-class ArmTelemetry:
-    """One tick's per-arm values (arrays of shape (2, ...), row = Arm)."""
+class ArmTelemetry(NamedTuple):
+    """One tick's per-arm values (arrays of shape (2, ...), row = Arm; a tuple: built every tick, cheaply)."""
 
     x_ref: np.ndarray
     x_cmd: np.ndarray

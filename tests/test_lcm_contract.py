@@ -90,6 +90,31 @@ def test_foreign_or_truncated_bytes_are_contract_errors() -> None:
         decode("NOT_A_CHANNEL", good)
 
 
+def test_the_fast_state_decoder_gives_the_generated_decoders_values() -> None:
+    rng = np.random.default_rng(7)
+    for reason in ("", "x", "motor 3 overheated \u00e9", "a" * 300):
+        msg = robot_state_t()
+        msg.utime, msg.seq, msg.command_seq = int(rng.integers(-2**62, 2**62)), int(rng.integers(0, 2**40)), -1
+        msg.q, msg.dq, msg.tau_est = (rng.normal(size=14).tolist() for _ in range(3))
+        msg.q[3] = float("nan")
+        msg.gripper_q, msg.gripper_dq, msg.gripper_effort = (rng.normal(size=2).tolist() for _ in range(3))
+        msg.source, msg.fault, msg.fault_reason = robot_state_t.SOURCE_EMULATED_G1, bool(reason), reason
+        data = msg.encode()
+        for payload in (data, data + b"trailing", memoryview(data)):
+            fast, generated = decode(channels.ROBOT_STATE, payload), robot_state_t.decode(bytes(payload))
+            assert _same(fast, generated) and type(fast.q) is type(generated.q)
+    bad = bytearray(data)
+    bad[-5 - len(msg.fault_reason):-1 - len(msg.fault_reason)] = (10**6).to_bytes(4, "big")  # string past the end
+    generated_error = pytest.raises(ContractError, match="corrupt robot_state_t")
+    try:
+        robot_state_t.decode(bytes(bad))
+    except Exception:  # the generated decoder's own verdict decides (it reads what is there)
+        with generated_error:
+            decode(channels.ROBOT_STATE, bytes(bad))
+    else:
+        assert _same(decode(channels.ROBOT_STATE, bytes(bad)), robot_state_t.decode(bytes(bad)))
+
+
 def test_encode_refuses_the_wrong_type_or_bad_array_sizes() -> None:
     with pytest.raises(ContractError, match="G1_STATE carries robot_state_t, not joint_command_t"):
         encode(channels.ROBOT_STATE, joint_command_t())
