@@ -3,7 +3,8 @@
 Holds the model error e_c = x_ref − x_cmd and its rate (shape (2, 3) each, row = Arm), forms the
 compliant target inside the workspace box (no wind-up: when the box clips, the model rests on the
 box face), keeps x_cmd continuous when the reference switches (:meth:`Compliance.rebase`), and
-advances the model one tick with the exact ZOH update of :mod:`rt_controller.impedance`
+advances the model one tick with the exact ZOH update of :mod:`rt_controller.impedance` (the
+arithmetic of :func:`~rt_controller.impedance.impedance_step`, on the (2, 3) arrays)
 (discretisations cached per gain pair).
 """
 
@@ -13,7 +14,7 @@ import numpy as np
 
 from rt_controller.config import ControllerConfig
 from rt_controller.force_feedback import model_input
-from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretise, impedance_step
+from rt_controller.impedance import ZohDiscretisation, discretise
 from rt_controller.safety import clip_workspace
 
 __all__ = ["Compliance"]
@@ -28,6 +29,7 @@ class Compliance:
 
     def __init__(self, cfg: ControllerConfig) -> None:
         self.cfg = cfg
+        self.force_driven = cfg.impedance_mode == "force"  # the estimated force is an input of the model
         self.dt = cfg.dt_nominal
         self.M = np.asarray(cfg.mass)
         self.M6 = np.tile(self.M, 2)
@@ -37,6 +39,7 @@ class Compliance:
         self.de = np.zeros((2, 3))  # [m/s]
         self._disc_cache: dict[bytes, ZohDiscretisation] = {}
         self._disc_last: tuple[np.ndarray, np.ndarray, ZohDiscretisation] | None = None  # gains of the last lookup
+        self._coeff_last: tuple[ZohDiscretisation, tuple[np.ndarray, ...]] | None = None
 
     def reset(self) -> None:
         """At rest on the reference (seeding)."""
@@ -64,13 +67,29 @@ class Compliance:
         x_cmd, v_cmd = x_old - self.e, v_old - self.de
         self.e, self.de = x_new - x_cmd, v_new - v_cmd
 
-    def advance(self, a_ref: np.ndarray, F_drive: np.ndarray, K: np.ndarray, D: np.ndarray) -> None:
+    def advance(self, a_ref: np.ndarray, F_drive: np.ndarray | None, K: np.ndarray, D: np.ndarray) -> None:
         """Advance to the next tick: exact ZOH of ẍ_ref − F / (s M) held over the tick (``a_ref`` alone
-        in ``impedance_mode = "paper"``)."""
-        cfg = self.cfg
-        a_in = model_input(a_ref, F_drive, self.M, cfg.force_scale) if cfg.impedance_mode == "force" else a_ref
-        nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_in.ravel(), self._disc(K, D))
-        self.e, self.de = nxt.e.reshape(2, 3), nxt.de.reshape(2, 3)
+        in ``impedance_mode = "paper"``, where ``F_drive`` may be ``None``)."""
+        if self.force_driven:
+            if F_drive is None:  # pragma: no cover - the controller passes it in force mode
+                raise ValueError("force mode needs the driving force")
+            a_in = model_input(a_ref, F_drive, self.M, self.cfg.force_scale)
+        else:
+            a_in = a_ref
+        p00, p01, p10, p11, g0, g1 = self._coefficients(K, D)
+        e, de = self.e, self.de
+        # impedance_step's arithmetic, term for term, on the (2, 3) arrays (no ravel / state objects).
+        self.e, self.de = p00 * e + p01 * de + g0 * a_in, p10 * e + p11 * de + g1 * a_in
+
+    def _coefficients(self, K: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Φ and Γ of the gains in force as six (2, 3) arrays (Φ00, Φ01, Φ10, Φ11, Γ0, Γ1), cached."""
+        disc = self._disc(K, D)
+        coeffs = self._coeff_last
+        if coeffs is None or coeffs[0] is not disc:
+            phi, gamma = disc.phi, disc.gamma
+            coeffs = self._coeff_last = (disc, tuple(np.ascontiguousarray(c).reshape(2, 3) for c in (
+                phi[:, 0, 0], phi[:, 0, 1], phi[:, 1, 0], phi[:, 1, 1], gamma[:, 0], gamma[:, 1])))
+        return coeffs[1]
 
     def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
         last = self._disc_last

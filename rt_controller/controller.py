@@ -233,19 +233,19 @@ class Controller:
         st = self._measured()
         q_meas, dq_meas = np.asarray(st.q, dtype=np.float64), np.asarray(st.dq, dtype=np.float64)
         x_meas, _, jac = self.model.jacobians(q_meas)
-        F_drive = self.force.update(q_meas, dq_meas, np.asarray(st.tau_est, dtype=np.float64), jac,
-                                    task_running=self.runner.task is not None)
+        self.force.update(q_meas, dq_meas, np.asarray(st.tau_est, dtype=np.float64), jac,
+                          task_running=self.runner.task is not None)
         arm = self.force.persistent_arm()
         if arm is not None:
             return self._hold(tick, _MODE.MODE_HOLD_FAULT,
-                              f"force limit: {Arm(arm).name} |F_ext| {np.linalg.norm(F_drive[arm]):.1f} N > F_max "
-                              f"{self.force.F_max[arm]:.1f} N for {self.cfg.force_hold_s:g} s")
+                              f"force limit: {Arm(arm).name} |F_ext| {np.linalg.norm(self.force.drive()[arm]):.1f} N > "
+                              f"F_max {self.force.F_max[arm]:.1f} N for {self.cfg.force_hold_s:g} s")
         # 5. Reference (task boundaries act here) and the compliant hand pose target.
         ref = self._reference(tick)
         x_cmd, R_cmd, clipped = self._hand_target(ref)
         # 6. IK -> joint limits - margin -> slew -> gravity feed-forward; every value finite.
         ik = self.joints.solve(x_cmd, R_cmd)
-        if not ik.ok or np.any(ik.pos_residual > self.cfg.ik_fail_residual):
+        if not ik.ok or (ik.pos_residual > self.cfg.ik_fail_residual).any():
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"IK failure: residual {np.round(ik.pos_residual, 4).tolist()} m")
         q_last = self.joints.last()
         q_des = self.joints.slew(ik.q)
@@ -264,6 +264,7 @@ class Controller:
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
         # 8. Advance the impedance model to the next tick (exact ZOH of ẍ_ref − F / (s M) held over the tick).
+        F_drive = self.force.drive() if self.compliance.force_driven else None
         self.compliance.advance(ref.a, F_drive, self.gains.K, self.gains.D)
         return TickOutput(command, status)
 

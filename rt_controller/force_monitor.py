@@ -39,6 +39,7 @@ class ForceMonitor:
         self.wrench = WrenchEstimator(model, dt=self.dt, tau_s=cfg.wrench_tau_s, damping=cfg.wrench_damping,
                                       friction_nm=cfg.wrench_friction_nm)
         self._observer: ObserverState | None = None  # None: latch on the next state
+        self._F: np.ndarray | None = None  # [N] (2, 3) tared force of this tick (None: no task)
         self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
         self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
         self.F_max = np.full(2, cfg.force_max_default_n)  # [N] limit per arm of the running task
@@ -68,18 +69,13 @@ class ForceMonitor:
         self.offset = np.zeros((2, 3))
         self.limited_ticks = np.zeros(2, dtype=np.int64)
 
-    def update(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, jac: np.ndarray, *, task_running: bool
-               ) -> np.ndarray:
-        """Update F_ext from the measured state; advance the force limit.
+    def update(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, jac: np.ndarray, *, task_running: bool) -> None:
+        """Update F_ext from the measured state; advance the force limit (during a task).
 
         Args:
             q, dq, tau: [rad], [rad/s], [N m] measured now, shape (14,).
             jac: world-aligned Jacobians at ``q``, shape (2, 6, 7).
             task_running: the limit and the drive act only during a task.
-
-        Returns:
-            [N] (2, 3) the force that drives the model this tick (tared, dead band removed; zero when
-            no task runs).
         """
         finite = math.isfinite(float(tau.sum())) or bool(np.isfinite(tau).all())  # a finite sum: all finite
         if self._observer is None or not finite:
@@ -90,13 +86,20 @@ class ForceMonitor:
             self.F_ext = est.F_ext
         if not task_running:
             self.limited, self.limited_ticks = self._false2, self._zero_ticks
-            return self._zeros23
-        F = self.F_ext - self.F_tare
+            self._F = None
+            return
+        F = self._F = self.F_ext - self.F_tare
         self.offset, self.limited = force_limit_step(self.offset, F, self.F_max,
                                                      step=self.cfg.force_backoff_speed * self.dt)
         self.limited_ticks = np.where(self.limited, self.limited_ticks + 1, 0)
         self.limit_count += int(self.limited.any())
-        return deadband(F, self.cfg.force_deadband_n)
+
+    def drive(self) -> np.ndarray:
+        """[N] (2, 3) the force that drives the model this tick: tared, dead band removed; zero when no
+        task runs (computed on demand: only force mode and a force-limit hold use it)."""
+        if self._F is None:
+            return self._zeros23
+        return deadband(self._F, self.cfg.force_deadband_n)
 
     def persistent_arm(self) -> int | None:
         """The arm over its limit for ``force_hold_s`` without a break (``None`` when none is)."""

@@ -100,7 +100,7 @@ def kb_margin(
     d_dot = (D - D_prev) / dt
     g = k_dot + alpha * d_dot - 2.0 * alpha * np.minimum(K, K_prev)
     margin = g.max(axis=-1)
-    damping_ok = np.all(D - alpha * M > 0.0, axis=-1)
+    damping_ok = np.asarray((D - alpha * M > 0.0).all(axis=-1))
     # A tiny positive margin from rounding (ρ = 1 sits on the boundary) is not a violation.
-    ok = bool(np.all(margin <= 1e-9) and np.all(damping_ok))
+    ok = bool((margin <= 1e-9).all() and damping_ok.all())
     return StabilityCheck(margin=margin, damping_ok=damping_ok, ok=ok)

@@ -95,7 +95,8 @@ class GainScheduler:
                                          k_rise_fraction=cfg.k_rise_fraction)
         _freeze(self.K, self.D)
         stability = kb_margin(K_prev, D_prev, self.K, self.D, self.M, alpha=cfg.alpha, dt=cfg.dt_nominal)
-        self.in_transition = not (np.array_equal(self.K, self.K_target) and np.array_equal(self.D, self.D_target))
+        k, d, k_target, d_target = self.K, self.D, self.K_target, self.D_target
+        self.in_transition = not (bool((k == k_target).all()) and bool((d == d_target).all()))
         self._steady_check = None if self.in_transition else kb_margin(
             self.K, self.D, self.K, self.D, self.M, alpha=cfg.alpha, dt=cfg.dt_nominal)
         return stability

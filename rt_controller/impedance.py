@@ -105,15 +105,15 @@ def discretise(K: np.ndarray, D: np.ndarray, M: np.ndarray, dt: float) -> ZohDis
     Returns:
         The per-axis Φ (n, 2, 2) and Γ (n, 2).
     """
-    n = len(K)
-    phi = np.empty((n, 2, 2))
-    gamma = np.empty((n, 2))
-    for i in range(n):
+    phi_rows, gamma_rows = [], []
+    for i in range(len(K)):
         k, d, m = float(K[i]), float(D[i]), float(M[i])
         p00, p01, p10, p11 = _phi_axis(k, d, m, dt)
-        phi[i] = ((p00, p01), (p10, p11))
+        phi_rows.append(((p00, p01), (p10, p11)))
         # Γ = A⁻¹ (Φ − I) b with A⁻¹ = [[−D/K, −M/K], [1, 0]] and b = [0, 1].
-        gamma[i] = (-(d / k) * p01 - (m / k) * (p11 - 1.0), p01)
+        gamma_rows.append((-(d / k) * p01 - (m / k) * (p11 - 1.0), p01))
+    phi = np.array(phi_rows, dtype=np.float64).reshape(len(K), 2, 2)  # one array built from the rows
+    gamma = np.array(gamma_rows, dtype=np.float64).reshape(len(K), 2)
     return ZohDiscretisation(phi, gamma)
 
 
