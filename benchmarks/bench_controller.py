@@ -97,26 +97,31 @@ def _tick_times(ticks: int, collect_between: bool) -> tuple[list[float], dict[st
         dt = time.perf_counter() - t0
         if tick >= 50:  # skip warm-up
             times.append(dt)
-        robot.apply(out.command)
+        if out.command is not None:
+            robot.apply(out.command)
         if collect_between:
             gc.collect(0)
     assert out is not None
-    last = out
+    last_command, last_status = out.command, out.status
+    assert last_command is not None
     model, ik = controller.model, controller.ik
-    q = robot.q.copy()
-    pos, rot = model.fk(q)
+    # Two joint vectors in turn: the model computes kinematics once per joint vector (a repeat is a
+    # cache hit), so each part is timed on a vector it has not just seen.
+    qs = [robot.q.copy(), robot.q + 1e-6]
+    pos, rot = model.fk(qs[0])
     parts = {
-        "IK solve (both arms)": lambda: ik.solve(q, pos + 1e-3, rot, q_rest=q),
-        "FK + Jacobians": lambda: model.jacobians(q),
-        "gravity RNEA": lambda: model.gravity(q),
-        "encode command+status": lambda: (last.command.encode(), last.status.encode()),
+        "IK solve (both arms)": lambda q: ik.solve(q, pos + 1e-3, rot, q_rest=q),
+        "FK + Jacobians": model.jacobians,
+        "gravity RNEA": model.gravity,
+        "encode command+status": lambda q: (last_command.encode(), last_status.encode()),
     }
     part_times: dict[str, list[float]] = {}
     for name, fn in parts.items():
         samples = []
-        for _ in range(1000):
+        for i in range(1000):
+            q = qs[i % 2]
             t0 = time.perf_counter()
-            fn()
+            fn(q)
             samples.append(time.perf_counter() - t0)
         part_times[name] = samples
     return times, part_times
@@ -128,7 +133,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--realtime", action="store_true", help="SCHED_FIFO + frozen gc, as the process runs")
     args = parser.parse_args(argv)
     times, part_times = tick_times(args.ticks, realtime=args.realtime)
-    print(f"rt_controller tick compute, two arms, {args.ticks} ticks (dual_placement + gain switches):")
+    load = os.getloadavg()
+    print(f"rt_controller tick compute, two arms, {args.ticks} ticks (dual_placement + gain switches), "
+          f"{'SCHED_FIFO + frozen gc' if args.realtime else 'default scheduling'}, "
+          f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}:")
     print(f"  tick                   {_percentiles(times)}")
     for name, samples in part_times.items():
         print(f"  {name:22s} {_percentiles(samples)}")
