@@ -86,9 +86,9 @@ class Compliance:
         disc = self._disc(K, D)
         coeffs = self._coeff_last
         if coeffs is None or coeffs[0] is not disc:
-            phi, gamma = disc.phi, disc.gamma
-            coeffs = self._coeff_last = (disc, tuple(np.ascontiguousarray(c).reshape(2, 3) for c in (
-                phi[:, 0, 0], phi[:, 0, 1], phi[:, 1, 0], phi[:, 1, 1], gamma[:, 0], gamma[:, 1])))
+            phi = np.ascontiguousarray(disc.phi.reshape(2, 3, 4).transpose(2, 0, 1))  # Φ00, Φ01, Φ10, Φ11
+            gamma = np.ascontiguousarray(disc.gamma.reshape(2, 3, 2).transpose(2, 0, 1))  # Γ0, Γ1
+            coeffs = self._coeff_last = (disc, (phi[0], phi[1], phi[2], phi[3], gamma[0], gamma[1]))
         return coeffs[1]
 
     def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:

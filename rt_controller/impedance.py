@@ -37,6 +37,7 @@ one tick costs a few multiplies and matches the continuous solution to rounding 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -76,6 +77,7 @@ class ImpedanceState:
         return ImpedanceState(np.zeros(3), np.zeros(3))
 
 
+@functools.lru_cache(maxsize=4096)  # pure in its four floats: axes (and arms) with the same gains share it
 def _phi_axis(k: float, d: float, m: float, dt: float) -> tuple[float, float, float, float]:
     sigma = -d / (2.0 * m)
     w2 = k / m - sigma * sigma
@@ -106,14 +108,15 @@ def discretise(K: np.ndarray, D: np.ndarray, M: np.ndarray, dt: float) -> ZohDis
         The per-axis Φ (n, 2, 2) and Γ (n, 2).
     """
     phi_rows, gamma_rows = [], []
-    for i in range(len(K)):
-        k, d, m = float(K[i]), float(D[i]), float(M[i])
+    K_l, D_l, M_l = (np.asarray(v, dtype=np.float64).ravel().tolist() for v in (K, D, M))  # floats, once
+    for i in range(len(K_l)):
+        k, d, m = K_l[i], D_l[i], M_l[i]
         p00, p01, p10, p11 = _phi_axis(k, d, m, dt)
         phi_rows.append(((p00, p01), (p10, p11)))
         # Γ = A⁻¹ (Φ − I) b with A⁻¹ = [[−D/K, −M/K], [1, 0]] and b = [0, 1].
         gamma_rows.append((-(d / k) * p01 - (m / k) * (p11 - 1.0), p01))
-    phi = np.array(phi_rows, dtype=np.float64).reshape(len(K), 2, 2)  # one array built from the rows
-    gamma = np.array(gamma_rows, dtype=np.float64).reshape(len(K), 2)
+    phi = np.array(phi_rows, dtype=np.float64).reshape(len(phi_rows), 2, 2)  # one array built from the rows
+    gamma = np.array(gamma_rows, dtype=np.float64).reshape(len(gamma_rows), 2)
     return ZohDiscretisation(phi, gamma)
 
 
