@@ -57,7 +57,7 @@ class Compliance:
             (x_cmd (2, 3), clipped mask (2, 3)).
         """
         x_cmd, clipped = clip_workspace(x_ref - self.e + offset, self.ws_lo, self.ws_hi)
-        if clipped.any():  # no wind-up: the model rests on the box face
+        if np.logical_or.reduce(clipped, axis=None):  # no wind-up: the model rests on the box face
             self.e = x_ref - x_cmd + offset
             self.de = np.where(clipped, v_ref, self.de)
         return x_cmd, clipped

@@ -92,6 +92,10 @@ __all__ = ["Controller", "TickInputs", "TickOutput"]
 
 _MODE = controller_status_t
 
+# The ufunc reductions behind ndarray.sum / .any / .max (the same computation, without the method
+# wrappers' per-call cost; axis=None where the whole array is reduced).
+_sum, _any, _max = np.add.reduce, np.logical_or.reduce, np.maximum.reduce
+
 
 @dataclass(frozen=True)
 class TickInputs:
@@ -245,7 +249,7 @@ class Controller:
         x_cmd, R_cmd, clipped = self._hand_target(ref)
         # 6. IK -> joint limits - margin -> slew -> gravity feed-forward; every value finite.
         ik = self.joints.solve(x_cmd, R_cmd)
-        if not ik.ok or (ik.pos_residual > self.cfg.ik_fail_residual).any():
+        if not ik.ok or _any(ik.pos_residual > self.cfg.ik_fail_residual):
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"IK failure: residual {np.round(ik.pos_residual, 4).tolist()} m")
         q_last = self.joints.last()
         q_des = self.joints.slew(ik.q)
@@ -259,7 +263,7 @@ class Controller:
         # 7. Telemetry on the measured pose: e = x_ref - x, de = v_ref - v (the paper's definition).
         v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], dq_meas.reshape(2, 7))
         arms = self._arm_statuses(ref, x_cmd=x_cmd, x=x_meas, v=v_meas, margin=stability.margin,
-                                  clipped=np.asarray(clipped.any(axis=1)), residual=ik.pos_residual)
+                                  clipped=_any(clipped, axis=1), residual=ik.pos_residual)
         mode = _MODE.MODE_RUNNING if self.runner.task is not None else _MODE.MODE_IDLE
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
@@ -285,7 +289,7 @@ class Controller:
     def _non_finite(self, q_des: np.ndarray, tau_ff: np.ndarray, gripper: np.ndarray) -> str | None:
         """Where the tick's computed values are not finite (``None`` when all are)."""
         e, de = self.compliance.e, self.compliance.de
-        if math.isfinite(float(q_des.sum() + tau_ff.sum() + gripper.sum() + e.sum() + de.sum())):
+        if math.isfinite(float(_sum(q_des) + _sum(tau_ff) + _sum(gripper) + _sum(e, axis=None) + _sum(de, axis=None))):
             return None
         return first_non_finite(q_des=q_des, tau_ff=tau_ff, gripper=gripper, e=e, de=de) or "overflow"
 

@@ -77,7 +77,7 @@ class ForceMonitor:
             jac: world-aligned Jacobians at ``q``, shape (2, 6, 7).
             task_running: the limit and the drive act only during a task.
         """
-        finite = math.isfinite(float(tau.sum())) or bool(np.isfinite(tau).all())  # a finite sum: all finite
+        finite = math.isfinite(float(np.add.reduce(tau))) or bool(np.isfinite(tau).all())  # a finite sum: all finite
         if self._observer is None or not finite:
             self._observer = self.wrench.start(q, dq, np.nan_to_num(tau)) if finite else None
             self.F_ext = np.zeros((2, 3))

@@ -29,6 +29,10 @@ __all__ = ["DlsIk", "IkResult"]
 
 _MAX_STEP = 0.2  # [rad] per iteration: keeps each linearisation local
 
+# The ufunc reductions behind ndarray.sum / .any / .max (the same computation, without the method
+# wrappers' per-call cost; axis=None where the whole array is reduced).
+_sum, _any, _max = np.add.reduce, np.logical_or.reduce, np.maximum.reduce
+
 
 def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``np.linalg.solve(A, B)`` for float64 (stacked) square A and matrix B: the same LAPACK call
@@ -141,9 +145,9 @@ class DlsIk:
         for it in range(self.iterations):
             pos, rot, jac = self.model.jacobians(q.ravel())
             ew = self._errors(x_target, R_target, pos, rot)
-            cost = (ew * ew).sum(axis=1)
+            cost = _sum(ew * ew, axis=1)
             worse = self._no2 if it == 0 else cost > cost_best  # nothing is worse than the first (inf) cost
-            any_worse = it > 0 and bool(worse.any())
+            any_worse = it > 0 and bool(_any(worse))
             if any_worse:  # rare: an arm's last step made things worse: undo it, retry at half length
                 better = ~worse
                 q_best = np.where(better[:, None], q, q_best)
@@ -162,7 +166,7 @@ class DlsIk:
             r = ew - (Jw @ null[:, :, None])[:, :, 0]
             dq = (pinv @ r[:, :, None])[:, :, 0] + null
             at_limit = (q <= lo) | (q >= hi)
-            if any_worse or at_limit.any():
+            if any_worse or _any(at_limit, axis=None):
                 for arm in (0, 1):
                     if worse[arm]:
                         dq[arm] = step[arm] * 0.5
@@ -174,8 +178,8 @@ class DlsIk:
             elif scaled and (scale[0] != 1.0 or scale[1] != 1.0):
                 dq *= scale[:, None]
             abs_dq = np.abs(dq)
-            if abs_dq.max() > _MAX_STEP:
-                dq *= np.minimum(1.0, _MAX_STEP / abs_dq.max(axis=1))[:, None]
+            if _max(abs_dq, axis=None) > _MAX_STEP:
+                dq *= np.minimum(1.0, _MAX_STEP / _max(abs_dq, axis=1))[:, None]
             step = dq
             q = np.minimum(np.maximum(q + dq, lo), hi)
         return self._best(q, (q_best, ew_best, rot_best, cost_best), x_target, R_target)
@@ -191,14 +195,14 @@ class DlsIk:
         pos, rot = self.model.fk(q.ravel())
         ew = self._errors(x_target, R_target, pos, rot)
         e2 = ew * ew
-        worse = e2.sum(axis=1) > cost_best
+        worse = _sum(e2, axis=1) > cost_best
         if worse[0] or worse[1]:
             q = np.where(worse[:, None], q_best, q)
             ew, rot = np.where(worse[:, None], ew_best, ew), np.where(worse[:, None, None], rot_best, rot)
             e2 = ew * ew
         q_out = q.ravel()
-        pos_res = np.sqrt(e2[:, :3].sum(axis=1))
+        pos_res = np.sqrt(_sum(e2[:, :3], axis=1))
         rot_res = np.array([np.linalg.norm(pin.log3(R_target[a] @ rot[a].T)) for a in (0, 1)]) \
-            if self.w[3] == 0.0 else np.sqrt(e2[:, 3:].sum(axis=1)) / self.w[3]
-        ok = math.isfinite(float(q_out.sum())) and math.isfinite(float(pos_res.sum()))
+            if self.w[3] == 0.0 else np.sqrt(_sum(e2[:, 3:], axis=1)) / self.w[3]
+        ok = math.isfinite(float(_sum(q_out))) and math.isfinite(float(_sum(pos_res)))
         return IkResult(q=q_out, pos_residual=pos_res, rot_residual=rot_res, ok=ok)
