@@ -92,9 +92,9 @@ __all__ = ["Controller", "TickInputs", "TickOutput"]
 
 _MODE = controller_status_t
 
-# The ufunc reductions behind ndarray.sum / .any / .max (the same computation, without the method
-# wrappers' per-call cost; axis=None where the whole array is reduced).
-_sum, _any, _max = np.add.reduce, np.logical_or.reduce, np.maximum.reduce
+# The ufunc reductions behind ndarray.sum / .any (the same computation, without the method wrappers'
+# per-call cost; axis=None where the whole array is reduced).
+_sum, _any = np.add.reduce, np.logical_or.reduce
 
 
 @dataclass(frozen=True)
@@ -245,7 +245,7 @@ class Controller:
                               f"force limit: {Arm(arm).name} |F_ext| {np.linalg.norm(self.force.drive()[arm]):.1f} N > "
                               f"F_max {self.force.F_max[arm]:.1f} N for {self.cfg.force_hold_s:g} s")
         # 5. Reference (task boundaries act here) and the compliant hand pose target.
-        ref = self._reference(tick)
+        ref = self._advance_reference(tick)
         x_cmd, R_cmd, clipped = self._hand_target(ref)
         # 6. IK -> joint limits - margin -> slew -> gravity feed-forward; every value finite.
         ik = self.joints.solve(x_cmd, R_cmd)
@@ -340,8 +340,9 @@ class Controller:
                 self._start_task(tick, TRAJECTORIES[msg.trajectory])
 
     # ------------------------------------------------------------------------------ references
-    def _reference(self, tick: int) -> RefSample:
-        """The references at ``tick``; a segment end applies pending gains, a finished task idles."""
+    def _advance_reference(self, tick: int) -> RefSample:
+        """The references at ``tick``, taken as the current ones: a segment end applies pending gains (a
+        task boundary), a finished task idles at its end pose. Sampling itself is pure (:meth:`TaskRunner.sample`)."""
         ref = self.runner.sample(tick, self.joints.gripper_cmd)
         boundary = self.runner.advance(ref)
         if boundary.segment_ended:  # a task boundary
@@ -357,18 +358,18 @@ class Controller:
         return x_cmd, self.runner.R_ref, clipped
 
     def _start_task(self, tick: int, traj: TaskTrajectory) -> None:
-        old = self._reference(tick)
+        old = self._advance_reference(tick)
         self.gains.apply_pending()  # a task start is a boundary
         self.force.start_task(self.gains.active)
         pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
         self.runner.start(tick, traj, hand_start=pos, gripper_start=self.joints.gripper_cmd.copy(),
                           active=self.gains.active)
-        new = self._reference(tick)
+        new = self._advance_reference(tick)
         self.compliance.rebase(old.x, old.v, new.x, new.v)
 
     def _end_task(self, tick: int) -> None:
         """The operator's STOP: the hands rest where the reference is now."""
-        ref = self._reference(tick)
+        ref = self._advance_reference(tick)
         if self.runner.task is None:  # it ended on its own this tick
             return
         self.runner.stop(ref.x.copy())
