@@ -1,4 +1,5 @@
-"""Did the task succeed? Rules per scene, over the simulator's ground truth while the task ran.
+"""Did the task succeed? One rule per catalogue task (:data:`SUCCESS_RULES`, keyed on
+:class:`lcm_types.tasks.TaskId`), over the simulator's ground truth while the task ran.
 
 Pure functions of recorded ``sim_ground_truth_t`` samples (only simulation can say this; the
 controller never sees ground truth). The rules are what the paper's task groups need:
@@ -17,11 +18,15 @@ controller never sees ground truth). The rules are what the paper's task groups 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Final
 
-__all__ = ["CONTACT_KEPT_FRACTION", "POKE_MIN_N", "PRESS_MIN_N", "UPRIGHT_MAX_TILT_RAD", "Outcome", "Sample", "judge", "tilt_rad"]
+from lcm_types.tasks import TaskId
+
+__all__ = ["CONTACT_KEPT_FRACTION", "POKE_MIN_N", "PRESS_MIN_N", "SUCCESS_RULES", "UPRIGHT_MAX_TILT_RAD", "Outcome", "Rule",
+           "Sample", "judge", "tilt_rad"]
 
 CONTACT_KEPT_FRACTION = 0.8
 PRESS_MIN_N = 0.5  # [N]
@@ -77,34 +82,64 @@ def _fraction(samples: Sequence[Sample], segment: str, pred: Any) -> tuple[float
     return sum(1 for s in seg if pred(s.gt)) / len(seg), len(seg)
 
 
+Rule = Callable[[Sequence[Sample], Any, bool], Outcome]  # (samples, final ground truth, egg broken) -> outcome
+
+
+def _follow_surface(samples: Sequence[Sample], final: Any, broken: bool) -> Outcome:
+    frac, n = _fraction(samples, "action", lambda gt: _force(gt, "right_hand", "curved_surface") > _TOUCH_N)
+    return Outcome(n > 0 and frac >= CONTACT_KEPT_FRACTION, f"contact with the surface in {frac:.0%} of {n} action ticks")
+
+
+def _apply_pressure(samples: Sequence[Sample], final: Any, broken: bool) -> Outcome:
+    frac, n = _fraction(samples, "action", lambda gt: _force(gt, "massage_ball", "cushion") > PRESS_MIN_N)
+    return Outcome(n > 0 and frac >= 0.5,
+                   f"ball pressing on the cushion (> {PRESS_MIN_N} N) in {frac:.0%} of {n} action ticks")
+
+
+def _dual_placement(samples: Sequence[Sample], final: Any, broken: bool) -> Outcome:
+    placed = {o: _force(final, o, "left_plate" if o == "sauce_bottle" else "right_plate") > _TOUCH_N
+              and not _touches_hand(final, o) for o in ("sauce_bottle", "egg")}
+    tilt = tilt_rad(final, "sauce_bottle")
+    upright = tilt < UPRIGHT_MAX_TILT_RAD
+    ok = all(placed.values()) and upright and not broken
+    return Outcome(ok, f"on its plate and released: {placed}; bottle tilt {math.degrees(tilt):.0f} deg; "
+                       f"egg broken: {broken}")
+
+
+def _tool_poke(samples: Sequence[Sample], final: Any, broken: bool) -> Outcome:
+    peak = max(_force(s.gt, "fork", "tomato") for s in samples)
+    return Outcome(peak > POKE_MIN_N, f"peak fork-tomato normal force {peak:.2f} N")
+
+
+def _grasp(samples: Sequence[Sample], final: Any, broken: bool) -> Outcome:
+    ok = bool(final.object_lifted) and not broken
+    return Outcome(ok, f"target lifted at the end: {bool(final.object_lifted)}; egg broken: {broken}")
+
+
+def _place_single(samples: Sequence[Sample], final: Any, broken: bool) -> Outcome:
+    ok = _force(final, "tennis_ball", "plate") > _TOUCH_N and not _touches_hand(final, "tennis_ball")
+    return Outcome(ok, f"ball on the plate and released: {ok}")
+
+
+# The success rule of each catalogue task (lcm_types.tasks.TaskId), keyed on it.
+SUCCESS_RULES: Final[Mapping[str, Rule]] = MappingProxyType({
+    TaskId.FOLLOW_SURFACE: _follow_surface,
+    TaskId.APPLY_PRESSURE: _apply_pressure,
+    TaskId.DUAL_PLACEMENT: _dual_placement,
+    TaskId.TOOL_POKE: _tool_poke,
+    TaskId.GRASP_RIGID: _grasp,
+    TaskId.GRASP_SOFT: _grasp,
+    TaskId.GRASP_DEFORMABLE: _grasp,
+    TaskId.GRASP_FRAGILE: _grasp,
+    TaskId.PLACE_SINGLE: _place_single,
+})
+
+
 def judge(scene: str, samples: Sequence[Sample]) -> Outcome:
-    """Apply the rule of ``scene`` (the module docstring) to the samples of one task run."""
+    """Apply the rule of ``scene`` (:data:`SUCCESS_RULES`, the module docstring) to the samples of one task run."""
     if not samples:
         return Outcome(False, "no ground truth recorded while the task ran")
-    final = samples[-1].gt
-    broken = any(s.gt.egg_broken for s in samples)
-    if scene == "follow_surface":
-        frac, n = _fraction(samples, "action", lambda gt: _force(gt, "right_hand", "curved_surface") > _TOUCH_N)
-        return Outcome(n > 0 and frac >= CONTACT_KEPT_FRACTION, f"contact with the surface in {frac:.0%} of {n} action ticks")
-    if scene == "apply_pressure":
-        frac, n = _fraction(samples, "action", lambda gt: _force(gt, "massage_ball", "cushion") > PRESS_MIN_N)
-        return Outcome(n > 0 and frac >= 0.5,
-                       f"ball pressing on the cushion (> {PRESS_MIN_N} N) in {frac:.0%} of {n} action ticks")
-    if scene == "dual_placement":
-        placed = {o: _force(final, o, "left_plate" if o == "sauce_bottle" else "right_plate") > _TOUCH_N
-                  and not _touches_hand(final, o) for o in ("sauce_bottle", "egg")}
-        tilt = tilt_rad(final, "sauce_bottle")
-        upright = tilt < UPRIGHT_MAX_TILT_RAD
-        ok = all(placed.values()) and upright and not broken
-        return Outcome(ok, f"on its plate and released: {placed}; bottle tilt {math.degrees(tilt):.0f} deg; "
-                           f"egg broken: {broken}")
-    if scene == "tool_poke":
-        peak = max(_force(s.gt, "fork", "tomato") for s in samples)
-        return Outcome(peak > POKE_MIN_N, f"peak fork-tomato normal force {peak:.2f} N")
-    if scene.startswith("grasp_"):
-        ok = bool(final.object_lifted) and not broken
-        return Outcome(ok, f"target lifted at the end: {bool(final.object_lifted)}; egg broken: {broken}")
-    if scene == "place_single":
-        ok = _force(final, "tennis_ball", "plate") > _TOUCH_N and not _touches_hand(final, "tennis_ball")
-        return Outcome(ok, f"ball on the plate and released: {ok}")
-    return Outcome(False, f"no success rule for scene {scene!r}")
+    rule = SUCCESS_RULES.get(scene)
+    if rule is None:
+        return Outcome(False, f"no success rule for scene {scene!r}")
+    return rule(samples, samples[-1].gt, any(s.gt.egg_broken for s in samples))

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from launcher.tune_space import Setting, TrialResult, best_setting, settings, trial_score
+from lcm_types.tasks import TrajectoryName
 
 __all__ = ["CANDIDATE_SCHEMA", "build_candidate", "code_version", "entry_sha256", "main", "run_trial", "tune"]
 
@@ -168,7 +169,7 @@ def tune(task: str, n_trials: int, *, seeds: Sequence[int] = (0, 1), sampler_see
         raise ValueError(f"--trials {n_trials} < number of seeds {len(seeds)}: every setting runs on every seed")
     db = load_impedance_db()
     raw_entry = next(e for e in json.loads(DEFAULT_IMPEDANCE_DB.read_text())["entries"] if e["id"] == task)
-    grasp = db.by_id(task).trajectory == "grasp_lift"
+    grasp = db.by_id(task).trajectory == TrajectoryName.GRASP_LIFT
     plan_settings = settings(n_trials // len(seeds), grasp=grasp, sampler_seed=sampler_seed)
     plan = [(i, s, seed) for i, s in enumerate(plan_settings) for seed in seeds]
     results = _ray_trials(task, plan, address=address, num_cpus=num_cpus, progress=progress)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Final
 
 from lcm_types.joints import Arm
+from lcm_types.tasks import TrajectoryName
 
 __all__ = [
     "ARM_NAMES",
@@ -41,8 +42,8 @@ SCHEMA_VERSION: Final = 1
 IMPEDANCE_SCHEMA: Final = "hvlm.impedance_db"
 GRIPPER_SCHEMA: Final = "hvlm.gripper_db"
 
-# Trajectories rt_controller implements; an impedance entry must name one of them.
-TRAJECTORIES: Final = frozenset({"follow_surface", "apply_pressure", "dual_placement", "tool_poke", "grasp_lift", "place_single"})
+# Trajectories rt_controller implements (the task catalogue's); an impedance entry must name one of them.
+TRAJECTORIES: Final = frozenset(TrajectoryName)
 # paper_table1: the value is the HumanoidVLM paper's Table 1. project_default_unvalidated: chosen
 # by this project, never validated on hardware. sim_validated: tuned by `python -m launcher.tune` over
 # simulator episodes and accepted with `python -m retrieval db accept` (the entry's `validation`
@@ -125,7 +126,8 @@ class ImpedanceEntry:
     """One task of the impedance database.
 
     Attributes:
-        id: task id, e.g. ``"grasp_fragile"``.
+        id: task id, e.g. ``"grasp_fragile"`` (the shipped database: one entry per
+            :class:`lcm_types.tasks.TaskId`).
         scenario_id: id of the scenario, e.g. ``"grasp_fragile/tabletop"``.
         scenario: scenario description, the stage-2 context.
         descriptions: texts embedded for stage 1 (at least one).

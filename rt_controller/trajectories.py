@@ -6,7 +6,8 @@ when the task starts, so a task runs from wherever the hands are. Between consec
 reference follows a minimum-jerk profile (zero velocity and acceleration at both ends), so every
 segment end is a rest point: these ends are the **task boundaries** at which a pending gain set
 may be applied. Grasp phases set the gripper to the gain set's "open" / "close" target, also along
-a minimum-jerk profile. Names match the impedance database's ``trajectory`` field.
+a minimum-jerk profile. :data:`TRAJECTORIES` is keyed on the catalogue's
+:class:`~lcm_types.tasks.TrajectoryName` (what the impedance database's ``trajectory`` field names).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Final, Literal
 import numpy as np
 
 from lcm_types.joints import Arm
+from lcm_types.tasks import TrajectoryName
 
 __all__ = ["TRAJECTORIES", "RefSample", "Segment", "TaskPlan", "TaskTrajectory", "closes_gripper", "min_jerk", "plan", "sample"]
 
@@ -45,7 +47,7 @@ class Segment:
 class TaskTrajectory:
     """A task: the arms it moves and its segments, in order."""
 
-    name: str
+    name: TrajectoryName
     arms: tuple[Arm, ...]
     segments: tuple[Segment, ...]
 
@@ -117,7 +119,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
     for t in (
         # (1) follow the curved dome with the right hand: above it, onto it, 8 cm along its top
         # (y, its long axis; the open moving jaw, 7 cm inside the TCP, is what touches), back.
-        TaskTrajectory("follow_surface", _R, (
+        TaskTrajectory(TrajectoryName.FOLLOW_SURFACE, _R, (
             _seg("approach", 3.0, right=(-0.08, 0.075, -0.065)),
             _seg("contact", 2.5, right=(-0.08, 0.075, -0.089)),
             _seg("action", 4.0, right=(-0.08, -0.005, -0.089)),
@@ -125,7 +127,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("retreat", 2.0, right=_ZERO),
         )),
         # (2) press the held massage ball onto the cushion (gripper closed throughout).
-        TaskTrajectory("apply_pressure", _R, (
+        TaskTrajectory(TrajectoryName.APPLY_PRESSURE, _R, (
             _seg("approach", 2.5, right=(-0.12, 0.025, -0.04), grip_right="close"),
             _seg("contact", 1.5, right=(-0.12, 0.025, -0.075)),
             _seg("action", 3.0, right=(-0.12, 0.025, -0.10)),
@@ -136,7 +138,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         # let go; the lift and retreat are slow (the right arm's K 2, D 1 is the least damped). The
         # left hand backs off the 19 cm bottle, closes its jaws and passes beside it (inside, -y):
         # going forward over or through it drags it over.
-        TaskTrajectory("dual_placement", (Arm.LEFT, Arm.RIGHT), (
+        TaskTrajectory(TrajectoryName.DUAL_PLACEMENT, (Arm.LEFT, Arm.RIGHT), (
             _seg("approach", 2.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03), grip_right="close",
                  grip_left="close"),
             _seg("contact", 2.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068)),
@@ -149,7 +151,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         )),
         # (4) poke the tomato with the held fork: the tine tips are 0.116 m ahead of and 0.031 m
         # below the TCP, so the hand goes 0.177 m back to put them over the tomato, then ~1 cm into it.
-        TaskTrajectory("tool_poke", _R, (
+        TaskTrajectory(TrajectoryName.TOOL_POKE, _R, (
             _seg("approach", 3.0, right=(-0.177, 0.04, -0.04), grip_right="close"),
             _seg("contact", 2.0, right=(-0.177, 0.04, -0.065)),
             _seg("action", 1.5, right=(-0.177, 0.04, -0.08)),
@@ -161,7 +163,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         # objects (a sauce bottle is 19 cm tall) and only open behind them: wide open, the moving jaw
         # reaches 7 cm sideways. The grasp height (TCP 0.75 m) is 9 mm above the egg's centre, in
         # the lower half of the cup and bottle, and keeps the jaw tips 1 cm clear of the table.
-        TaskTrajectory("grasp_lift", _R, (
+        TaskTrajectory(TrajectoryName.GRASP_LIFT, _R, (
             _seg("clear", 1.2, right=(0.0, -0.035, 0.03), grip_right="close"),
             _seg("pregrasp", 3.0, right=(-0.21, -0.035, 0.03)),
             _seg("align", 1.5, right=(-0.21, 0.035, 0.03), grip_right="open"),
@@ -172,7 +174,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("hold", 1.0, right=(-0.13, 0.035, -0.028)),
         )),
         # (6) place the held ball on the plate and withdraw.
-        TaskTrajectory("place_single", _R, (
+        TaskTrajectory(TrajectoryName.PLACE_SINGLE, _R, (
             _seg("approach", 2.5, right=(-0.12, 0.045, -0.05), grip_right="close"),
             _seg("contact", 2.0, right=(-0.12, 0.045, -0.115)),
             _seg("release", 1.0, right=(-0.12, 0.045, -0.115), grip_right="open"),

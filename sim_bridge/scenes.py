@@ -1,5 +1,5 @@
-"""Scene templates (one per task id of the databases, plus ``ood_*`` scenes with no task) and their
-seeded variations, as pure data.
+"""Scene templates (one per task id of the catalogue, :class:`lcm_types.tasks.TaskId`, plus ``ood_*``
+scenes with no task) and their seeded variations, as pure data.
 
 :func:`sample_variation` turns ``(scene, seed)`` into a :class:`SceneVariation`: object placements,
 distractors, arm start pose, camera jitter, what each hand starts holding, and the purely visual
@@ -30,6 +30,7 @@ import numpy as np
 from g1_description import TCP_SITE, WRIST_BODY, robot_mjcf_path
 from g1_description.robot import NUM_ARM_JOINTS
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
+from lcm_types.tasks import TaskId
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.objects import CATALOGUE, DISTRACTORS
 
@@ -111,31 +112,32 @@ class SceneTemplate:
 
 _GRASP_XY: Final = (0.29, -0.14)  # [m] in front of the right shoulder, reachable with a level, forward hand
 
+# One template per catalogue task id (lcm_types.tasks.TaskId), keyed on it.
 SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
-    SceneTemplate("follow_surface", "follow an irregular curved surface with the right hand",
+    SceneTemplate(TaskId.FOLLOW_SURFACE, "follow an irregular curved surface with the right hand",
                   "a curved dome on the table in front of the right hand",
                   (TableSlot("curved_surface", (0.34, -0.14), 0.02, 0.2),), target="curved_surface"),
-    SceneTemplate("apply_pressure", "press the massage ball held in the right hand onto the cushion",
+    SceneTemplate(TaskId.APPLY_PRESSURE, "press the massage ball held in the right hand onto the cushion",
                   "right hand holds a massage ball above a cushion",
                   (TableSlot("cushion", (0.30, -0.15), 0.015, 0.3),), held=((Arm.RIGHT, "massage_ball"),), target="cushion"),
-    SceneTemplate("dual_placement", "place the sauce bottle (left hand) and the egg (right hand) on the plates",
+    SceneTemplate(TaskId.DUAL_PLACEMENT, "place the sauce bottle (left hand) and the egg (right hand) on the plates",
                   "left hand holds a sauce bottle, right hand holds an egg, two plates on the table",
                   (TableSlot("plate", (0.31, 0.18), 0.015, 0.0, "left_plate"),
                    TableSlot("plate", (0.31, -0.18), 0.015, 0.0, "right_plate")),
                   held=((Arm.LEFT, "sauce_bottle"), (Arm.RIGHT, "egg")), target="egg", max_distractors=1),
-    SceneTemplate("tool_poke", "poke the tomato with the fork held in the right hand",
+    SceneTemplate(TaskId.TOOL_POKE, "poke the tomato with the fork held in the right hand",
                   "right hand holds a fork above a tomato",
                   (TableSlot("tomato", (0.36, -0.15), 0.015, 0.5),), held=((Arm.RIGHT, "fork"),), target="tomato"),
-    SceneTemplate("grasp_rigid", "grasp the {target} from the table and lift it", "a rigid {target} on the table",
+    SceneTemplate(TaskId.GRASP_RIGID, "grasp the {target} from the table and lift it", "a rigid {target} on the table",
                   (TableSlot("cup", _GRASP_XY, 0.015, 3.1, alternatives=("sauce_bottle",)),), target="cup"),
-    SceneTemplate("grasp_soft", "grasp the {target} from the table and lift it without crushing it",
+    SceneTemplate(TaskId.GRASP_SOFT, "grasp the {target} from the table and lift it without crushing it",
                   "a soft {target} on the table",
                   (TableSlot("tomato", _GRASP_XY, 0.015, 0.5, alternatives=("banana",)),), target="tomato"),
-    SceneTemplate("grasp_deformable", "grasp the {target} from the table and lift it", "a squeezable {target} on the table",
+    SceneTemplate(TaskId.GRASP_DEFORMABLE, "grasp the {target} from the table and lift it", "a squeezable {target} on the table",
                   (TableSlot("sponge", _GRASP_XY, 0.015, 0.3, alternatives=("massage_ball",)),), target="sponge"),
-    SceneTemplate("grasp_fragile", "grasp the egg from the table gently and lift it", "an egg on the table",
+    SceneTemplate(TaskId.GRASP_FRAGILE, "grasp the egg from the table gently and lift it", "an egg on the table",
                   (TableSlot("egg", _GRASP_XY, 0.015, 0.3),), target="egg"),
-    SceneTemplate("place_single", "place the tennis ball held in the right hand on the plate",
+    SceneTemplate(TaskId.PLACE_SINGLE, "place the tennis ball held in the right hand on the plate",
                   "right hand holds a tennis ball, a plate on the table",
                   (TableSlot("plate", (0.30, -0.13), 0.015, 0.0),), held=((Arm.RIGHT, "tennis_ball"),), target="tennis_ball"),
 )}

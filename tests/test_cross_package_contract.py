@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from lcm_types.tasks import TaskId
 from perception.tree import load_question_tree
 from retrieval import schema as retrieval_schema
 from retrieval.database import load_gripper_db, load_impedance_db
@@ -15,9 +16,9 @@ def test_database_trajectories_are_the_controllers() -> None:
         assert entry.trajectory in TRAJECTORIES, entry.id
 
 
-def test_scenes_tasks_and_tree_leaves_name_the_same_nine_tasks() -> None:
+def test_scenes_tasks_and_tree_leaves_name_the_catalogue_tasks() -> None:
     task_ids = {e.id for e in load_impedance_db().entries}
-    assert len(task_ids) == 9
+    assert task_ids == set(TaskId)
     assert set(scene_names()) == task_ids
     assert set(load_question_tree().task_ids) == task_ids
 
