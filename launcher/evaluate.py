@@ -27,6 +27,7 @@ the task-scene images or of the ``ood_*`` images were right.
 from __future__ import annotations
 
 import argparse
+import functools
 import io
 import itertools
 import json
@@ -42,20 +43,21 @@ from typing import Any
 from launcher.demo import demo_stack
 from launcher.supervisor import run_stack
 from lcm_types.joints import Arm
+from lcm_types.scene_description import SceneDescription
+from lcm_types.tasks import TaskId
 
 __all__ = ["MIN_PIPELINE_ACCURACY", "PAPER_TABLE1", "expected_grippers", "retrieval_passes", "run_retrieval_eval", "run_table1",
            "write_report"]
 
-GRIPPER_IDS = frozenset({"egg", "sauce_bottle", "massage_ball", "fork", "tomato", "banana", "sponge", "cup", "tennis_ball"})
-
-# Paper Table 1: (task scene, arm) -> (K_z, D_z, mean |e_z| [m], max |e_z| [m], max |F_virt,z| [arb.]).
+# Paper Table 1 (the catalogue tasks it reports; optional per task): (task id, arm) -> (K_z, D_z,
+# mean |e_z| [m], max |e_z| [m], max |F_virt,z| [arb.]).
 PAPER_TABLE1: dict[tuple[str, str], tuple[float, float, float, float, float]] = {
-    ("follow_surface", "right"): (3.0, 2.0, 0.016, 0.024, 0.103),
-    ("apply_pressure", "right"): (5.0, 3.0, 0.017, 0.035, 0.334),
-    ("dual_placement", "right"): (2.0, 1.0, 0.013, 0.034, 0.089),
-    ("dual_placement", "left"): (6.0, 1.5, 0.009, 0.013, 0.176),
-    ("tool_poke", "right"): (2.0, 1.5, 0.006, 0.016, 0.183),
-    ("grasp_rigid", "right"): (4.0, 1.5, 0.013, 0.022, 0.153),
+    (TaskId.FOLLOW_SURFACE, "right"): (3.0, 2.0, 0.016, 0.024, 0.103),
+    (TaskId.APPLY_PRESSURE, "right"): (5.0, 3.0, 0.017, 0.035, 0.334),
+    (TaskId.DUAL_PLACEMENT, "right"): (2.0, 1.0, 0.013, 0.034, 0.089),
+    (TaskId.DUAL_PLACEMENT, "left"): (6.0, 1.5, 0.009, 0.013, 0.176),
+    (TaskId.TOOL_POKE, "right"): (2.0, 1.5, 0.006, 0.016, 0.183),
+    (TaskId.GRASP_RIGID, "right"): (4.0, 1.5, 0.013, 0.022, 0.153),
 }
 PAPER_MAX_E_Z_M = 0.035
 MIN_PIPELINE_ACCURACY = 0.95  # a learned backend passes the retrieval part at >= 95 % right (issue 11)
@@ -64,13 +66,20 @@ MIN_PIPELINE_ACCURACY = 0.95  # a learned backend passes the retrieval part at >
 def expected_grippers(scene_description: str) -> dict[str, str | None]:
     """The gripper entry per arm the second stage should pick for a scene: what each hand holds,
     else (single-arm grasps) the scene's target object; None where no gripper applies."""
-    doc = json.loads(scene_description)
-    held = {"left": doc["hands"].get("left"), "right": doc["hands"].get("right")}
+    desc = SceneDescription.from_json(scene_description)
+    held = {"left": desc.held_name("left"), "right": desc.held_name("right")}
     if held["left"] is not None:
         return held
     if held["right"] is not None:
         return {"right": held["right"]}
-    return {"right": doc["target"] if doc["target"] in GRIPPER_IDS else None}
+    return {"right": desc.target if desc.target in _gripper_ids() else None}
+
+
+@functools.cache
+def _gripper_ids() -> frozenset[str]:
+    from retrieval.database import load_gripper_db
+
+    return frozenset(e.id for e in load_gripper_db().entries)
 
 
 # -- Table 1 -------------------------------------------------------------------------------------

@@ -1,166 +1,33 @@
-"""The simulator's ground-truth scene description, parsed and checked once.
+"""The simulator's ground-truth scene description, as perception reads it.
 
-The sim bridge (``sim_bridge.sim.G1Sim.scene_description``) puts it in
-``sim_ground_truth_t.scene_description`` as a JSON string. What this package reads (other keys,
-e.g. the sim's ``task``, ``description``, ``target``, ``category``, ``egg_broken``, are ignored:
-the oracle answers only from objects and hands, never from the scene's task text)::
-
-    {
-      "scene": "tool_poke",                      # scene name (= task id of the scene template)
-      "seed": 3,                                 # optional: variation seed
-      "objects": [                               # every object instance in the scene
-        {"name": "fork", "kind": "fork",         # body name; kind = catalogue key (optional, default name)
-         "position": [0.41, -0.18, 0.89],        # [m] world frame (optional)
-         "held_by": "right"},                    # optional: "left" | "right" | null
-        {"name": "tomato", "kind": "tomato", "position": [0.47, -0.2, 0.748], "held_by": null}
-      ],
-      "hands": {"left": null, "right": "fork"}   # object name held by each hand, or null
-    }
-
-``"held"`` is accepted as another name for ``"hands"`` (the minimal schema perception documented
-before the sim published one); when both, and ``held_by``, are given they must agree.
-
-An object is *held* when ``hands`` names it (or its ``held_by`` says so); every other object is
-*on the table*. Questions are answered by object **kind**, so ``"left_plate"`` (kind ``"plate"``)
-answers "Is there a plate on the table?".
+The type and its JSON live in the contract package (:mod:`lcm_types.scene_description`: the sim
+bridge builds it, perception and the evaluation parse it); this module re-exports it and turns a
+parse failure into perception's own :class:`~perception.errors.SceneDescriptionError`. The scene
+oracle answers only from objects and hands (:meth:`SceneDescription.held_kind`,
+:meth:`SceneDescription.on_table`), never from the scene's task text.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any
 
-from lcm_types.bounded_json import SCENE_LIMITS, BoundedInputError, loads_bounded
-from lcm_types.text_limits import clip_text
+from lcm_types import scene_description as _contract
+from lcm_types.scene_description import HANDS, SceneDescription, SceneObject
 from perception.errors import SceneDescriptionError
 
 __all__ = ["HANDS", "SceneDescription", "SceneObject", "parse_scene_description"]
 
-HANDS = ("left", "right")
-
-
-@dataclass(frozen=True)
-class SceneObject:
-    """One object of the scene.
-
-    Attributes:
-        name: unique body name, e.g. ``"left_plate"``.
-        kind: catalogue kind, e.g. ``"plate"`` (= ``name`` when the description gives none).
-        position: [m] world position (NaN when unknown, e.g. a held object before reset).
-        held_by: ``"left"``, ``"right"`` or None.
-    """
-
-    name: str
-    kind: str
-    position: tuple[float, float, float]
-    held_by: str | None
-
-
-@dataclass(frozen=True)
-class SceneDescription:
-    """A parsed scene description (see the module docstring for the JSON schema)."""
-
-    scene: str
-    seed: int | None
-    objects: tuple[SceneObject, ...]
-
-    def held_kind(self, hand: str) -> str | None:
-        """Kind of the object ``hand`` (``"left"``/``"right"``) holds, or None."""
-        return next((o.kind for o in self.objects if o.held_by == hand), None)
-
-    def on_table(self, kind: str) -> bool:
-        """True when an object of ``kind`` is in the scene and not held by a hand."""
-        return any(o.kind == kind and o.held_by is None for o in self.objects)
-
-
-def _fail(problem: str) -> SceneDescriptionError:
-    return SceneDescriptionError(clip_text(f"scene_description: {problem}"))
-
-
-def _position(raw: Any, where: str) -> tuple[float, float, float]:
-    if raw is None:
-        return (math.nan, math.nan, math.nan)
-    if not isinstance(raw, list | tuple) or len(raw) != 3:
-        raise _fail(f"{where}.position must be [x, y, z] in m, got {raw!r}")
-    try:
-        x, y, z = (float(v) if v is not None else math.nan for v in raw)
-    except (TypeError, ValueError):
-        raise _fail(f"{where}.position must hold numbers, got {raw!r}") from None
-    return (x, y, z)
-
 
 def parse_scene_description(doc: str | dict[str, Any]) -> SceneDescription:
-    """Parse and check a scene description.
+    """:meth:`SceneDescription.from_json`, raising perception's error.
 
     Args:
         doc: the JSON string from ``sim_ground_truth_t.scene_description``, or the decoded dict.
 
-    Returns:
-        The scene with each object's ``held_by`` resolved from ``hands`` and ``held_by``.
-
     Raises:
-        SceneDescriptionError: not JSON, missing/ill-typed field, a held object that is not in
-            ``objects``, or two hands/objects that disagree about who holds what.
+        SceneDescriptionError: see :meth:`SceneDescription.from_json`.
     """
-    if isinstance(doc, str):
-        try:  # bounded: size, nesting, numbers, duplicate keys (lcm_types.bounded_json.SCENE_LIMITS)
-            doc = loads_bounded(doc, source="scene_description", limits=SCENE_LIMITS)
-        except BoundedInputError as exc:
-            raise SceneDescriptionError(str(exc)) from None
-    if not isinstance(doc, dict):
-        raise _fail(f"expected a JSON object, got {type(doc).__name__}")
-    scene = doc.get("scene")
-    if not isinstance(scene, str) or not scene:
-        raise _fail("missing or empty 'scene' (string)")
-    seed = doc.get("seed")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-        raise _fail(f"'seed' must be an integer or absent, got {seed!r}")
-    raw_objects = doc.get("objects")
-    if not isinstance(raw_objects, list):
-        raise _fail("missing 'objects' (list)")
-    if "hands" in doc and "held" in doc and doc["hands"] != doc["held"]:
-        raise _fail(f"'hands' {doc['hands']!r} and 'held' {doc['held']!r} disagree")
-    held_raw = doc.get("hands", doc.get("held", {}))
-    if held_raw is None:
-        held_raw = {}
-    if not isinstance(held_raw, dict) or set(held_raw) - set(HANDS):
-        raise _fail(f"'hands' must be an object with keys among {HANDS}, got {held_raw!r}")
-    held_by_name: dict[str, str] = {}
-    for hand in HANDS:
-        name = held_raw.get(hand)
-        if name is None:
-            continue
-        if not isinstance(name, str) or not name:
-            raise _fail(f"hands.{hand} must be an object name or null, got {name!r}")
-        held_by_name[name] = hand
-    objects: list[SceneObject] = []
-    seen: set[str] = set()
-    for i, raw in enumerate(raw_objects):
-        where = f"objects[{i}]"
-        if not isinstance(raw, dict):
-            raise _fail(f"{where} must be an object, got {raw!r}")
-        name = raw.get("name")
-        if not isinstance(name, str) or not name:
-            raise _fail(f"{where}.name must be a non-empty string")
-        if name in seen:
-            raise _fail(f"{where}: duplicate object name {name!r}")
-        seen.add(name)
-        kind = raw.get("kind", name)
-        if not isinstance(kind, str) or not kind:
-            raise _fail(f"{where}.kind must be a non-empty string")
-        held_by = raw.get("held_by")
-        if held_by is not None and held_by not in HANDS:
-            raise _fail(f"{where}.held_by must be 'left', 'right' or null, got {held_by!r}")
-        from_held = held_by_name.get(name)
-        if held_by is not None and from_held is not None and held_by != from_held:
-            raise _fail(f"{where}: held_by {held_by!r} contradicts hands.{from_held} = {name!r}")
-        objects.append(SceneObject(name, kind, _position(raw.get("position"), where), held_by or from_held))
-    for name, hand in held_by_name.items():
-        if name not in seen:
-            raise _fail(f"hands.{hand} = {name!r} is not among the objects")
-    for hand in HANDS:
-        holders = [o.name for o in objects if o.held_by == hand]
-        if len(holders) > 1:
-            raise _fail(f"the {hand} hand holds more than one object: {holders}")
-    return SceneDescription(scene, seed, tuple(objects))
+    try:
+        return SceneDescription.from_json(doc)
+    except _contract.SceneDescriptionError as exc:
+        raise SceneDescriptionError(str(exc)) from None

@@ -16,7 +16,6 @@ decides (placing the bottle and the egg works by opening the gripper).
 
 from __future__ import annotations
 
-import json
 from typing import Final
 
 import mujoco
@@ -29,6 +28,7 @@ from g1_description.motor_law import gripper_torque, motor_torque, slew
 from g1_description.robot import CONTROL_PERIOD_S, DEFAULT_HOLD_KD, DEFAULT_HOLD_KP
 from lcm_types import contact_t, object_pose_t, robot_state_t, sim_ground_truth_t
 from lcm_types.joints import ARM_JOINT_NAMES, NUM_ARM_JOINTS, Arm
+from lcm_types.scene_description import SceneDescription, SceneObject
 from sim_bridge.contacts import ContactRecord, aggregate_contacts, max_normal_force_on
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
@@ -280,22 +280,19 @@ class G1Sim:
                     held[arm] = name
         return held
 
-    def scene_description(self, records: list[ContactRecord] | None = None) -> dict[str, object]:
-        """The JSON-able scene description the scene-oracle perception backend reads."""
-        tpl = self.variation.template
+    def scene_description(self, records: list[ContactRecord] | None = None) -> SceneDescription:
+        """The scene description the scene-oracle perception backend reads (:mod:`lcm_types.scene_description`)."""
         held = self.holding(records)
         objects = []
         for o in self.variation.objects:
             p = self.object_position(o.name)
             spec = CATALOGUE.get(o.kind)
-            objects.append({"name": o.name, "kind": o.kind, "category": spec.category if spec else "distractor",
-                            "position": [round(float(v), 4) for v in p],
-                            "held_by": next((_side(a) for a, n in held.items() if n == o.name), None)})
+            position = (round(float(p[0]), 4), round(float(p[1]), 4), round(float(p[2]), 4))
+            objects.append(SceneObject(o.name, o.kind, position, next((_side(a) for a, n in held.items() if n == o.name), None),
+                                       spec.category if spec else "distractor"))
         var = self.variation
-        return {"scene": tpl.name, "seed": var.seed, "task": var.task, "description": var.description,
-                "target": var.target, "objects": objects,
-                "hands": {_side(a): held.get(a) for a in Arm},
-                "egg_broken": self.egg_broken}
+        return SceneDescription(var.template.name, var.seed, tuple(objects), var.task, var.description, var.target,
+                                self.egg_broken)
 
     def hand_external_forces(self, records: list[ContactRecord] | None = None) -> np.ndarray:
         """[N] Net external force the environment applies on each hand *and what it holds*, world frame.
@@ -360,7 +357,7 @@ class G1Sim:
         msg.egg_peak_force = float(self.egg_peak_force)
         msg.egg_break_force = float(EGG_BREAK_FORCE_N)
         msg.object_lifted = self.object_lifted()
-        msg.scene_description = json.dumps(self.scene_description(records), sort_keys=True)
+        msg.scene_description = self.scene_description(records).to_json()
         return msg
 
 
