@@ -33,6 +33,7 @@ from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.text_limits import RateLimitedLog
 from retrieval.gain_set import to_gain_set
+from retrieval.result import RetrievalReason
 from retrieval.retriever import Retriever
 
 __all__ = ["MAX_LABEL_CHARS", "GainSetPublisher", "run_forever"]
@@ -97,7 +98,7 @@ class GainSetPublisher:
         self.published += 1
         grippers = ", ".join(f"{a.arm.name.lower()}={a.gripper.gripper_id or '-'}" for a in result.arms)
         why = getattr(label, "unknown_reason", "")  # perception says why a label is "unknown"
-        if result.reason == "label_unknown" and why:
+        if result.reason == RetrievalReason.LABEL_UNKNOWN and why:
             grippers += f" (perception: {why})"
         log.info(
             "label seq=%d %r (%s) -> gain_set seq=%d task=%s score=%.3f ood=%s default=%s grippers: %s",

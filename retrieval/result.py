@@ -3,16 +3,30 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 from lcm_types.joints import Arm
 
-__all__ = ["ArmResult", "GripperMatch", "RetrievalResult", "arm_name"]
+__all__ = ["ArmResult", "GripperMatch", "RetrievalReason", "RetrievalResult", "arm_name"]
 
 
 def arm_name(arm: Arm) -> str:
     """``"left"`` / ``"right"``: the key used in the databases and in JSON output."""
     return arm.name.lower()
+
+
+class RetrievalReason(StrEnum):
+    """Why retrieval returned what it did (``RetrievalResult.reason``; ``query --json``'s ``reason`` is its value)."""
+
+    MATCHED = "matched"  # a task passed the floor
+    BELOW_FLOOR = "below_floor"  # no task's action score reached the floor: the flagged default
+    OFF_DOMAIN = "off_domain"  # not a manipulation request (retrieval.lexicon.OFF_DOMAIN_WORDS): the default
+    INTERPOLATED = "interpolated"  # no task passed; gains blended from the nearest validated entries
+    LABEL_UNKNOWN = "label_unknown"  # perception published "unknown": the default
+
+    def __repr__(self) -> str:
+        return repr(self.value)
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,9 +91,9 @@ class RetrievalResult:
         candidates: the best stage-1 entries ``(task_id, score)``, best first (also when OOD).
         out_of_distribution: no task matched at or above ``ood_floor`` (or the label is "unknown").
         is_default: the gains are the conservative default (:mod:`retrieval.defaults`).
-        reason: ``"matched"``, ``"below_floor"``, ``"off_domain"`` (a request that is not
-            manipulation: media, messaging, scheduling..., :data:`retrieval.lexicon.OFF_DOMAIN_WORDS`),
-            ``"interpolated"`` or ``"label_unknown"``.
+        reason: a :class:`RetrievalReason` (``matched``, ``below_floor``, ``off_domain``: a request
+            that is not manipulation, media, messaging, scheduling..., :data:`retrieval.lexicon.OFF_DOMAIN_WORDS`,
+            ``interpolated`` or ``label_unknown``).
         ood_floor: the similarity floor used.
         arms: per-arm gains, arm order (left before right).
         database_version: version + content hashes of the databases.
@@ -102,7 +116,7 @@ class RetrievalResult:
     candidates: tuple[tuple[str, float], ...]
     out_of_distribution: bool
     is_default: bool
-    reason: str
+    reason: RetrievalReason
     ood_floor: float
     arms: tuple[ArmResult, ...]
     database_version: str

@@ -51,7 +51,7 @@ from retrieval.lexicon import (
     has_any,
     lexical_text,
 )
-from retrieval.result import ArmResult, GripperMatch, RetrievalResult
+from retrieval.result import ArmResult, GripperMatch, RetrievalReason, RetrievalResult
 from retrieval.schema import ArmGainSpec, ImpedanceEntry
 from retrieval.scoring import ScoringParams, stage2_scores
 from retrieval.text import mask_words, strip_distractors
@@ -106,7 +106,7 @@ def _no_gripper(*, below_floor: bool = False, query: str = "", score: float | No
     )
 
 
-def _default(query: str, reason: str, kb: KnowledgeBase, opts: RetrievalOptions, *, score: float, cands: tuple,  # type: ignore[type-arg]
+def _default(query: str, reason: RetrievalReason, kb: KnowledgeBase, opts: RetrievalOptions, *, score: float, cands: tuple,  # type: ignore[type-arg]
              arms: tuple[ArmResult, ...] | None = None, sources: tuple[tuple[str, float], ...] = ()) -> RetrievalResult:
     """The flagged result when no task is chosen: the default gains, or a blend (``arms`` given)."""
     k_range, d_range = kb.gain_ranges
@@ -170,7 +170,7 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
         opts = replace(opts, ood_floor=ood_floor)
     query = normalize_label(label)
     if query.lower() in UNKNOWN_LABELS:
-        return _default(query, "label_unknown", kb, opts, score=-1.0, cands=())
+        return _default(query, RetrievalReason.LABEL_UNKNOWN, kb, opts, score=-1.0, cands=())
     clean, _removed = strip_distractors(query)
     masked = mask_words(clean, kb.object_vocabulary)
     vectors = embedder.embed([clean, masked] if opts.scoring.mask_objects and masked != clean else [clean])
@@ -200,13 +200,13 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
     if off_domain or best_action < floor:
         best_score = best_action
         if off_domain:
-            return _default(query, "off_domain", kb, opts, score=best_score, cands=cands)
+            return _default(query, RetrievalReason.OFF_DOMAIN, kb, opts, score=best_score, cands=cands)
         if opts.interpolate:
             blended = blend(kb.impedance, [(i, action[i]) for i in order], opts.interp_floor, ranges=kb.gain_ranges)
             if blended is not None:
-                return _default(query, "interpolated", kb, opts, score=best_score, cands=cands, arms=blended[0],
+                return _default(query, RetrievalReason.INTERPOLATED, kb, opts, score=best_score, cands=cands, arms=blended[0],
                                 sources=blended[1])
-        return _default(query, "below_floor", kb, opts, score=best_score, cands=cands)
+        return _default(query, RetrievalReason.BELOW_FLOOR, kb, opts, score=best_score, cands=cands)
     entry = kb.impedance.entries[best_index]
     k_range, d_range = kb.gain_ranges
     return RetrievalResult(
@@ -218,7 +218,7 @@ def retrieve(label: str, embedder: Embedder, kb: KnowledgeBase, *, ood_floor: fl
         candidates=cands,
         out_of_distribution=False,
         is_default=False,
-        reason="matched",
+        reason=RetrievalReason.MATCHED,
         ood_floor=opts.ood_floor,
         arms=_stage2(entry, clean, embedder, kb, opts),
         database_version=kb.version,
