@@ -14,10 +14,15 @@ from __future__ import annotations
 import math
 from typing import Final
 
-__all__ = ["D_BOUNDS", "K_BOUNDS", "gain_violation"]
+__all__ = ["D_BOUNDS", "HOLD_D", "HOLD_K", "K_BOUNDS", "gain_violation"]
 
 K_BOUNDS: Final[tuple[float, float]] = (0.5, 20.0)  # [virtual N/m] every K component
 D_BOUNDS: Final[tuple[float, float]] = (0.5, 10.0)  # [virtual N s/m] every D component
+# The hold gains: what an arm holds with when no task gain set applies to it (the controller's
+# default_K / default_D, before any gain set and for an arm a gain set leaves out), and what
+# retrieval's flagged default set carries (the controller refuses that set and keeps these anyway).
+HOLD_K: Final[tuple[float, float, float]] = (2.0, 2.0, 2.0)  # [virtual N/m] = the softest database K
+HOLD_D: Final[tuple[float, float, float]] = (2.0, 2.0, 2.0)  # [virtual N s/m]
 
 
 def gain_violation(value: float, bounds: tuple[float, float]) -> str | None:

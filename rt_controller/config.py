@@ -16,7 +16,7 @@ from typing import Any
 from g1_description.gripper import GRIPPER_EFFORT_MAX
 from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types.bounded_json import BoundedInputError, JsonLimits, load_json_file, load_toml_file
-from lcm_types.gain_bounds import D_BOUNDS, K_BOUNDS
+from lcm_types.gain_bounds import D_BOUNDS, HOLD_D, HOLD_K, K_BOUNDS
 from rt_controller.errors import ConfigError
 
 __all__ = ["IMPEDANCE_MODES", "ControllerConfig", "load_config"]
@@ -115,8 +115,8 @@ class ControllerConfig:
 
     dt_nominal: float = CONTROL_PERIOD_S
     mass: Vec3 = (1.0, 1.0, 1.0)
-    default_K: Vec3 = (2.0, 2.0, 2.0)
-    default_D: Vec3 = (2.0, 2.0, 2.0)
+    default_K: Vec3 = HOLD_K  # lcm_types.gain_bounds: also retrieval's default set
+    default_D: Vec3 = HOLD_D
     k_bounds: Bounds = K_BOUNDS  # lcm_types.gain_bounds: shared with the database validator
     d_bounds: Bounds = D_BOUNDS
     kb_alpha: float | None = None

@@ -26,6 +26,7 @@ from retrieval.knowledge_base import build_knowledge_base
 from retrieval.node import MAX_LABEL_CHARS, GainSetPublisher
 from retrieval.retriever import Retriever, retrieve, stage2_query
 from retrieval.store import load_or_build
+from rt_controller.config import ControllerConfig
 
 FLOOR = 0.5  # the hashing embedder's scale is not MiniLM's; shared words give >0.5 here
 
@@ -138,12 +139,15 @@ def test_below_the_floor_gives_the_flagged_default(retriever: Retriever) -> None
         assert a.gripper.gripper_id is None and a.gripper.close_rad == a.gripper.open_rad == 0.0
 
 
-def test_default_is_softer_than_every_database_entry(retriever: Retriever) -> None:
+def test_default_is_the_controllers_hold_set_and_no_stiffer_or_less_damped_than_any_entry(retriever: Retriever) -> None:
+    cfg = ControllerConfig()
+    assert (cfg.default_K, cfg.default_D) == (DEFAULT_K, DEFAULT_D)  # one source: lcm_types.gain_bounds
     for entry in retriever.kb.impedance.entries:
         for arm in entry.arms:
-            assert all(k_def < k for k_def, k in zip(DEFAULT_K, arm.K, strict=True))
-    # critically damped at a virtual mass of 1: D^2 >= 4 K M
-    assert all(d * d >= 4.0 * k * 1.0 for k, d in zip(DEFAULT_K, DEFAULT_D, strict=True))
+            assert all(k_def <= k for k_def, k in zip(DEFAULT_K, arm.K, strict=True))
+            # damping ratio D / (2 sqrt(K M)) at a virtual mass of 1
+            ratios = zip(DEFAULT_K, DEFAULT_D, arm.K, arm.D, strict=True)
+            assert all(d_def / k_def**0.5 >= d / k**0.5 for k_def, d_def, k, d in ratios)
 
 
 @pytest.mark.parametrize("label", ["unknown", " Unknown ", "", "   "])
