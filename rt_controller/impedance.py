@@ -60,11 +60,11 @@ class ZohDiscretisation:
 
 @dataclass(frozen=True)
 class ImpedanceState:
-    """Model error of one arm.
+    """Model error per axis: n = 3 for one arm, 6 for both (the controller's (2, 3), row = Arm, flattened).
 
     Attributes:
-        e: e_c = x_ref − x_cmd, shape (3,) [m].
-        de: its time derivative, shape (3,) [m/s].
+        e: e_c = x_ref − x_cmd, shape (n,) [m].
+        de: its time derivative, shape (n,) [m/s].
     """
 
     e: np.ndarray
@@ -72,7 +72,7 @@ class ImpedanceState:
 
     @staticmethod
     def zero() -> ImpedanceState:
-        """At rest on the reference (the seeded state)."""
+        """At rest on the reference (the seeded state), one arm: shape (3,)."""
         return ImpedanceState(np.zeros(3), np.zeros(3))
 
 
@@ -122,7 +122,7 @@ def impedance_step(state: ImpedanceState, a_ref: np.ndarray, disc: ZohDiscretisa
 
     Args:
         state: (e_c, ė_c) now.
-        a_ref: reference acceleration held over the tick, shape (3,) [m/s²].
+        a_ref: reference acceleration held over the tick, shape (n,) as ``state`` [m/s²].
         disc: :func:`discretise` output for the gains in force this tick.
 
     Returns:

@@ -2,7 +2,7 @@
 
 The simulator and the controller must share one kinematic model, so the model comes from
 :mod:`g1_description`: ``robot_mjcf_path()`` (the robot-only MJCF of the exact sim model: fixed
-pelvis, gripper joints, TCP sites) when that function exists, else Menagerie's ``g1.xml``. Every
+pelvis, gripper joints, TCP sites). Every
 joint but the 14 arm joints is locked with ``pin.buildReducedModel`` (free base at
 ``PELVIS_POS_WORLD`` with identity orientation, waist and legs at 0, grippers at 0), so the
 reduced model's world frame is the simulator's world frame. The hand point is the ``TCP_SITE``
@@ -27,10 +27,9 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 def model_source_path() -> Path:
-    """The MJCF the model is built from: ``g1_description.robot_mjcf_path()`` if it exists, else g1.xml."""
-    robot_mjcf_path = getattr(g1_description, "robot_mjcf_path", None)
+    """The MJCF the model is built from: ``g1_description.robot_mjcf_path()``."""
     try:
-        return Path(robot_mjcf_path()) if robot_mjcf_path is not None else g1_description.menagerie_g1_xml()
+        return Path(g1_description.robot_mjcf_path())
     except g1_description.G1AssetError as exc:
         raise ModelError(str(exc)) from exc
 
