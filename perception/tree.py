@@ -223,6 +223,18 @@ def parse_question_tree(doc: Any, source: str = "<memory>") -> QuestionTree:
             shared target, an unreachable node, a leaf whose ``task_id`` is not in ``task_ids``, a
             task id with no leaf, or a duplicate label.
     """
+    version, root, task_ids, instruction = _header(source, doc)
+    nodes = _collect_nodes(source, doc["nodes"])
+    if root not in nodes:
+        raise QuestionTreeError(source, None, f"root {root!r} is not a node id")
+    _check_edges(source, nodes, root)
+    _check_reachable(source, nodes, root)
+    _check_leaves(source, nodes, task_ids)
+    return QuestionTree(version, root, nodes, tuple(task_ids), instruction, source)
+
+
+def _header(source: str, doc: Any) -> tuple[str, str, list[str], str]:
+    """The top-level fields: version, root, task ids, answer instruction (``nodes`` checked to be a list)."""
     _keys(source, None, doc, _TOP_REQUIRED, _TOP_OPTIONAL)
     if doc["schema"] != SCHEMA:
         raise QuestionTreeError(source, None, f"'schema' must be {SCHEMA!r}, got {doc['schema']!r}")
@@ -239,10 +251,14 @@ def parse_question_tree(doc: Any, source: str = "<memory>") -> QuestionTree:
         raise QuestionTreeError(source, None, "'answer_instruction' must be a string")
     if not isinstance(doc["nodes"], list) or not doc["nodes"]:
         raise QuestionTreeError(source, None, "'nodes' must be a non-empty list")
+    return version, root, task_ids, instruction
 
+
+def _collect_nodes(source: str, raw_nodes: list[Any]) -> dict[str, Node]:
+    """Every node by id; node ids and choice-option ids unique together (and never the reserved id)."""
     nodes: dict[str, Node] = {}
     question_ids: set[str] = set()
-    for i, raw in enumerate(doc["nodes"]):
+    for i, raw in enumerate(raw_nodes):
         node = _node(source, i, raw)
         if node.id in nodes or node.id in question_ids:
             raise QuestionTreeError(source, node.id, "duplicate id")
@@ -256,9 +272,11 @@ def parse_question_tree(doc: Any, source: str = "<memory>") -> QuestionTree:
     clash = question_ids & nodes.keys()
     if clash:
         raise QuestionTreeError(source, sorted(clash)[0], "id used both by a node and by a choice option")
-    if root not in nodes:
-        raise QuestionTreeError(source, None, f"root {root!r} is not a node id")
+    return nodes
 
+
+def _check_edges(source: str, nodes: dict[str, Node], root: str) -> None:
+    """Every target is a node (or the reserved id), never the root, and the target of one edge only."""
     parents: dict[str, str] = {}
     for node in nodes.values():
         for target in _targets(node):
@@ -273,7 +291,11 @@ def parse_question_tree(doc: Any, source: str = "<memory>") -> QuestionTree:
                 raise QuestionTreeError(source, node.id, f"target {target!r} is already a target of {owner!r}: "
                                         "a tree must not share nodes or loop")
             parents[target] = node.id
-    # Reachability (with one parent per node and the root parentless, this also rules out cycles).
+
+
+def _check_reachable(source: str, nodes: dict[str, Node], root: str) -> None:
+    """Every node is reached from the root (with one parent per node and the root parentless, this
+    also rules out cycles)."""
     reached: set[str] = set()
     stack = [root]
     while stack:
@@ -286,6 +308,9 @@ def parse_question_tree(doc: Any, source: str = "<memory>") -> QuestionTree:
         if nid not in reached:
             raise QuestionTreeError(source, nid, "not reachable from the root")
 
+
+def _check_leaves(source: str, nodes: dict[str, Node], task_ids: list[str]) -> None:
+    """Each leaf names a known task id with a label of its own; each task id has a leaf."""
     known = set(task_ids)
     labels: dict[str, str] = {}
     for leaf in (n for n in nodes.values() if isinstance(n, Leaf)):
@@ -299,7 +324,6 @@ def parse_question_tree(doc: Any, source: str = "<memory>") -> QuestionTree:
     missing = known - {n.task_id for n in nodes.values() if isinstance(n, Leaf)}
     if missing:
         raise QuestionTreeError(source, None, f"task ids with no leaf: {sorted(missing)}")
-    return QuestionTree(version, root, nodes, tuple(task_ids), instruction, source)
 
 
 def load_question_tree(path: str | Path = DEFAULT_TREE) -> QuestionTree:

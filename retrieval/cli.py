@@ -22,7 +22,8 @@ from retrieval.errors import RetrievalError
 from retrieval.evaluate import calibrate, evaluate, load_cases
 from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_retriever
 from retrieval.onnx_embedder import DEFAULT_ONNX_DIR
-from retrieval.result import RetrievalResult
+from retrieval.result import RetrievalReason, RetrievalResult
+from retrieval.retriever import Retriever
 from retrieval.store import DEFAULT_INDEX_DIR
 
 __all__ = ["main"]
@@ -84,7 +85,7 @@ def _print_result(r: RetrievalResult) -> None:
     elif r.is_default:
         print(
             f"OUT OF DISTRIBUTION ({r.reason}): best action score {r.action_score:.3f} < floor {r.ood_floor:.2f}"
-            if r.reason == "below_floor"
+            if r.reason == RetrievalReason.BELOW_FLOOR
             else f"OUT OF DISTRIBUTION ({r.reason})"
         )
         print("  conservative default gain set (is_default): the controller must not start a task on it")
@@ -172,15 +173,8 @@ def _serve(args: argparse.Namespace, config: RetrieverConfig) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit code."""
-    args = _parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
-    config = RetrieverConfig(
+def _config(args: argparse.Namespace) -> RetrieverConfig:
+    return RetrieverConfig(
         impedance_db=args.impedance_db,
         gripper_db=args.gripper_db,
         model_path=args.model,
@@ -195,56 +189,76 @@ def main(argv: list[str] | None = None) -> int:
         onnx_dir=args.onnx_dir,
         cache_entries=args.cache,
     )
-    try:
-        if args.command == "serve":
-            return _serve(args, config)
-        if args.command == "db":
-            return _accept(args, config)
-        retriever, report = load_retriever(config)
-        kb = retriever.kb
-        if args.command == "build":
-            print(f"index {'rebuilt' if report.rebuilt else 'current'} at {args.index_dir}: {kb.version}")
-            print(
-                f"  {kb.task_index.faiss_index.ntotal} task rows / {len(kb.impedance.entries)} tasks, "
-                f"{kb.gripper_index.faiss_index.ntotal} gripper rows / {len(kb.gripper.entries)} objects,"
-                f" model {kb.embedder_identity}"
-            )
-            return 0
-        if args.command == "query":
-            result = retriever.query(args.text)
-            if args.json:
-                print(json.dumps(result.to_json()))
-            else:
-                _print_result(result)
-            return 0
-        known_tasks = {e.id for e in kb.impedance.entries}
-        known_grippers = {e.id for e in kb.gripper.entries}
-        cases = load_cases(args.cases, known_tasks, known_grippers)
-        if args.command == "calibrate":
-            cal = calibrate(retriever, cases)
-            if args.json:
-                print(json.dumps(cal))
-            elif cal["separable"] is None:
-                print(_gripper_line(cal, retriever.gripper_floor))
-            else:
-                if cal["gripper_separable"] is not None:
-                    print(_gripper_line(cal, retriever.gripper_floor))
-                print(
-                    f"in-distribution: n {cal['n_in_distribution']}, min {cal['in_distribution_min']:.3f},"
-                    f" median {cal['in_distribution_median']:.3f}"
-                )
-                print(f"out of distribution: n {cal['n_ood']}, max {cal['ood_max']:.3f}, median {cal['ood_median']:.3f}")
-                print(
-                    f"separable {cal['separable']}; suggested floor {cal['suggested_floor']:.2f}"
-                    f" (in use: {retriever.ood_floor:.2f})"
-                )
-            return 0
-        rep = evaluate(retriever, cases)
+
+
+def _print_calibration(cal: dict[str, Any], retriever: Retriever) -> None:
+    if cal["separable"] is None:
+        print(_gripper_line(cal, retriever.gripper_floor))
+        return
+    if cal["gripper_separable"] is not None:
+        print(_gripper_line(cal, retriever.gripper_floor))
+    print(
+        f"in-distribution: n {cal['n_in_distribution']}, min {cal['in_distribution_min']:.3f},"
+        f" median {cal['in_distribution_median']:.3f}"
+    )
+    print(f"out of distribution: n {cal['n_ood']}, max {cal['ood_max']:.3f}, median {cal['ood_median']:.3f}")
+    print(
+        f"separable {cal['separable']}; suggested floor {cal['suggested_floor']:.2f}"
+        f" (in use: {retriever.ood_floor:.2f})"
+    )
+
+
+def _run(args: argparse.Namespace, config: RetrieverConfig) -> int:
+    """One command (``serve`` and ``db`` start their own retriever)."""
+    if args.command == "serve":
+        return _serve(args, config)
+    if args.command == "db":
+        return _accept(args, config)
+    retriever, report = load_retriever(config)
+    kb = retriever.kb
+    if args.command == "build":
+        print(f"index {'rebuilt' if report.rebuilt else 'current'} at {args.index_dir}: {kb.version}")
+        print(
+            f"  {kb.task_index.faiss_index.ntotal} task rows / {len(kb.impedance.entries)} tasks, "
+            f"{kb.gripper_index.faiss_index.ntotal} gripper rows / {len(kb.gripper.entries)} objects,"
+            f" model {kb.embedder_identity}"
+        )
+        return 0
+    if args.command == "query":
+        result = retriever.query(args.text)
         if args.json:
-            print(json.dumps(rep))
+            print(json.dumps(result.to_json()))
         else:
-            _print_eval(rep)
-        return 0 if rep["passed"] else 1
+            _print_result(result)
+        return 0
+    known_tasks = {e.id for e in kb.impedance.entries}
+    known_grippers = {e.id for e in kb.gripper.entries}
+    cases = load_cases(args.cases, known_tasks, known_grippers)
+    if args.command == "calibrate":
+        cal = calibrate(retriever, cases)
+        if args.json:
+            print(json.dumps(cal))
+        else:
+            _print_calibration(cal, retriever)
+        return 0
+    rep = evaluate(retriever, cases)
+    if args.json:
+        print(json.dumps(rep))
+    else:
+        _print_eval(rep)
+    return 0 if rep["passed"] else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit code."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        return _run(args, _config(args))
     except RetrievalError as exc:
         print(f"retrieval: error: {exc}", file=sys.stderr)
         return 2
