@@ -165,26 +165,49 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
     print("episode: listening on TASK_LABEL, GAIN_SET, CONTROLLER_STATUS, SIM_GROUND_TRUTH", file=out, flush=True)
     _wait(lc, lambda: ls.label is not None, timeout_s, "a task label from perception (TASK_LABEL)")
     label = ls.label
-    res.label, res.backend, res.is_oracle = label.label, label.backend, bool(label.is_oracle)
-    res.trace = [{"question": s.question, "raw_answer": s.raw_answer, "answer": _ANSWER.get(s.answer, "?"),
-                  "probability": s.probability, "elapsed_ms": s.elapsed_ms} for s in label.trace]
+    _take_label(res, label)
     _print_label(label, out)
     _wait(lc, lambda: ls.gains is not None and ls.gains.label_seq == label.seq, timeout_s,
           f"the gain set answering label seq {label.seq} (GAIN_SET)")
     g = ls.gains
-    res.task_id, res.task_score, res.trajectory = g.task_id, g.task_score, g.trajectory
-    res.out_of_distribution = bool(g.out_of_distribution or g.is_default)
-    used = {a.arm for a in g.arms}
-    res.grippers = {ARM_NAMES[Arm(a.arm)]: {"id": a.gripper_id, "score": a.gripper_score,
-                                            "open_rad": a.gripper_open_rad, "close_rad": a.gripper_close_rad,
-                                            "effort_max_nm": a.gripper_effort_max_nm}
-                    for a in g.arms}
+    _take_gains(res, g)
     _print_gains(g, out)
     if res.out_of_distribution or not g.trajectory:
         res.success_reason = "no task run: out-of-distribution / default gain set"
         return res
+    _start_task(lc, ls, g, timeout_s)
+    res.ran = True
+    used = {a.arm for a in g.arms}
+    _follow_task(lc, ls, res, g.trajectory, used, task_timeout_s=task_timeout_s, progress=progress, out=out)
+    ls.recording = False
+    for _ in range(5):  # the ground truth of the last recorded states may still be on its way
+        _handle(lc, 20)
+    end_status = ls.status
+    if end_status.mode in (controller_status_t.MODE_HOLD_FAULT, controller_status_t.MODE_HOLD_STALE):
+        res.faults.append(end_status.fault_reason)
+    if end_status.last_rejection_reason:
+        res.rejections.append(end_status.last_rejection_reason)
+    _summarise(res, ls, used, out)
+    return res
 
-    # Start the task with exactly this gain set; repeat the command until the controller runs it.
+
+def _take_label(res: EpisodeResult, label: Any) -> None:
+    res.label, res.backend, res.is_oracle = label.label, label.backend, bool(label.is_oracle)
+    res.trace = [{"question": s.question, "raw_answer": s.raw_answer, "answer": _ANSWER.get(s.answer, "?"),
+                  "probability": s.probability, "elapsed_ms": s.elapsed_ms} for s in label.trace]
+
+
+def _take_gains(res: EpisodeResult, g: Any) -> None:
+    res.task_id, res.task_score, res.trajectory = g.task_id, g.task_score, g.trajectory
+    res.out_of_distribution = bool(g.out_of_distribution or g.is_default)
+    res.grippers = {ARM_NAMES[Arm(a.arm)]: {"id": a.gripper_id, "score": a.gripper_score,
+                                            "open_rad": a.gripper_open_rad, "close_rad": a.gripper_close_rad,
+                                            "effort_max_nm": a.gripper_effort_max_nm}
+                    for a in g.arms}
+
+
+def _start_task(lc: Any, ls: _Listener, g: Any, timeout_s: float) -> None:
+    """Start the task with exactly this gain set; repeat the command until the controller runs it."""
     _wait(lc, lambda: ls.status is not None and ls.status.mode == controller_status_t.MODE_IDLE, timeout_s,
           "the controller to be IDLE (CONTROLLER_STATUS)")
     cmd = task_command_t()
@@ -201,14 +224,17 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
         cmd.seq += 1
         for _ in range(5):
             _handle(lc, 20)
-    res.ran = True
-    # Progress: a bar on a terminal, one line per segment under the launcher (a pipe).
-    bar = tqdm(total=100, desc=g.trajectory, unit="%", disable=not (progress and out.isatty()), file=out,
+
+
+def _follow_task(lc: Any, ls: _Listener, res: EpisodeResult, trajectory: str, used: set[int], *, task_timeout_s: float,
+                 progress: bool, out: Any) -> None:
+    """Handle messages while the task runs; progress: a bar on a terminal, one line per segment on a pipe."""
+    bar = tqdm(total=100, desc=trajectory, unit="%", disable=not (progress and out.isatty()), file=out,
                leave=False, bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix}")
-    n_segments = _n_segments(g.trajectory)
+    n_segments = _n_segments(trajectory)
     last_segment = -1
     t_end = time.monotonic() + task_timeout_s
-    while ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == g.trajectory:
+    while ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == trajectory:
         if time.monotonic() > t_end:
             res.success_reason = f"task did not finish within {task_timeout_s:.0f} s"
             break
@@ -217,23 +243,13 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
         pct = min(99, int(100 * (st.segment_index + st.segment_progress) / n_segments))
         if st.segment_index != last_segment and st.segment_index >= 0 and progress and not out.isatty():
             errs = "  ".join(f"{ARM_NAMES[Arm(a.arm)]} |e_z| {abs(a.e[2]) * 100:.1f} cm" for a in st.arms if a.arm in used)
-            print(f"{g.trajectory}: {pct:3d}%  segment {st.segment_index + 1}/{n_segments} {st.segment!r}  {errs}",
+            print(f"{trajectory}: {pct:3d}%  segment {st.segment_index + 1}/{n_segments} {st.segment!r}  {errs}",
                   file=out, flush=True)
             last_segment = st.segment_index
         bar.set_postfix_str(f"{st.segment} ({st.segment_index + 1}/{n_segments})")
         bar.n = pct
         bar.refresh()
     bar.close()
-    ls.recording = False
-    for _ in range(5):  # the ground truth of the last recorded states may still be on its way
-        _handle(lc, 20)
-    end_status = ls.status
-    if end_status.mode in (controller_status_t.MODE_HOLD_FAULT, controller_status_t.MODE_HOLD_STALE):
-        res.faults.append(end_status.fault_reason)
-    if end_status.last_rejection_reason:
-        res.rejections.append(end_status.last_rejection_reason)
-    _summarise(res, ls, used, out)
-    return res
 
 
 def _n_segments(trajectory: str) -> int:

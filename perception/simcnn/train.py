@@ -9,6 +9,7 @@ Progress: a tqdm bar per epoch and one line per epoch (loss, validation loss and
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import sys
 import time
@@ -107,6 +108,21 @@ def _evaluate(model: SimCnn, data: ArraySet, pos_weight: torch.Tensor) -> tuple[
     return sum(losses) / max(total, 1.0), right / max(total, 1.0)
 
 
+def _pos_weight(train: ArraySet, max_pos_weight: float) -> torch.Tensor:
+    """Per-question weight of a "yes" in the loss: sqrt(no / yes) answers, clipped to [1, max_pos_weight]."""
+    pos = (train.target * train.mask).sum(0)
+    neg = ((1 - train.target) * train.mask).sum(0)
+    return torch.from_numpy(np.clip(np.sqrt(neg / np.maximum(pos, 1.0)), 1.0, max_pos_weight)).float()
+
+
+def _lr_at(lr: float, steps_per_epoch: int, total_steps: int, step: int) -> float:
+    """Learning rate at ``step``: linear warm-up over the first epoch, then cosine down to 2 %."""
+    if step < steps_per_epoch:
+        return lr * (step + 1) / steps_per_epoch
+    frac = (step - steps_per_epoch) / max(1, total_steps - steps_per_epoch)
+    return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
 def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = None, init: SimCnn | None = None,
                 progress: bool = True, log: Callable[[str], None] | None = None) -> TrainResult:
     """Train a :class:`SimCnn` (from ``init``'s parameters when given: fine-tuning).
@@ -131,19 +147,10 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
     model = copy.deepcopy(init) if init is not None else SimCnn(q)
     if model.num_questions != q:
         raise ValueError(f"the model has {model.num_questions} outputs, the data {q} questions")
-    pos = (train.target * train.mask).sum(0)
-    neg = ((1 - train.target) * train.mask).sum(0)
-    pos_weight = torch.from_numpy(np.clip(np.sqrt(neg / np.maximum(pos, 1.0)), 1.0, config.max_pos_weight)).float()
+    pos_weight = _pos_weight(train, config.max_pos_weight)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(train.images) / config.batch_size)
-    total_steps = config.epochs * steps_per_epoch
-
-    def lr_at(step: int) -> float:
-        if step < steps_per_epoch:
-            return config.lr * (step + 1) / steps_per_epoch
-        frac = (step - steps_per_epoch) / max(1, total_steps - steps_per_epoch)
-        return config.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
-
+    lr_at = functools.partial(_lr_at, config.lr, steps_per_epoch, config.epochs * steps_per_epoch)
     result = TrainResult(model)
     best_loss, best_state = math.inf, copy.deepcopy(model.state_dict())
     t_start = time.monotonic()
