@@ -9,11 +9,11 @@ from typing import Any
 
 import pytest
 
+from lcm_types.tasks import TaskId
 from perception.errors import QuestionTreeError
 from perception.tree import DEFAULT_TREE, ChoiceNode, Leaf, QuestionNode, load_question_tree, parse_question_tree
 
-TASK_IDS = {"follow_surface", "apply_pressure", "dual_placement", "tool_poke", "grasp_rigid", "grasp_soft",
-            "grasp_deformable", "grasp_fragile", "place_single"}
+TASK_IDS = {str(t) for t in TaskId}  # the catalogue
 
 
 @pytest.fixture(scope="module")

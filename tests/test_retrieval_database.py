@@ -12,6 +12,7 @@ import pytest
 
 from g1_description.gripper import GRIPPER_EFFORT_MAX, GRIPPER_Q_MAX, gripper_angle_for_width, gripper_aperture
 from lcm_types.joints import Arm
+from lcm_types.tasks import TaskId
 from retrieval.database import (
     DEFAULT_GRIPPER_DB,
     DEFAULT_IMPEDANCE_DB,
@@ -24,17 +25,7 @@ from retrieval.errors import DatabaseError, RetrievalError
 from retrieval.schema import OPEN_CLEARANCE_M, SQUEEZE_MARGIN_RAD
 from rt_controller.config import ControllerConfig
 
-TASK_IDS = [
-    "follow_surface",
-    "apply_pressure",
-    "dual_placement",
-    "tool_poke",
-    "grasp_rigid",
-    "grasp_soft",
-    "grasp_deformable",
-    "grasp_fragile",
-    "place_single",
-]
+TASK_IDS = [str(t) for t in TaskId]  # the catalogue, in its order
 GRIPPER_IDS = ["egg", "sauce_bottle", "massage_ball", "fork", "tomato", "banana", "sponge", "cup", "tennis_ball"]
 # Paper Table 1: task -> arm -> (Kz, Dz)
 PAPER = {

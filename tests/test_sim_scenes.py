@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
+from lcm_types.tasks import TaskId
 from sim_bridge.camera import HeadCamera
 from sim_bridge.scenes import OOD_SCENES, TABLE_TOP_Z, all_scene_names, ood_scene_names, sample_variation, scene_names
 from sim_bridge.sim import G1Sim
 
-DB_TASKS = ["follow_surface", "apply_pressure", "dual_placement", "tool_poke", "grasp_rigid", "grasp_soft",
-            "grasp_deformable", "grasp_fragile", "place_single"]
+DB_TASKS = [str(t) for t in TaskId]  # the catalogue, in its order
 
 
 def test_scene_names_match_database_task_ids() -> None:

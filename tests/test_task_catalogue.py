@@ -16,6 +16,13 @@ def parts() -> TaskParts:
     return shipped_parts()
 
 
+def _new_problems(parts: TaskParts, **changes: object) -> list[MissingPart]:
+    """What ``changes`` to the shipped registries add to their problems (so these tests stay about the
+    checker while a task is being added)."""
+    before = set(missing_parts(parts))
+    return [p for p in missing_parts(dataclasses.replace(parts, **changes)) if p not in before]  # type: ignore[arg-type]
+
+
 def test_every_catalogue_task_has_its_part_in_every_package(parts: TaskParts) -> None:
     problems = missing_parts(parts)
     assert not problems, "parts missing per package:\n" + "\n".join(str(p) for p in problems)
@@ -41,20 +48,20 @@ def test_names_read_and_hash_as_their_wire_strings() -> None:
 def test_a_task_without_its_part_is_named_with_the_package_and_part(parts: TaskParts, field: str, package: str,
                                                                     part: str) -> None:
     registry = {k: v for k, v in getattr(parts, field).items() if k != TaskId.TOOL_POKE}
-    problems = missing_parts(dataclasses.replace(parts, **{field: registry}))
+    problems = _new_problems(parts, **{field: registry})
     assert [(p.package, p.part, p.task) for p in problems] == [(package, part, "tool_poke")]
 
 
 def test_a_tree_without_the_leaf_names_perception(parts: TaskParts) -> None:
     tree_ids = tuple(t for t in parts.tree_task_ids if t != TaskId.PLACE_SINGLE)
     leaves = tuple(t for t in parts.tree_leaf_tasks if t != TaskId.PLACE_SINGLE)
-    problems = missing_parts(dataclasses.replace(parts, tree_task_ids=tree_ids, tree_leaf_tasks=leaves))
+    problems = _new_problems(parts, tree_task_ids=tree_ids, tree_leaf_tasks=leaves)
     assert {(p.package, p.part, p.task) for p in problems} == {("perception", "question-tree leaf", "place_single")}
 
 
 def test_a_missing_trajectory_names_the_controller_for_every_task_that_runs_it(parts: TaskParts) -> None:
     trajectories = {k: v for k, v in parts.trajectories.items() if k != TrajectoryName.GRASP_LIFT}
-    problems = missing_parts(dataclasses.replace(parts, trajectories=trajectories))
+    problems = _new_problems(parts, trajectories=trajectories)
     grasps = sorted(t for t, traj in TASK_TRAJECTORY.items() if traj == TrajectoryName.GRASP_LIFT)
     assert sorted(p.task for p in problems) == grasps
     assert {(p.package, p.part) for p in problems} == {("rt_controller", "trajectory")}
@@ -62,18 +69,18 @@ def test_a_missing_trajectory_names_the_controller_for_every_task_that_runs_it(p
 
 def test_a_database_entry_on_another_trajectory_is_named(parts: TaskParts) -> None:
     impedance = {**parts.impedance_trajectory, "grasp_soft": "place_single"}
-    (problem,) = missing_parts(dataclasses.replace(parts, impedance_trajectory=impedance))
+    (problem,) = _new_problems(parts, impedance_trajectory=impedance)
     assert problem == MissingPart("retrieval", "impedance entry", "grasp_soft",
                                   "trajectory 'place_single', the catalogue says 'grasp_lift'")
 
 
 def test_a_grasped_object_without_a_gripper_entry_is_named(parts: TaskParts) -> None:
-    (problem,) = missing_parts(dataclasses.replace(parts, gripper_ids=parts.gripper_ids - {"banana"}))
+    (problem,) = _new_problems(parts, gripper_ids=parts.gripper_ids - {"banana"})
     assert (problem.package, problem.part, problem.task) == ("retrieval", "gripper entry", "grasp_soft")
     assert "'banana'" in problem.problem
 
 
 def test_a_part_for_a_task_the_catalogue_lacks_is_named(parts: TaskParts) -> None:
     rules = {**parts.success_rules, "stack_cups": parts.success_rules[TaskId.GRASP_RIGID]}
-    (problem,) = missing_parts(dataclasses.replace(parts, success_rules=rules))
+    (problem,) = _new_problems(parts, success_rules=rules)
     assert (problem.package, problem.task) == ("launcher", "stack_cups") and "catalogue" in problem.problem
