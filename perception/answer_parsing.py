@@ -55,19 +55,22 @@ def parse_answer(raw: str) -> Answer:
     """
     text = raw.strip().strip("\"'`*").replace("\u2019", "'")
     text = _PREFIX.sub("", text).strip()
-    if not text or _BOTH.search(text):
+    word = _opening_word(text)
+    if word is None:
         return Answer.UNKNOWN
-    first = _WORD.search(text)
-    if first is None:
-        return Answer.UNKNOWN
-    # The first word must open the reply (ignoring punctuation), not be found deep inside it.
-    if text[: first.start()].strip(" \t\n.,;:!?-()[]") != "":
-        return Answer.UNKNOWN
-    word = first.group(0).lower()
     if word in _YES_WORDS:
         return Answer.YES
-    if word in _NO_WORDS:
-        return Answer.NO
-    if _NEGATED_STATEMENT.match(text) or _CONTRACTED_NEGATION.match(text):
+    if word in _NO_WORDS or _NEGATED_STATEMENT.match(text) or _CONTRACTED_NEGATION.match(text):
         return Answer.NO
     return Answer.UNKNOWN
+
+
+def _opening_word(text: str) -> str | None:
+    """The reply's first word, lower case; None when it is empty, says both, or opens with no word
+    (the first word must open the reply, ignoring punctuation, not be found deep inside it)."""
+    if not text or _BOTH.search(text):
+        return None
+    first = _WORD.search(text)
+    if first is None or text[: first.start()].strip(" \t\n.,;:!?-()[]") != "":
+        return None
+    return first.group(0).lower()

@@ -123,6 +123,18 @@ def _lr_at(lr: float, steps_per_epoch: int, total_steps: int, step: int) -> floa
     return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
 
 
+def _train_step(model: SimCnn, opt: torch.optim.Optimizer, train: ArraySet, idx: np.ndarray, gen: torch.Generator,
+                *, pos_weight: torch.Tensor, max_shift_px: int) -> float:
+    """One optimiser step on the batch ``idx`` (augmented with ``gen``); returns its loss."""
+    x = augment_batch(torch.from_numpy(train.images[idx]), gen, max_shift_px=max_shift_px)
+    t, m = torch.from_numpy(train.target[idx]), torch.from_numpy(train.mask[idx])
+    loss = _masked_loss(model(x), t, m, pos_weight)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return float(loss.detach())
+
+
 def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = None, init: SimCnn | None = None,
                 progress: bool = True, log: Callable[[str], None] | None = None) -> TrainResult:
     """Train a :class:`SimCnn` (from ``init``'s parameters when given: fine-tuning).
@@ -158,24 +170,19 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
     for epoch in range(1, config.epochs + 1):
         model.train()
         order = rng.permutation(len(train.images))
-        total_loss = 0.0
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}/{config.epochs}", leave=False, file=sys.stderr,
                    disable=not progress, unit="batch")
+        total_loss = 0.0
         for b in bar:
             idx = order[b * config.batch_size:(b + 1) * config.batch_size]
             if len(idx) < 2:  # batch norm needs two samples
                 continue
-            x = augment_batch(torch.from_numpy(train.images[idx]), gen, max_shift_px=config.max_shift_px)
-            t, m = torch.from_numpy(train.target[idx]), torch.from_numpy(train.mask[idx])
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            loss = _masked_loss(model(x), t, m, pos_weight)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+            loss = _train_step(model, opt, train, idx, gen, pos_weight=pos_weight, max_shift_px=config.max_shift_px)
             step += 1
-            total_loss += float(loss.detach()) * len(idx)
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+            total_loss += loss * len(idx)
+            bar.set_postfix(loss=f"{loss:.3f}")
         row: dict[str, Any] = {"epoch": epoch, "train_loss": total_loss / len(train.images),
                                "seconds": time.monotonic() - t_start}
         line = f"epoch {epoch:3d}/{config.epochs}: train loss {row['train_loss']:.4f}"
