@@ -218,7 +218,7 @@ def _plots(out: Path, episodes: dict[str, Any], retrieval: dict[str, Any]) -> li
     from g1_description.robot import CONTROL_PERIOD_S
 
     made = []
-    follow = next((v for k, v in sorted(episodes.items()) if k.startswith("follow_surface/")), None)
+    follow = next((v for k, v in sorted(episodes.items()) if k.startswith(f"{TaskId.FOLLOW_SURFACE}/")), None)
     if follow and "right" in follow["series"]:
         s = follow["series"]["right"]
         x_ref, x = np.asarray(s["x_ref"]), np.asarray(s["x"])
@@ -305,7 +305,7 @@ def run_k_sweep(seeds: list[int], modes: tuple[str, ...] = ("force", "paper"), l
                     a.K = [a.K[0], a.K[1], k_z]
 
             for seed in seeds:
-                rec = run_task_episode("apply_pressure", seed, cfg=ControllerConfig(impedance_mode=mode), adjust=adjust)
+                rec = run_task_episode(TaskId.APPLY_PRESSURE, seed, cfg=ControllerConfig(impedance_mode=mode), adjust=adjust)
                 arm = next(int(a.arm) for a in rec.gain_set.arms)
                 d_z = float(rec.gain_set.arms[0].D[2])
                 f = [float(s.gt.hand_contact_force[arm]) for s in rec.samples]

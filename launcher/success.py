@@ -11,7 +11,7 @@ controller never sees ground truth). The rules are what the paper's task groups 
 * ``dual_placement``: both objects end released (touching no hand) on their plates, the bottle
   upright (tilt below ``UPRIGHT_MAX_TILT_RAD``), egg unbroken;
 * ``tool_poke``: the fork touched the tomato (normal force above ``POKE_MIN_N``) at least once;
-* ``grasp_*``: the target ends lifted (``object_lifted``), egg unbroken;
+* the four ``grasp_*`` tasks: the target ends lifted (``object_lifted``), egg unbroken;
 * ``place_single``: the ball ends released on the plate.
 """
 
