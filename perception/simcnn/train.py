@@ -9,6 +9,7 @@ Progress: a tqdm bar per epoch and one line per epoch (loss, validation loss and
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import sys
 import time
@@ -107,6 +108,33 @@ def _evaluate(model: SimCnn, data: ArraySet, pos_weight: torch.Tensor) -> tuple[
     return sum(losses) / max(total, 1.0), right / max(total, 1.0)
 
 
+def _pos_weight(train: ArraySet, max_pos_weight: float) -> torch.Tensor:
+    """Per-question weight of a "yes" in the loss: sqrt(no / yes) answers, clipped to [1, max_pos_weight]."""
+    pos = (train.target * train.mask).sum(0)
+    neg = ((1 - train.target) * train.mask).sum(0)
+    return torch.from_numpy(np.clip(np.sqrt(neg / np.maximum(pos, 1.0)), 1.0, max_pos_weight)).float()
+
+
+def _lr_at(lr: float, steps_per_epoch: int, total_steps: int, step: int) -> float:
+    """Learning rate at ``step``: linear warm-up over the first epoch, then cosine down to 2 %."""
+    if step < steps_per_epoch:
+        return lr * (step + 1) / steps_per_epoch
+    frac = (step - steps_per_epoch) / max(1, total_steps - steps_per_epoch)
+    return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
+def _train_step(model: SimCnn, opt: torch.optim.Optimizer, train: ArraySet, idx: np.ndarray, gen: torch.Generator,
+                *, pos_weight: torch.Tensor, max_shift_px: int) -> float:
+    """One optimiser step on the batch ``idx`` (augmented with ``gen``); returns its loss."""
+    x = augment_batch(torch.from_numpy(train.images[idx]), gen, max_shift_px=max_shift_px)
+    t, m = torch.from_numpy(train.target[idx]), torch.from_numpy(train.mask[idx])
+    loss = _masked_loss(model(x), t, m, pos_weight)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return float(loss.detach())
+
+
 def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = None, init: SimCnn | None = None,
                 progress: bool = True, log: Callable[[str], None] | None = None) -> TrainResult:
     """Train a :class:`SimCnn` (from ``init``'s parameters when given: fine-tuning).
@@ -131,19 +159,10 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
     model = copy.deepcopy(init) if init is not None else SimCnn(q)
     if model.num_questions != q:
         raise ValueError(f"the model has {model.num_questions} outputs, the data {q} questions")
-    pos = (train.target * train.mask).sum(0)
-    neg = ((1 - train.target) * train.mask).sum(0)
-    pos_weight = torch.from_numpy(np.clip(np.sqrt(neg / np.maximum(pos, 1.0)), 1.0, config.max_pos_weight)).float()
+    pos_weight = _pos_weight(train, config.max_pos_weight)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(train.images) / config.batch_size)
-    total_steps = config.epochs * steps_per_epoch
-
-    def lr_at(step: int) -> float:
-        if step < steps_per_epoch:
-            return config.lr * (step + 1) / steps_per_epoch
-        frac = (step - steps_per_epoch) / max(1, total_steps - steps_per_epoch)
-        return config.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
-
+    lr_at = functools.partial(_lr_at, config.lr, steps_per_epoch, config.epochs * steps_per_epoch)
     result = TrainResult(model)
     best_loss, best_state = math.inf, copy.deepcopy(model.state_dict())
     t_start = time.monotonic()
@@ -151,24 +170,19 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
     for epoch in range(1, config.epochs + 1):
         model.train()
         order = rng.permutation(len(train.images))
-        total_loss = 0.0
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch}/{config.epochs}", leave=False, file=sys.stderr,
                    disable=not progress, unit="batch")
+        total_loss = 0.0
         for b in bar:
             idx = order[b * config.batch_size:(b + 1) * config.batch_size]
             if len(idx) < 2:  # batch norm needs two samples
                 continue
-            x = augment_batch(torch.from_numpy(train.images[idx]), gen, max_shift_px=config.max_shift_px)
-            t, m = torch.from_numpy(train.target[idx]), torch.from_numpy(train.mask[idx])
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            loss = _masked_loss(model(x), t, m, pos_weight)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
+            loss = _train_step(model, opt, train, idx, gen, pos_weight=pos_weight, max_shift_px=config.max_shift_px)
             step += 1
-            total_loss += float(loss.detach()) * len(idx)
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+            total_loss += loss * len(idx)
+            bar.set_postfix(loss=f"{loss:.3f}")
         row: dict[str, Any] = {"epoch": epoch, "train_loss": total_loss / len(train.images),
                                "seconds": time.monotonic() - t_start}
         line = f"epoch {epoch:3d}/{config.epochs}: train loss {row['train_loss']:.4f}"
