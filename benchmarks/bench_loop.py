@@ -33,7 +33,10 @@ import argparse
 import contextlib
 import os
 import random
+import select
 import signal
+import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -47,7 +50,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from lcm_types import channels  # noqa: E402
-from lcm_types.bus import open_lcm  # noqa: E402
 from lcm_types.codec import decode  # noqa: E402
 from lcm_types.errors import ContractError  # noqa: E402
 
@@ -86,27 +88,66 @@ def _stats_us(values_ns: np.ndarray) -> dict[str, float]:
     return {"p50": float(p50), "p99": float(p99), "max": float(us.max()), "n": int(us.size)}
 
 
+_SO_TIMESTAMPNS = 35  # Linux SO_TIMESTAMPNS(_OLD) == SCM_TIMESTAMPNS: struct timespec of the kernel's receive
+_LCM_SHORT_MAGIC = 0x4C433032  # "LC02": an unfragmented LCM UDPM packet (seqno, channel NUL, payload)
+
+
+def _kernel_stamped_socket(url: str) -> socket.socket:
+    """A UDP socket on the bus's group and port that gets each packet's kernel receive time."""
+    group, port = url.split("//", 1)[1].split("?", 1)[0].split(":")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+    sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    sock.bind(("", int(port)))
+    mreq = struct.pack("4s4s", socket.inet_aton(group), socket.inet_aton("0.0.0.0"))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+    return sock
+
+
 class _Listener:
-    """Stamps raw packets of the watched channels; decoding happens afterwards."""
+    """Stamps raw packets of the watched channels with the kernel's receive time; decoding happens afterwards.
+
+    On loopback the kernel stamps a multicast packet in the sender's ``sendto``, so a stamp is the
+    time the packet left its publisher (CLOCK_REALTIME [ns], one clock for every process), not the
+    time this listener got round to reading it: the listener's own scheduling is in no figure.
+    """
 
     def __init__(self, url: str) -> None:
-        self.lc = open_lcm(url)
+        self.sock = _kernel_stamped_socket(url)
         self.recording = False
         self.packets: dict[str, list[tuple[int, bytes]]] = {c: [] for c in WATCHED}
         self.seen: dict[str, int] = dict.fromkeys(WATCHED, 0)
-        for ch in WATCHED:
-            self.lc.subscribe(ch, self._on)
+        self._watched = {c.encode(): c for c in WATCHED}
 
-    def _on(self, channel: str, data: bytes) -> None:
-        t = time.monotonic_ns()
+    def _read_one(self) -> None:
+        data, anc, _flags, _addr = self.sock.recvmsg(1 << 16, socket.CMSG_SPACE(16))
+        t = next((int.from_bytes(d[:8], "little", signed=True) * 1_000_000_000 +
+                  int.from_bytes(d[8:16], "little", signed=True)
+                  for lvl, typ, d in anc if lvl == socket.SOL_SOCKET and typ == _SO_TIMESTAMPNS), time.time_ns())
+        if len(data) < 9 or struct.unpack_from(">I", data)[0] != _LCM_SHORT_MAGIC:
+            return  # a fragmented (large) message: no watched channel is that big
+        end = data.index(b"\0", 8)
+        channel = self._watched.get(data[8:end])
+        if channel is None:
+            return
         self.seen[channel] += 1
         if self.recording:
-            self.packets[channel].append((t, bytes(data)))
+            self.packets[channel].append((t, data[end + 1:]))
+
+    def poll(self, timeout_s: float) -> None:
+        """Read what arrived, waiting at most ``timeout_s`` for the first packet."""
+        ready, _, _ = select.select([self.sock], [], [], timeout_s)
+        while ready:
+            self._read_one()
+            ready, _, _ = select.select([self.sock], [], [], 0.0)
 
     def spin(self, seconds: float, until: Any = None) -> bool:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.lc.handle_timeout(50)
+            self.poll(0.05)
             if until is not None and until():
                 return True
         return until is None
@@ -166,7 +207,7 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
     procs: list[subprocess.Popen[bytes]] = []
     peaks: dict[str, int] = {}
     names = ("rt_controller", "robot")
-    listener_policy: tuple[int, int] | None = None
+    steal0 = _steal_ticks()
     try:
         procs.append(subprocess.Popen(controller_argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
         procs.append(subprocess.Popen(robot_argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
@@ -177,14 +218,12 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
         if not ok or any(p.poll() is not None for p in procs):
             raise RuntimeError(f"loop did not start: {[p.poll() for p in procs]}, seen {listener.seen}")
         listener.spin(warmup_s)
-        if rt:
-            listener_policy = _listener_fifo()
         listener.recording = True
         t0 = time.monotonic()
         end = t0 + seconds
         next_sample = t0
         while time.monotonic() < end:
-            listener.lc.handle_timeout(50)
+            listener.poll(0.05)
             if time.monotonic() >= next_sample:  # cheap: a few reads per second
                 for name, p in zip(names, procs, strict=True):
                     hwm = vm_kb(p.pid).get("VmHWM")
@@ -195,10 +234,8 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
         wall = time.monotonic() - t0
         exited = [p.poll() for p in procs]
     finally:
-        if rt and listener_policy is not None:
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, listener_policy[0], os.sched_param(listener_policy[1]))
         _stop(procs)
+        listener.sock.close()
     pk = listener.packets
     states = _decode_all(pk[channels.ROBOT_STATE], channels.ROBOT_STATE)
     commands = _decode_all(pk[channels.JOINT_COMMAND], channels.JOINT_COMMAND)
@@ -217,17 +254,16 @@ def _run(robot_argv: list[str], controller_argv: list[str], seconds: float, warm
         "controller_overruns_during_window": (overruns[-1] - overruns[0]) if overruns else None,
         "faulted_status_ticks": sum(bool(s.fault_reason) for _, s in statuses),
         "peak_rss_mb": {n: kb / 1024 for n, kb in peaks.items()},
+        "vcpu_steal_s": (_steal_ticks() - steal0) / os.sysconf("SC_CLK_TCK"),
+        "load_average": list(os.getloadavg()),
     }
 
 
-def _listener_fifo(priority: int = 60) -> tuple[int, int] | None:
-    """Raise this process to SCHED_FIFO; returns the (policy, priority) to restore, None if refused."""
-    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError:
-        return None
-    return before
+def _steal_ticks() -> int:
+    """Jiffies the hypervisor ran something else on this machine's vCPUs (/proc/stat ``steal``), 0 if unknown."""
+    with contextlib.suppress(OSError, IndexError, ValueError):
+        return int(Path("/proc/stat").read_text().split("\n", 1)[0].split()[8])
+    return 0
 
 
 def robot_argv(robot: str, lockstep: bool, duration_s: float = 0.0) -> list[str]:

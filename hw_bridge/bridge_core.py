@@ -29,6 +29,7 @@ the sending. Recipe of :meth:`BridgeCore.tick`:
 
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -45,7 +46,7 @@ from hw_bridge.waist_hold import WaistHold
 from hw_bridge.weight_ramp import BringUpState, WeightRamp
 from lcm_types import robot_state_t
 
-__all__ = ["BridgeCore", "TickInputs", "TickOutput"]
+__all__ = ["BridgeCore", "BridgeEvent", "TickInputs", "TickOutput"]
 
 _SEQ_REGRESSIONS_FOR_SECOND_PUBLISHER = 3
 _SEQ_REGRESSION_WINDOW_TICKS = 50
@@ -76,6 +77,30 @@ class TickInputs:
 
 
 @dataclass(frozen=True)
+class BridgeEvent:
+    """A change worth a log line, with its level (the node logs ``text`` at ``level``, never guesses it).
+
+    Attributes:
+        level: a :mod:`logging` level: ERROR for an emergency or a refusal, INFO otherwise.
+        text: the line.
+    """
+
+    level: int
+    text: str
+
+    @classmethod
+    def info(cls, text: str) -> BridgeEvent:
+        return cls(logging.INFO, text)
+
+    @classmethod
+    def error(cls, text: str) -> BridgeEvent:
+        return cls(logging.ERROR, text)
+
+    def __str__(self) -> str:
+        return self.text
+
+
+@dataclass(frozen=True)
 class TickOutput:
     """What the node does this tick.
 
@@ -83,14 +108,14 @@ class TickOutput:
         command: the sanitised command to send on ``rt/arm_sdk`` (and the grippers), or ``None``.
         weight: the arm_sdk weight for it (``None`` with no command).
         state: the ``robot_state_t`` to publish, or ``None`` before the first lowstate.
-        events: human-readable log lines of what changed this tick.
+        events: what changed this tick, each with the log level it deserves.
         waist: the waist hold to put in the command (constant from activation on), or ``None``.
     """
 
     command: JointCommand | None
     weight: float | None
     state: robot_state_t | None
-    events: tuple[str, ...] = ()
+    events: tuple[BridgeEvent, ...] = ()
     waist: WaistHold | None = None
 
 
@@ -154,7 +179,7 @@ class BridgeCore:
         self._tick += max(1, inputs.elapsed_ticks) if self._tick >= 0 else 1
         t = self._tick
         c = self.config
-        events: list[str] = []
+        events: list[BridgeEvent] = []
         # 1. inputs
         if inputs.reading is not None:
             self._reading, self._reading_tick = inputs.reading, t
@@ -178,10 +203,10 @@ class BridgeCore:
             if reason:
                 self.ramp.emergency(reason)
                 self.counters["emergency"] += 1
-                events.append(f"EMERGENCY ramp ({c.emergency_ramp_s:g} s): {reason}")
+                events.append(BridgeEvent.error(f"EMERGENCY ramp ({c.emergency_ramp_s:g} s): {reason}"))
         if inputs.stop and self.ramp.state in (BringUpState.RAMP_UP, BringUpState.ACTIVE):
             self.ramp.stop()
-            events.append(f"stop requested: ramping down ({c.ramp_down_s:g} s)")
+            events.append(BridgeEvent.info(f"stop requested: ramping down ({c.ramp_down_s:g} s)"))
         if inputs.stop:
             self._activate_pending = False
         if self._activate_pending and not lowstate_stale and self._reading is not None and not self._reading.fault_reason:
@@ -192,9 +217,10 @@ class BridgeCore:
                 if c.waist_hold and self._waist is None:  # latched once: the waist never moves
                     self._waist = WaistHold(q=self._reading.waist_q.copy(), kp=c.waist_kp, kd=c.waist_kd)
                 self._fresh = _Freshness(seq=self._fresh.seq)
-                events.append(f"activated: targets seeded from measured q, weight ramp up ({c.ramp_up_s:g} s)")
+                events.append(BridgeEvent.info(f"activated: targets seeded from measured q, weight ramp up ({c.ramp_up_s:g} s)"))
             elif self.ramp.latched_reason:
-                events.append(f"activation refused: latched after emergency ({self.ramp.latched_reason}); restart the bridge")
+                events.append(BridgeEvent.error(f"activation refused: latched after emergency "
+                                                f"({self.ramp.latched_reason}); restart the bridge"))
             self._activate_pending = False
         # 3. target by state and the stale-command policy
         target = self._choose_target(t, events)
@@ -203,7 +229,7 @@ class BridgeCore:
         if target is not None and self._q_prev is not None:
             result = sanitise(target, self._q_prev, self.limits, self.gripper_limits, c)
             if result.command is None:  # only the bridge's own targets get here; they are finite
-                events.append(f"internal target refused: {result.refused_reason}")
+                events.append(BridgeEvent.error(f"internal target refused: {result.refused_reason}"))
             else:
                 command = result.command
                 for name in result.clamped:
@@ -212,7 +238,7 @@ class BridgeCore:
         before = self.ramp.state
         weight = self.ramp.step()
         if self.ramp.state is not before:
-            events.append(f"state {before.value} -> {self.ramp.state.value}")
+            events.append(BridgeEvent.info(f"state {before.value} -> {self.ramp.state.value}"))
         if weight is None or command is None:
             weight, command = None, None
         else:
@@ -224,7 +250,7 @@ class BridgeCore:
         return TickOutput(command=command, weight=weight, state=self._state_message(lowstate_stale, t), events=tuple(events),
                           waist=self._waist if command is not None else None)
 
-    def _take_command(self, cmd: JointCommand, t: int, events: list[str]) -> None:
+    def _take_command(self, cmd: JointCommand, t: int, events: list[BridgeEvent]) -> None:
         f = self._fresh
         if t - f.last_regression_tick > _SEQ_REGRESSION_WINDOW_TICKS:
             f.seq_regressions = 0
@@ -232,22 +258,23 @@ class BridgeCore:
             self.counters["rejected_seq"] += 1
             f.seq_regressions += 1
             f.last_regression_tick = t
-            events.append(f"command seq {cmd.seq} <= last {f.seq}: ignored (restarted controller or a second publisher?)")
+            events.append(BridgeEvent.info(f"command seq {cmd.seq} <= last {f.seq}: ignored (restarted controller "
+                                           f"or a second publisher?)"))
             if f.seq_regressions >= _SEQ_REGRESSIONS_FOR_SECOND_PUBLISHER and self.ramp.state in (
                     BringUpState.RAMP_UP, BringUpState.ACTIVE):
                 self.ramp.stop()
-                events.append("second G1_COMMAND publisher suspected: ramping down")
+                events.append(BridgeEvent.info("second G1_COMMAND publisher suspected: ramping down"))
             return
         probe = sanitise(cmd, cmd.q_des if np.all(np.isfinite(cmd.q_des)) else np.zeros(NUM_ARM_JOINTS), self.limits,
                          self.gripper_limits, self.config)
         if probe.command is None:
             self.counters["refused"] += 1
             self.last_refusal = probe.refused_reason
-            events.append(f"command seq {cmd.seq} refused: {probe.refused_reason}")
+            events.append(BridgeEvent.error(f"command seq {cmd.seq} refused: {probe.refused_reason}"))
             return
         f.command, f.tick, f.seq, f.held_announced = cmd, t, cmd.seq, False
 
-    def _choose_target(self, t: int, events: list[str]) -> JointCommand | None:
+    def _choose_target(self, t: int, events: list[BridgeEvent]) -> JointCommand | None:
         state = self.ramp.state
         f = self._fresh
         if state in (BringUpState.INACTIVE, BringUpState.RELEASED):
@@ -260,13 +287,15 @@ class BridgeCore:
         if age > self.config.command_release_ticks:
             self.ramp.stop()
             self.counters["stale_release"] += 1
-            events.append(f"controller stale for {age} ticks (> {self.config.command_release_ticks}): releasing (ramp down)")
+            events.append(BridgeEvent.info(f"controller stale for {age} ticks (> "
+                                           f"{self.config.command_release_ticks}): releasing (ramp down)"))
             return self._last_sent.held() if self._last_sent is not None else f.command.held()
         if age > self.config.command_hold_ticks:
             if not f.held_announced:
                 f.held_announced = True
                 self.counters["stale_hold"] += 1
-                events.append(f"controller stale for {age} ticks (> {self.config.command_hold_ticks}): holding the last target")
+                events.append(BridgeEvent.info(f"controller stale for {age} ticks (> "
+                                               f"{self.config.command_hold_ticks}): holding the last target"))
             return f.command.held()
         return f.command
 

@@ -23,19 +23,21 @@ switches to the emergency ramp (0.5 s). The process never just stops sending at 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from g1_description.joint_command import JointCommand
 from g1_description.robot import CONTROL_PERIOD_S
-from hw_bridge.bridge_core import BridgeCore, TickInputs
+from hw_bridge.bridge_core import BridgeCore, TickInputs, TickOutput
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
 from hw_bridge.dds_link import DdsLink
@@ -52,12 +54,13 @@ from hw_bridge.weight_ramp import BringUpState
 from lcm_types import channels, robot_state_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
+from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from lcm_types.text_limits import RateLimitedLog
 
-__all__ = ["BridgeOptions", "run_bridge"]
+__all__ = ["BridgeOptions", "HwBridgeNode", "run_bridge"]
 
 log = logging.getLogger("hw_bridge")
 _rl = RateLimitedLog(log)  # bad input is logged at most once a second per kind, with a count
@@ -116,8 +119,331 @@ def _describe(cmd: JointCommand, weight: float, state: str, crc: int) -> str:
     return f"state={state} weight={weight:.3f} q_des L={q[:7]} R={q[7:]} kp0={cmd.kp[0]:g} crc=0x{crc:08x}"
 
 
+@dataclass
+class _RunState:
+    """The loop's own counters and latches (what the old closures kept in cells)."""
+
+    k: int = 0  # tick index on the deadline schedule (skipped deadlines included)
+    k_prev: int = -1  # tick index of the previous update (-1: none yet, the first tick activates)
+    loops: int = 0  # loop iterations run
+    stop_sent: bool = False
+    emergency_sent: bool = False
+    internal_error: str = ""  # an exception of the previous iteration, turned into the emergency ramp
+    consecutive_errors: int = 0
+    max_weight_step: float = 0.0
+    last_weight: float = 0.0
+    exit_code: int = 0
+
+
+class HwBridgeNode:
+    """The hardware bridge as read -> update -> write on a deadline loop (ros2_control's hardware interface).
+
+    A context manager: the LCM subscriptions, the gripper transport and the record file are closed
+    on every way out (a normal release, an emergency, a refused start, an exception).
+
+    Args:
+        opts: process options.
+
+    Raises:
+        DdsUnavailableError: the DDS domain could not be opened (nothing stays open).
+    """
+
+    def __init__(self, opts: BridgeOptions) -> None:
+        self.opts, self.cfg = opts, opts.config
+        self.summary: dict[str, Any] = {"dry_run": self.cfg.dry_run, "interface": opts.network_interface,
+                                        "domain_id": opts.domain_id}
+        self._resources = contextlib.ExitStack()
+        try:
+            self._open()
+        except BaseException:
+            self._resources.close()
+            raise
+
+    def _open(self) -> None:
+        opts = self.opts
+        self.lc = open_lcm()
+        self.obs, self._starting = StartupObservations(), True
+        self.contract_errors = self.crc_bad = 0
+        # A second publisher of G1_COMMAND (our input) or of G1_STATE (our output, which we hear back on
+        # the bus) at any time, not only in the start-up window: the shared seq-stream watch.
+        self.command_watch = PublisherWatch(channels.JOINT_COMMAND)
+        self.state_watch = PublisherWatch(channels.ROBOT_STATE)
+        self._pending: JointCommand | None = None
+        for channel, handler in ((channels.JOINT_COMMAND, self._on_command), (channels.ROBOT_STATE, self._on_state)):
+            self._resources.callback(self.lc.unsubscribe, self.lc.subscribe(channel, handler))
+        self.dds = DdsLink(opts.domain_id, opts.network_interface)
+        self.reader = self.dds.lowstate_reader(depth=4)
+        self.grippers = _open_grippers(opts, self.dds)
+        if self.grippers is not None:
+            self._resources.callback(self.grippers.close)
+        self.record = self._resources.enter_context(opts.record_path.open("w")) if opts.record_path else None
+        self.newest_low: Any = None
+        self.core: BridgeCore | None = None
+        self.writer: Any = None
+        self.source = robot_state_t.SOURCE_HARDWARE
+        self.loop = DeadlineLoop(self.cfg.period_s, spin_s=opts.realtime.loop_spin_s())
+        self.run_state = _RunState()
+        self._gc = GcBetweenTicks(False)
+        self._signals: _Signals | None = None
+
+    def close(self) -> None:
+        """Close the record file, the gripper transport and the LCM subscriptions (idempotent)."""
+        self._resources.close()
+
+    def __enter__(self) -> HwBridgeNode:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    # -- bus input (LCM callbacks) -------------------------------------------------------------------
+    def _on_command(self, _channel: str, data: bytes) -> None:
+        try:
+            msg = decode(channels.JOINT_COMMAND, data)
+        except ContractError as exc:
+            self.contract_errors += 1
+            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: %s", exc)
+            return
+        if self._starting:
+            self.obs.note_command_seq(msg.seq)
+        kind = state_plausibility(msg.q_des, msg.dq_des)
+        if kind == "implausible":  # random bytes that decoded: not a publisher, never a command
+            self.contract_errors += 1
+            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: a target beyond any G1 arm joint")
+            return
+        if kind == "finite":  # a non-finite one goes on to the sanitiser, which refuses it with the reason
+            seen = self.command_watch.observe(msg.seq, bytes(data))
+            if seen.duplicate:
+                return
+        if self.command_watch.second_publisher:
+            return
+        self._pending = JointCommand.from_lcm(msg)
+
+    def _on_state(self, _channel: str, data: bytes) -> None:
+        if self._starting:
+            try:
+                self.obs.note_robot_state(decode(channels.ROBOT_STATE, data).source)
+            except ContractError:
+                self.obs.note_robot_state(-1)
+            return
+        try:  # only a state that decodes is some publisher's: garbage cannot fake a second one
+            msg = decode(channels.ROBOT_STATE, data)
+        except ContractError as exc:
+            _rl.log(logging.WARNING, "state rejected", "G1_STATE (not ours) rejected: %s", exc)
+            return
+        if state_plausibility(msg.q, msg.dq) == "finite":  # random bytes that decode are not a publisher
+            self.state_watch.observe(msg.seq, bytes(data))
+
+    def _drain_lcm(self, timeout_s: float) -> None:
+        end = time.monotonic() + max(0.0, timeout_s)
+        while handle_until(self.lc, end) or time.monotonic() < end:
+            pass
+
+    def _take_lowstate(self) -> Any:
+        # The robot sends 500 Hz: only the newest sample with a valid CRC is used, so the CRC (about
+        # 0.2 ms in Python) is checked from the newest backwards, usually once per tick.
+        for sample in reversed(DdsLink.take_valid(self.reader)):
+            if self.cfg.check_lowstate_crc and not lowstate_crc_ok(sample):
+                self.crc_bad += 1
+                continue
+            self.newest_low = sample
+            return sample
+        return None
+
+    # -- start-up ----------------------------------------------------------------------------------
+    def start_up(self) -> None:
+        """Start-up window (single-writer rule), first lowstate, first gripper state; then the core.
+
+        Raises:
+            SingleWriterError, NoLowStateError, NoGripperStateError: nothing was sent; the summary says why.
+        """
+        cfg, opts = self.cfg, self.opts
+        log.info("start-up: listening %.1f s on DDS domain %d via %s and on LCM for other writers",
+                 cfg.startup_window_s, opts.domain_id, opts.network_interface)
+        self._listen(cfg.startup_window_s)
+        self.obs.arm_sdk_writers = self.dds.foreign_writers(ARM_SDK_TOPIC)
+        self.obs.lowcmd_writers = self.dds.foreign_writers(LOWCMD_TOPIC)
+        self._starting = False  # from now on our own states come back; a foreign publisher shows as a second stream
+        for warning in self.obs.warnings():
+            log.warning(warning)
+        verdict = self._single_writer_verdict()
+        if verdict:
+            self._refuse("single_writer", verdict, SingleWriterError(f"refusing to start: {verdict}"))
+        self._listen(opts.lowstate_wait_s, until=lambda: self.newest_low is not None)
+        if self.newest_low is None:
+            reason = (f"no rt/lowstate on DDS domain {opts.domain_id} via {opts.network_interface!r} within "
+                      f"{cfg.startup_window_s + opts.lowstate_wait_s:.1f} s: check the interface (ip addr: same subnet "
+                      "as the robot, 192.168.123.x) and the cyclonedds version (a G1 needs 0.10.x)")
+            self._refuse("no_lowstate", reason, NoLowStateError(reason))
+        if isinstance(self.grippers, Dex1Grippers):
+            try:
+                self.grippers.wait_for_state()
+            except HwBridgeError as exc:
+                self._refuse("no_gripper_state", str(exc), exc)
+        self._activate_core()
+
+    def _listen(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end and not (until is not None and until()):
+            self._drain_lcm(CONTROL_PERIOD_S)
+            self._take_lowstate()
+
+    def _single_writer_verdict(self) -> str:
+        verdict = self.obs.verdict()
+        if isinstance(self.grippers, Dex1Grippers) and not verdict:
+            dex1_writers = [w for t in DEX1_CMD_TOPICS for w in self.dds.foreign_writers(t)]
+            if dex1_writers:  # e.g. xr_teleoperate still running: two writers would fight over the grippers
+                verdict = f"another writer of rt/dex1/*/cmd: {', '.join(sorted(set(dex1_writers)))}"
+        return verdict
+
+    def _refuse(self, exit_kind: str, reason: str, exc: Exception) -> NoReturn:
+        self.summary.update(exit=exit_kind, reason=reason)
+        _write_summary(self.opts.summary_path, self.summary)
+        raise exc
+
+    def _activate_core(self) -> None:
+        cfg, opts, grippers = self.cfg, self.opts, self.grippers
+        emulated = int(self.newest_low.reserve[0]) == EMULATED_G1_MARK
+        self.source = robot_state_t.SOURCE_EMULATED_G1 if emulated else robot_state_t.SOURCE_HARDWARE
+        timeout = opts.grippers.state_timeout_ticks if grippers is not None and opts.grippers else 0
+        self.core = BridgeCore(config=cfg, limits=arm_limits_from_model(), gripper_limits=_gripper_limits(),
+                               source=self.source, gripper_timeout_ticks=timeout,
+                               gripper_state_label=grippers.state_label if grippers is not None else "")
+        self.writer = None if cfg.dry_run else self.dds.arm_sdk_writer()
+        log.info("%s; %s G1; speed scale %g; %s", "DRY RUN: rt/arm_sdk writer NOT created, nothing is sent"
+                 if cfg.dry_run else "rt/arm_sdk writer created", "emulated" if emulated else "real", cfg.speed_scale,
+                 grippers.description if grippers is not None else "no grippers (--gripper none)")
+        self._signals = _Signals()
+        self._gc = GcBetweenTicks(apply_realtime(opts.realtime, "hw_bridge").gc_frozen)
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def run(self) -> int:
+        """Start up, then read -> update -> write every period until released; return the exit code.
+
+        Returns:
+            0 after a normal stop and release; 1 when it ended released after an emergency.
+
+        Raises:
+            SingleWriterError, NoLowStateError, NoGripperStateError: refused to start (nothing was sent).
+        """
+        self.start_up()
+        r = self.run_state
+        self.loop.start()
+        while True:
+            try:
+                self.write(self.update(self.read()))
+                if self._finished():
+                    break
+            except Exception as exc:  # never die at weight > 0: turn an unexpected error into the emergency ramp
+                r.consecutive_errors += 1
+                r.internal_error = f"internal error in the bridge loop: {exc!r}"
+                log.exception("tick %d: %s", r.k, r.internal_error)
+                if r.consecutive_errors > _MAX_CONSECUTIVE_ERRORS:
+                    raise
+            else:
+                r.consecutive_errors = 0
+            r.loops += 1
+            self._gc.collect()
+            self.loop.next()  # an overrun: this tick's work ended after the next deadline (missed ones skipped)
+            r.k = self.loop.k
+            self.loop.wait(lc=self.lc)  # G1_COMMANDs are taken in while waiting
+        self._exit_summary()
+        return r.exit_code
+
+    def read(self) -> TickInputs:
+        """This tick's inputs: the newest lowstate and command, gripper states, stop and emergency requests."""
+        r, signals = self.run_state, self._signals
+        assert signals is not None, "read() before start_up()"
+        reading_msg = self._take_lowstate()
+        if reading_msg is None and r.k_prev < 0:
+            reading_msg = self.newest_low  # the start-up window's sample: activate on the first tick
+        reading = arm_reading(reading_msg, self.cfg.fault_motorstate_mask) if reading_msg is not None else None
+        command, self._pending = self._pending, None
+        gripper_states = _poll_grippers(self.grippers)
+        emergency, r.internal_error = r.internal_error, ""
+        emergency = emergency or self.command_watch.second_publisher or self.state_watch.second_publisher
+        if self.writer is not None and r.loops % _WRITER_CHECK_EVERY_TICKS == 0:
+            others = self.dds.foreign_writers(ARM_SDK_TOPIC)
+            if others:
+                emergency = f"second rt/arm_sdk writer appeared: {', '.join(others)}"
+        stop = (signals.count >= 1 or (self.opts.max_ticks > 0 and r.k >= self.opts.max_ticks)) and not r.stop_sent
+        if signals.count >= 2 and not r.emergency_sent:
+            emergency, r.emergency_sent = "operator: second stop signal", True
+        r.stop_sent = r.stop_sent or bool(stop)
+        return TickInputs(reading=reading, command=command, grippers=gripper_states,  # type: ignore[arg-type]
+                          activate=(r.k_prev < 0), stop=bool(stop), emergency=emergency, elapsed_ticks=r.k - r.k_prev)
+
+    def update(self, inputs: TickInputs) -> TickOutput:
+        """The pure bridge state machine (:class:`BridgeCore`): ramp, freshness, sanitiser."""
+        assert self.core is not None, "update() before start_up()"
+        out = self.core.tick(inputs)
+        self.run_state.k_prev = self.run_state.k
+        return out
+
+    def write(self, out: TickOutput) -> None:
+        """G1_STATE first (the controller answers while the DDS writes run), events, rt/arm_sdk, grippers."""
+        r, core = self.run_state, self.core
+        assert core is not None
+        if out.state is not None:
+            self.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, out.state))
+        for event in out.events:
+            log.log(event.level, "tick %d: %s", r.k, event.text)
+        if out.command is not None and out.weight is not None:
+            self._send(out.command, out.weight, out)
+        if r.loops % self.opts.log_every_ticks == 0:
+            log.info("tick %d: %s weight %.3f, sent %d, refused %d, clamps %s", r.k, core.ramp.state.value,
+                     core.ramp.weight, core.counters["sent"], core.counters["refused"],
+                     {n: v for n, v in core.counters.items() if n.startswith("clamp_")})
+
+    def _send(self, command: JointCommand, weight: float, out: TickOutput) -> None:
+        r, core = self.run_state, self.core
+        assert core is not None
+        msg = arm_sdk_lowcmd(command, weight, self.newest_low.mode_machine, out.waist)
+        r.max_weight_step = max(r.max_weight_step, abs(weight - r.last_weight))
+        r.last_weight = weight
+        level = logging.INFO if r.loops % self.opts.log_every_ticks == 0 else logging.DEBUG
+        if self.writer is not None:
+            self.writer.write(msg)
+            gripper_lines = _send_grippers(self.grippers, command)
+        else:
+            log.log(level, "DRY RUN would send rt/arm_sdk: %s", _describe(command, weight, core.ramp.state.value, msg.crc))
+            # Only the Dex1 backend describes itself without sending (its writers do not exist).
+            gripper_lines = _send_grippers(self.grippers, command) if isinstance(self.grippers, Dex1Grippers) else []
+            for line in gripper_lines:
+                log.log(level, "DRY RUN would send %s", line)
+        if self.record is not None:
+            self.record.write(json.dumps({
+                "tick": r.k, "state": core.ramp.state.value, "weight": weight, "crc": int(msg.crc), "seq": command.seq,
+                "q_des": command.q_des.tolist(), "gripper_q_des": command.gripper_q_des.tolist(),
+                "gripper_effort_max": command.gripper_effort_max.tolist(), "gripper": gripper_lines,
+                "dry_run": self.cfg.dry_run}) + "\n")
+
+    def _finished(self) -> bool:
+        r, ramp = self.run_state, self.core.ramp if self.core is not None else None
+        assert ramp is not None
+        if ramp.state is BringUpState.RELEASED and (r.stop_sent or ramp.latched_reason):
+            if ramp.latched_reason and not r.stop_sent and not self.opts.max_ticks:
+                return False  # stay up after an emergency: keep publishing the state until the operator stops us
+            r.exit_code = 1 if ramp.latched_reason else 0
+            return True
+        return ramp.state is BringUpState.INACTIVE and r.stop_sent
+
+    def _exit_summary(self) -> None:
+        r, core, grippers = self.run_state, self.core, self.grippers
+        assert core is not None
+        self.summary.update(
+            exit="released" if r.exit_code == 0 else "emergency", ticks=r.k, overruns=self.loop.stats.overruns,
+            final_state=core.ramp.state.value, latched_reason=core.ramp.latched_reason, counters=dict(core.counters),
+            last_refusal=core.last_refusal, lowstate_crc_bad=self.crc_bad, contract_errors=self.contract_errors,
+            max_weight_step=r.max_weight_step, source=self.source, gripper=_gripper_kind(grippers),
+            gripper_samples=list(grippers.samples) if isinstance(grippers, Dex1Grippers) else None,
+            deadline_loop=self.loop.stats.summary())
+        _write_summary(self.opts.summary_path, self.summary)
+        log.info("exit: %s", json.dumps(self.summary))
+
+
 def run_bridge(opts: BridgeOptions) -> int:
-    """Run the bridge until stopped; return the exit code.
+    """Run the bridge until stopped (:class:`HwBridgeNode`); every resource is closed on the way out.
 
     Returns:
         0 after a normal stop and release; 1 when it ended released after an emergency.
@@ -128,246 +454,16 @@ def run_bridge(opts: BridgeOptions) -> int:
         NoGripperStateError: the Dex1-1 backend got no ``rt/dex1/*/state`` (nothing was sent).
         DdsUnavailableError: the DDS domain could not be opened.
     """
-    cfg = opts.config
-    summary: dict[str, Any] = {"dry_run": cfg.dry_run, "interface": opts.network_interface, "domain_id": opts.domain_id}
-    lc = open_lcm()
-    pending: dict[str, Any] = {"command": None}
-    obs = StartupObservations()
-    starting = True
-    contract_errors = 0
+    with HwBridgeNode(opts) as node:
+        return node.run()
 
-    # A second publisher of G1_COMMAND (our input) or of G1_STATE (our output, which we hear back on
-    # the bus) at any time, not only in the start-up window: the shared seq-stream watch.
-    command_watch = PublisherWatch(channels.JOINT_COMMAND)
-    state_watch = PublisherWatch(channels.ROBOT_STATE)
 
-    def on_command(channel: str, data: bytes) -> None:
-        nonlocal contract_errors
-        try:
-            msg = decode(channels.JOINT_COMMAND, data)
-        except ContractError as exc:
-            contract_errors += 1
-            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: %s", exc)
-            return
-        if starting:
-            obs.note_command_seq(msg.seq)
-        kind = state_plausibility(msg.q_des, msg.dq_des)
-        if kind == "implausible":  # random bytes that decoded: not a publisher, never a command
-            contract_errors += 1
-            _rl.log(logging.ERROR, "command rejected", "G1_COMMAND rejected: a target beyond any G1 arm joint")
-            return
-        if kind == "finite":  # a non-finite one goes on to the sanitiser, which refuses it with the reason
-            seen = command_watch.observe(msg.seq, bytes(data))
-            if seen.duplicate:
-                return
-        if command_watch.second_publisher:
-            return
-        pending["command"] = JointCommand.from_lcm(msg)
-
-    def on_state(channel: str, data: bytes) -> None:
-        if starting:
-            try:
-                obs.note_robot_state(decode(channels.ROBOT_STATE, data).source)
-            except ContractError:
-                obs.note_robot_state(-1)
-            return
-        try:  # only a state that decodes is some publisher's: garbage cannot fake a second one
-            msg = decode(channels.ROBOT_STATE, data)
-        except ContractError as exc:
-            _rl.log(logging.WARNING, "state rejected", "G1_STATE (not ours) rejected: %s", exc)
-            return
-        if state_plausibility(msg.q, msg.dq) == "finite":  # random bytes that decode are not a publisher
-            state_watch.observe(msg.seq, bytes(data))
-
-    lc.subscribe(channels.JOINT_COMMAND, on_command)
-    state_sub = lc.subscribe(channels.ROBOT_STATE, on_state)
-    dds = DdsLink(opts.domain_id, opts.network_interface)
-    reader = dds.lowstate_reader(depth=4)
-    grippers: GripperBackend | None = None
+def _open_grippers(opts: BridgeOptions, dds: DdsLink) -> GripperBackend | None:
     if isinstance(opts.grippers, GripperCanConfig):
-        grippers = GripperBus(opts.grippers)
-    elif isinstance(opts.grippers, Dex1Config):
-        grippers = Dex1Grippers(dds, opts.grippers, dry_run=cfg.dry_run)
-    record = opts.record_path.open("w") if opts.record_path else None
-
-    def drain_lcm(timeout_s: float) -> None:
-        end = time.monotonic() + max(0.0, timeout_s)
-        while handle_until(lc, end) or time.monotonic() < end:
-            pass
-
-    newest_low: list[Any] = [None]
-    crc_bad = 0
-
-    def take_lowstate() -> Any:
-        nonlocal crc_bad
-        got = None
-        # The robot sends 500 Hz: only the newest sample with a valid CRC is used, so the CRC (about
-        # 0.2 ms in Python) is checked from the newest backwards, usually once per tick.
-        for sample in reversed(DdsLink.take_valid(reader)):
-            if cfg.check_lowstate_crc and not lowstate_crc_ok(sample):
-                crc_bad += 1
-                continue
-            got = sample
-            break
-        if got is not None:
-            newest_low[0] = got
-        return got
-
-    # Start-up window: the single-writer rule (hw_bridge.single_writer) and the first lowstate.
-    log.info("start-up: listening %.1f s on DDS domain %d via %s and on LCM for other writers", cfg.startup_window_s,
-             opts.domain_id, opts.network_interface)
-    t_end = time.monotonic() + cfg.startup_window_s
-    while time.monotonic() < t_end:
-        drain_lcm(CONTROL_PERIOD_S)
-        take_lowstate()
-    obs.arm_sdk_writers = dds.foreign_writers(ARM_SDK_TOPIC)
-    obs.lowcmd_writers = dds.foreign_writers(LOWCMD_TOPIC)
-    starting = False
-    del state_sub  # kept: after the window our own states come back, a foreign publisher shows as a second stream
-    for warning in obs.warnings():
-        log.warning(warning)
-    verdict = obs.verdict()
-    if isinstance(grippers, Dex1Grippers) and not verdict:
-        dex1_writers = [w for t in DEX1_CMD_TOPICS for w in dds.foreign_writers(t)]
-        if dex1_writers:  # e.g. xr_teleoperate still running: two writers would fight over the grippers
-            verdict = f"another writer of rt/dex1/*/cmd: {', '.join(sorted(set(dex1_writers)))}"
-    if verdict:
-        summary.update(exit="single_writer", reason=verdict)
-        _write_summary(opts.summary_path, summary)
-        raise SingleWriterError(f"refusing to start: {verdict}")
-    t_end = time.monotonic() + opts.lowstate_wait_s
-    while newest_low[0] is None and time.monotonic() < t_end:
-        drain_lcm(CONTROL_PERIOD_S)
-        take_lowstate()
-    if newest_low[0] is None:
-        reason = (f"no rt/lowstate on DDS domain {opts.domain_id} via {opts.network_interface!r} within "
-                  f"{cfg.startup_window_s + opts.lowstate_wait_s:.1f} s: check the interface (ip addr: same subnet as "
-                  "the robot, 192.168.123.x) and the cyclonedds version (a G1 needs 0.10.x)")
-        summary.update(exit="no_lowstate", reason=reason)
-        _write_summary(opts.summary_path, summary)
-        raise NoLowStateError(reason)
-    if isinstance(grippers, Dex1Grippers):
-        try:
-            grippers.wait_for_state()
-        except HwBridgeError as exc:
-            summary.update(exit="no_gripper_state", reason=str(exc))
-            _write_summary(opts.summary_path, summary)
-            raise
-    emulated = int(newest_low[0].reserve[0]) == EMULATED_G1_MARK
-    source = robot_state_t.SOURCE_EMULATED_G1 if emulated else robot_state_t.SOURCE_HARDWARE
-    core = BridgeCore(config=cfg, limits=arm_limits_from_model(), gripper_limits=_gripper_limits(), source=source,
-                      gripper_timeout_ticks=opts.grippers.state_timeout_ticks if grippers is not None and opts.grippers else 0,
-                      gripper_state_label=grippers.state_label if grippers is not None else "")
-    writer = None if cfg.dry_run else dds.arm_sdk_writer()
-    log.info("%s; %s G1; speed scale %g; %s", "DRY RUN: rt/arm_sdk writer NOT created, nothing is sent" if cfg.dry_run
-             else "rt/arm_sdk writer created", "emulated" if emulated else "real", cfg.speed_scale,
-             grippers.description if grippers is not None else "no grippers (--gripper none)")
-    signals = _Signals()
-    period = cfg.period_s
-    gc_idle = GcBetweenTicks(apply_realtime(opts.realtime, "hw_bridge").gc_frozen)
-    t0 = time.monotonic()
-    overruns = 0
-    max_weight_step = 0.0
-    last_weight = 0.0
-    stop_sent = emergency_sent = False
-    k = 0
-    k_prev = -1
-    loops = 0
-    exit_code = 0
-    internal_error = ""
-    consecutive_errors = 0
-    while True:
-        try:
-            reading_msg = take_lowstate()
-            if reading_msg is None and k_prev < 0:
-                reading_msg = newest_low[0]  # the start-up window's sample: activate on the first tick
-            reading = arm_reading(reading_msg, cfg.fault_motorstate_mask) if reading_msg is not None else None
-            command, pending["command"] = pending["command"], None
-            gripper_states = _poll_grippers(grippers)
-            emergency, internal_error = internal_error, ""
-            emergency = emergency or command_watch.second_publisher or state_watch.second_publisher
-            if writer is not None and loops % _WRITER_CHECK_EVERY_TICKS == 0:
-                others = dds.foreign_writers(ARM_SDK_TOPIC)
-                if others:
-                    emergency = f"second rt/arm_sdk writer appeared: {', '.join(others)}"
-            stop = (signals.count >= 1 or (opts.max_ticks > 0 and k >= opts.max_ticks)) and not stop_sent
-            if signals.count >= 2 and not emergency_sent:
-                emergency, emergency_sent = "operator: second stop signal", True
-            stop_sent = stop_sent or bool(stop)
-            out = core.tick(TickInputs(reading=reading, command=command, grippers=gripper_states,  # type: ignore[arg-type]
-                                       activate=(k_prev < 0), stop=bool(stop), emergency=emergency,
-                                       elapsed_ticks=k - k_prev))
-            k_prev = k
-            if out.state is not None:  # first: the controller answers while the DDS writes below run
-                lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, out.state))
-            for event in out.events:
-                (log.error if "EMERGENCY" in event or "refused" in event else log.info)("tick %d: %s", k, event)
-            if out.command is not None and out.weight is not None:
-                msg = arm_sdk_lowcmd(out.command, out.weight, newest_low[0].mode_machine, out.waist)
-                max_weight_step = max(max_weight_step, abs(out.weight - last_weight))
-                last_weight = out.weight
-                level = logging.INFO if loops % opts.log_every_ticks == 0 else logging.DEBUG
-                if writer is not None:
-                    writer.write(msg)
-                    gripper_lines = _send_grippers(grippers, out.command)
-                else:
-                    log.log(level, "DRY RUN would send rt/arm_sdk: %s",
-                            _describe(out.command, out.weight, core.ramp.state.value, msg.crc))
-                    # Only the Dex1 backend describes itself without sending (its writers do not exist).
-                    gripper_lines = _send_grippers(grippers, out.command) if isinstance(grippers, Dex1Grippers) else []
-                    for line in gripper_lines:
-                        log.log(level, "DRY RUN would send %s", line)
-                if record is not None:
-                    record.write(json.dumps({"tick": k, "state": core.ramp.state.value, "weight": out.weight, "crc": int(msg.crc),
-                                             "seq": out.command.seq, "q_des": out.command.q_des.tolist(),
-                                             "gripper_q_des": out.command.gripper_q_des.tolist(),
-                                             "gripper_effort_max": out.command.gripper_effort_max.tolist(),
-                                             "gripper": gripper_lines, "dry_run": cfg.dry_run}) + "\n")
-            if loops % opts.log_every_ticks == 0:
-                log.info("tick %d: %s weight %.3f, sent %d, refused %d, clamps %s", k, core.ramp.state.value,
-                         core.ramp.weight, core.counters["sent"], core.counters["refused"],
-                         {n: v for n, v in core.counters.items() if n.startswith("clamp_")})
-            if core.ramp.state is BringUpState.RELEASED and (stop_sent or core.ramp.latched_reason):
-                if core.ramp.latched_reason and not stop_sent and not opts.max_ticks:
-                    pass  # stay up after an emergency: keep publishing the state until the operator stops us
-                else:
-                    exit_code = 1 if core.ramp.latched_reason else 0
-                    break
-            if core.ramp.state is BringUpState.INACTIVE and stop_sent:
-                break
-        except Exception as exc:  # never die at weight > 0: turn an unexpected error into the emergency ramp
-            consecutive_errors += 1
-            internal_error = f"internal error in the bridge loop: {exc!r}"
-            log.exception("tick %d: %s", k, internal_error)
-            if consecutive_errors > _MAX_CONSECUTIVE_ERRORS:
-                raise
-        else:
-            consecutive_errors = 0
-        k += 1
-        loops += 1
-        gc_idle.collect()
-        deadline = t0 + k * period
-        now = time.monotonic()
-        if now > deadline:
-            overruns += 1
-            missed = int((now - deadline) // period)
-            if missed:
-                k += missed  # skip the missed ticks instead of bursting
-                deadline = t0 + k * period
-        drain_lcm(deadline - time.monotonic())
-    if record is not None:
-        record.close()
-    if grippers is not None:
-        grippers.close()
-    summary.update(exit="released" if exit_code == 0 else "emergency", ticks=k, overruns=overruns,
-                   final_state=core.ramp.state.value, latched_reason=core.ramp.latched_reason,
-                   counters=dict(core.counters), last_refusal=core.last_refusal, lowstate_crc_bad=crc_bad,
-                   contract_errors=contract_errors, max_weight_step=max_weight_step, source=source,
-                   gripper=_gripper_kind(grippers),
-                   gripper_samples=list(grippers.samples) if isinstance(grippers, Dex1Grippers) else None)
-    _write_summary(opts.summary_path, summary)
-    log.info("exit: %s", json.dumps(summary))
-    return exit_code
+        return GripperBus(opts.grippers)
+    if isinstance(opts.grippers, Dex1Config):
+        return Dex1Grippers(dds, opts.grippers, dry_run=opts.config.dry_run)
+    return None
 
 
 def _poll_grippers(grippers: GripperBackend | None) -> tuple[Any, Any]:

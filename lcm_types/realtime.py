@@ -58,6 +58,8 @@ class RealtimeConfig:
         cpus: cores to pin the process to; empty = leave the affinity alone.
         lock_memory: mlockall current and future pages (as they are touched).
         freeze_gc: gc.freeze() + gc.disable() (collect with :class:`GcBetweenTicks`).
+        spin_s: [s] the loop busy-polls the bus this long around each deadline instead of blocking
+            (:mod:`lcm_types.deadline_loop`); the nodes spin only while real-time is enabled.
     """
 
     enabled: bool = True
@@ -65,12 +67,19 @@ class RealtimeConfig:
     cpus: tuple[int, ...] = ()
     lock_memory: bool = True
     freeze_gc: bool = True
+    spin_s: float = 0.0005
+
+    def loop_spin_s(self) -> float:
+        """[s] the spin a node's deadline loop uses: ``spin_s`` when enabled, else 0 (block)."""
+        return self.spin_s if self.enabled else 0.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.priority <= 99:
             raise ValueError(f"real-time priority must be in 1..99, got {self.priority}")
         if any(c < 0 for c in self.cpus):
             raise ValueError(f"cpu indices must be >= 0, got {self.cpus}")
+        if not 0.0 <= self.spin_s <= 0.005:
+            raise ValueError(f"spin must be in [0, 5] ms, got {self.spin_s * 1e3:g} ms")
 
 
 @dataclass
@@ -188,6 +197,8 @@ def add_realtime_arguments(parser: Any) -> None:
     parser.add_argument("--rt-priority", type=int, default=RealtimeConfig.priority,
                         help="SCHED_FIFO priority 1-99 (default %(default)s)")
     parser.add_argument("--rt-cpus", default="", help="comma-separated cores to pin to (default: leave as is)")
+    parser.add_argument("--rt-spin-us", type=float, default=RealtimeConfig.spin_s * 1e6,
+                        help="[us] busy-poll the bus this long around each loop deadline (default %(default)g; 0 = block)")
 
 
 def config_from_args(args: Any) -> RealtimeConfig:
@@ -197,4 +208,5 @@ def config_from_args(args: Any) -> RealtimeConfig:
         ValueError: a bad priority or core list.
     """
     cpus = tuple(int(c) for c in str(args.rt_cpus).split(",") if c.strip())
-    return RealtimeConfig(enabled=not args.no_rt, priority=int(args.rt_priority), cpus=cpus)
+    return RealtimeConfig(enabled=not args.no_rt, priority=int(args.rt_priority), cpus=cpus,
+                          spin_s=float(args.rt_spin_us) * 1e-6)

@@ -46,14 +46,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     # Lockstep is as fast as possible, not real time: at SCHED_FIFO a lockstep run would take the
     # cores from everything else on the machine (tests, evaluations, other users) until it ends.
-    rt = apply_realtime(replace(rt_config, enabled=rt_config.enabled and not args.lockstep), "rt_controller")
-    node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate, gc=GcBetweenTicks(rt.gc_frozen))
+    rt_config = replace(rt_config, enabled=rt_config.enabled and not args.lockstep)
+    rt = apply_realtime(rt_config, "rt_controller")
+    node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate, gc=GcBetweenTicks(rt.gc_frozen),
+                          spin_s=rt_config.loop_spin_s())
     node.install_signal_handlers()
     log.info("model %s; %s mode at %.3g Hz on %s", controller.model.source,
              "lockstep" if args.lockstep else "real-time", rate, bus_url(args.url))
     stats = node.run(max_ticks=args.ticks)
-    log.info("stopped after %d ticks, %d overruns, %d watchdog ticks", stats.ticks, stats.overruns,
-             stats.watchdog_ticks)
+    log.info("stopped after %d ticks, %d overruns, %d watchdog ticks%s", stats.ticks, stats.overruns,
+             stats.watchdog_ticks, f"; deadline loop: {node.loop.stats.summary()}" if node.loop else "")
     return 0
 
 

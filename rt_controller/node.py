@@ -49,6 +49,7 @@ import lcm
 from g1_description.robot import CONTROL_RATE_HZ
 from lcm_types import channels, controller_status_t, robot_state_t
 from lcm_types.codec import decode, encode, type_for_fingerprint
+from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.realtime import GcBetweenTicks, handle_until
 from rt_controller.controller import Controller, TickInputs, TickOutput
@@ -89,13 +90,18 @@ class ControllerNode:
             before the watchdog ticks without it.
         min_spacing: [periods] least time between two state-triggered ticks.
         gc: idle-time garbage collection (from :mod:`lcm_types.realtime`), ``None`` = Python's own.
+        drain_budget: [periods] longest drain of already-queued input before a tick.
+        lockstep_resend_s: [s] lockstep: a state that is not newer still triggers after this long.
+        spin_s: [s] real time: poll the bus without blocking this long either side of the time the
+            next state is expected (:mod:`lcm_types.deadline_loop`); 0 = always block.
     """
 
     def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = CONTROL_RATE_HZ,
                  watchdog_grace: float = 0.5, min_spacing: float = 0.5, gc: GcBetweenTicks | None = None,
-                 drain_budget: float = 0.25, lockstep_resend_s: float = 0.25) -> None:
-        if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0):
-            raise ValueError(f"need watchdog_grace > 0 and 0 <= min_spacing < 1, got {watchdog_grace}, {min_spacing}")
+                 drain_budget: float = 0.25, lockstep_resend_s: float = 0.25, spin_s: float = 0.0) -> None:
+        if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0 and 0.0 <= spin_s < 0.5 / rate_hz):
+            raise ValueError(f"need watchdog_grace > 0, 0 <= min_spacing < 1 and 0 <= spin_s < half a period, got "
+                             f"{watchdog_grace}, {min_spacing}, {spin_s}")
         self.controller, self.lc, self.lockstep, self.period = controller, lc, lockstep, 1.0 / rate_hz
         self.watchdog_grace, self.min_spacing = watchdog_grace, min_spacing
         self.gc = gc or GcBetweenTicks(False)
@@ -104,7 +110,8 @@ class ControllerNode:
         self._gains: list[bytes] = []
         self._tasks: list[bytes] = []
         self._state_ready = False
-        self.drain_budget, self.lockstep_resend_s = drain_budget, lockstep_resend_s
+        self.drain_budget, self.lockstep_resend_s, self.spin_s = drain_budget, lockstep_resend_s, spin_s
+        self.loop: DeadlineLoop | None = None  # the real-time schedule, once running
         self._trigger_seq = -1  # seq of the newest state that triggered a tick (or the controller accepted)
         self._last_tick_t = -math.inf  # time.monotonic() of the last tick
         self.stats_ignored_triggers = 0
@@ -221,33 +228,50 @@ class ControllerNode:
 
     def _run_realtime(self, max_ticks: int | None) -> None:
         """State-triggered ticks with a watchdog clock (see the module docstring)."""
+        loop = self.loop = DeadlineLoop(self.period, spin_s=self.spin_s)
+        loop.start()  # the first tick is due now: the first state triggers it at once
         tick = 0
-        last = time.monotonic() - self.period  # [s] when the previous tick ran (or was due)
         while not self.stop_event.is_set() and (max_ticks is None or tick < max_ticks):
-            earliest = last + self.min_spacing * self.period
-            watchdog = last + (1.0 + self.watchdog_grace) * self.period
-            while not self.stop_event.is_set():  # read until a state (not too early) or the watchdog
-                now = time.monotonic()
-                if self._state_ready and now >= earliest:
-                    break
-                if now >= watchdog:
-                    break
-                self._receive_until(earliest if self._state_ready else watchdog)
+            by_state = self._wait_for_trigger(loop)
             self._drain()  # whatever else is already queued goes into this tick too (within the budget)
             if self.stop_event.is_set():
                 break
-            start = time.monotonic()
-            by_state = self._state_ready
             if by_state:
-                last = start
-            else:  # watchdog: absolute deadlines one period apart from the last tick, never a burst
+                loop.rebase(time.monotonic())  # the state's arrival is this tick's deadline
+            else:  # the watchdog ticks on the schedule's own deadlines, one period apart, never a burst
                 self.stats.watchdog_ticks += 1
-                last = last + self.period * max(1, math.floor((start - last) / self.period))
             self._tick(tick)
-            if time.monotonic() - start > self.period:
-                self.stats.overruns += 1
+            loop.next()  # an overrun: the tick's work ended after the next deadline
+            self.stats.overruns = loop.stats.overruns
             self.gc.collect()
             tick += 1
+
+    def _wait_for_trigger(self, loop: DeadlineLoop) -> bool:
+        """Serve the bus until a state may start the tick (True) or the watchdog is due (False).
+
+        ``loop.deadline`` is when the next state is expected (one period after the last tick). A
+        state is taken from ``min_spacing`` periods after the last tick on; the watchdog fires
+        ``watchdog_grace`` periods after the expected time. Within ``spin_s`` of the expected time
+        the bus is polled without blocking (a halted vCPU wakes late, a spinning one does not).
+        """
+        expected = loop.deadline
+        earliest = expected - (1.0 - self.min_spacing) * self.period
+        watchdog = expected + self.watchdog_grace * self.period
+        spin_from, spin_to = expected - self.spin_s, expected + self.spin_s
+        while not self.stop_event.is_set():
+            now = time.monotonic()
+            if self._state_ready and now >= earliest:
+                return True
+            if now >= watchdog:
+                return False
+            if self._state_ready:
+                target = earliest
+            elif spin_from <= now < spin_to:
+                target = now  # poll
+            else:
+                target = spin_from if now < spin_from else watchdog
+            self._receive_until(target)
+        return False
 
     def _receive_until(self, deadline: float) -> None:
         """Handle one LCM message or wait until ``deadline`` (``time.monotonic()`` [s])."""

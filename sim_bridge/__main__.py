@@ -67,8 +67,9 @@ def main(argv: list[str] | None = None) -> int:
             node.run()
         c = node.counters
         logging.getLogger("sim_bridge").info(
-            "states %d commands %d rejected %d rejected_seq %d clamped %d overruns %d frames %d command_stream_switches %d",
-            c.states, c.commands, c.rejected, c.rejected_seq, c.clamped, c.overruns, c.frames, node.watch.switches)
+            "states %d commands %d rejected %d rejected_seq %d clamped %d overruns %d frames %d command_stream_switches %d%s",
+            c.states, c.commands, c.rejected, c.rejected_seq, c.clamped, c.overruns, c.frames, node.watch.switches,
+            f"; deadline loop: {node.loop.stats.summary()}" if node.loop else "")
         return 0
     except (SimBridgeError, LcmBusError, ValueError) as exc:
         print(f"sim_bridge: error: {exc}", file=sys.stderr)

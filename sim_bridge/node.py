@@ -37,6 +37,7 @@ every state carries ``fault`` with the reason, so the controller holds too. Malf
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -55,9 +56,10 @@ from g1_description.joint_command import JointCommand
 from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
+from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
-from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
+from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime
 from sim_bridge.camera import HeadCamera
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.sim import G1Sim
@@ -80,6 +82,7 @@ class BridgeConfig:
     duration_s: float = 0.0  # [s] of sim time to run; 0 = forever
     keepalive_s: float = 0.5  # [s] wall time between re-sends of the initial state in lockstep
     command_wait_s: float = 0.010  # [s] real time: longest wait for the answer to a state before stepping
+    spin_s: float = 0.0  # [s] real time: busy-poll the bus this long before each deadline (0: block; the CLI's --rt-spin-us)
     viewer: bool = False
     lcm_url: str | None = None
     ground_truth: bool = True
@@ -89,7 +92,7 @@ class BridgeConfig:
 
     def __post_init__(self) -> None:
         if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0 or \
-                not 0.0 <= self.command_wait_s < CONTROL_PERIOD_S:
+                not 0.0 <= self.command_wait_s < CONTROL_PERIOD_S or not 0.0 <= self.spin_s < CONTROL_PERIOD_S:
             raise SimBridgeError(f"bad BridgeConfig: {self}")
 
 
@@ -125,6 +128,8 @@ class SimBridgeNode:
         self._next_frame_t = 0.0
         self._viewer = None
         self._gc = GcBetweenTicks(False)
+        self._sim_fault = (False, "")  # the simulator's own fault flag and reason of the encoded state
+        self.loop: DeadlineLoop | None = None  # the real-time schedule, once running
         if config.viewer:
             from sim_bridge.viewer import open_viewer
 
@@ -168,13 +173,33 @@ class SimBridgeNode:
 
     def publish_state(self) -> None:
         """Publish the current state (and ground truth, and a camera frame when one is due)."""
+        self._publish_state_bytes(self._encode_state())
+        self._publish_extras()
+
+    def _encode_state(self) -> tuple[bytes, str]:
+        """The current state as bytes, with the second-publisher reason it carries ("" when none)."""
         state = self.sim.read_state()
         state.seq = self._state_seq
+        self._sim_fault = (bool(state.fault), str(state.fault_reason))
         second = self.watch.second_publisher
         if second:
             state.fault = True
             state.fault_reason = "; ".join(r for r in (state.fault_reason, second) if r)
-        self.lc.publish(channels.ROBOT_STATE, codec.encode(channels.ROBOT_STATE, state))
+        return codec.encode(channels.ROBOT_STATE, state), second
+
+    def _publish_state_bytes(self, encoded: tuple[bytes, str]) -> None:
+        data, second = encoded
+        if self.watch.second_publisher != second:  # seen since it was encoded: the state must carry it now
+            state = codec.decode(channels.ROBOT_STATE, data)
+            second = self.watch.second_publisher
+            state.fault = self._sim_fault[0] or bool(second)
+            state.fault_reason = "; ".join(r for r in (self._sim_fault[1], second) if r)
+            data = codec.encode(channels.ROBOT_STATE, state)
+        self.lc.publish(channels.ROBOT_STATE, data)
+        self.counters.states += 1
+
+    def _publish_extras(self) -> None:
+        """Ground truth of the state just published, a camera frame when due, the viewer."""
         if self.config.ground_truth:
             gt = self.sim.ground_truth()
             gt.state_seq = self._state_seq
@@ -186,7 +211,6 @@ class SimBridgeNode:
             self._next_frame_t += 1.0 / self.config.camera_hz
         if self._viewer is not None:
             self._viewer.sync()
-        self.counters.states += 1
 
     def _done(self) -> bool:
         d = self.config.duration_s
@@ -233,31 +257,36 @@ class SimBridgeNode:
 
     def run_realtime(self) -> None:
         """Wall-clock paced loop on absolute deadlines (see the module docstring)."""
-        self.publish_state()
-        t0 = time.monotonic()
-        tick = 0
+        loop = self.loop = DeadlineLoop(CONTROL_PERIOD_S, spin_s=self.config.spin_s)
+        encoded = self._encode_state()
+        loop.start()
         while not self._done():
-            tick += 1
-            deadline = t0 + tick * CONTROL_PERIOD_S
-            answer_by = min(deadline, time.monotonic() + self.config.command_wait_s)
-            while self._answered_seq < self._state_seq and time.monotonic() < answer_by:
-                handle_until(self.lc, answer_by)
+            self._publish_state_bytes(encoded)  # at the deadline: the bytes were ready before it
+            self._wait_for_answer(loop)
+            self._publish_extras()  # after the controller's tick: it never competes with it for a core
             latest = next((c for c in reversed(self._pending) if c is not None), None)
             self._pending.clear()
             self._advance(latest)
-            while time.monotonic() < deadline:
-                handle_until(self.lc, deadline)
-            self.publish_state()
-            if time.monotonic() > deadline + CONTROL_PERIOD_S:
-                self.counters.overruns += 1
+            encoded = self._encode_state()
             self._gc.collect()
+            loop.next()
+            loop.wait(lc=self.lc)
+        self.counters.overruns = loop.stats.overruns
+
+    def _wait_for_answer(self, loop: DeadlineLoop) -> None:
+        """Serve the bus until the command answering the state just sent arrived (or the wait ends)."""
+        answer_by = min(loop.deadline + CONTROL_PERIOD_S, time.monotonic() + self.config.command_wait_s)
+        loop.wait(answer_by, lc=self.lc, done=lambda: self._answered_seq >= self._state_seq, spin_from=math.inf)
 
     def run(self) -> None:
         """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
         # Lockstep is as fast as possible, not real time: at SCHED_FIFO it would take the cores from
         # everything else on the machine until it ends.
         rt_cfg = self.config.realtime
-        rt = apply_realtime(replace(rt_cfg, enabled=rt_cfg.enabled and not self.config.lockstep), "sim_bridge")
+        rt_cfg = replace(rt_cfg, enabled=rt_cfg.enabled and not self.config.lockstep)
+        rt = apply_realtime(rt_cfg, "sim_bridge")
+        if rt_cfg.enabled:
+            self.config = replace(self.config, spin_s=rt_cfg.loop_spin_s())
         self._gc = GcBetweenTicks(rt.gc_frozen)
         try:
             (self.run_lockstep if self.config.lockstep else self.run_realtime)()

@@ -3,6 +3,7 @@ stale commands held then released -> stale lowstate / fault / second writer -> e
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -105,7 +106,7 @@ def test_stale_controller_command_is_held_then_released() -> None:
     assert all(o.command is not None and np.all(o.command.dq_des == 0) and np.allclose(o.command.tau_ff, 0.1) for o in outs)
     assert core.ramp.state is BringUpState.ACTIVE and core.counters["stale_hold"] == 1
     out = _ticks(core, 1)[0]  # 51 ticks > 1 s: release with the normal ramp
-    assert core.ramp.state is BringUpState.RAMP_DOWN and any("releasing" in e for e in out.events)
+    assert core.ramp.state is BringUpState.RAMP_DOWN and any("releasing" in e.text for e in out.events)
     outs = _ticks(core, 100)
     assert core.ramp.state is BringUpState.RELEASED and outs[-2].weight == 0.0 and outs[-1].command is None
 
@@ -119,7 +120,7 @@ def test_nan_command_is_refused_with_a_reason_and_the_last_good_one_stays() -> N
     bad = good.copy()
     bad[10] = math.nan
     out = core.tick(TickInputs(reading=_reading(), command=_cmd(2, bad)))
-    assert any("refused" in e and "right_elbow_joint" in e for e in out.events)
+    assert any("refused" in e.text and "right_elbow_joint" in e.text and e.level == logging.ERROR for e in out.events)
     assert core.counters["refused"] == 1 and "q_des[10]" in core.last_refusal
     assert out.command is not None and out.command.seq == 1 and np.allclose(out.command.q_des, good)
     for seq in range(3, 60):  # only NaN from now on: falls under the stale policy
@@ -144,7 +145,8 @@ def test_stale_lowstate_triggers_the_emergency_ramp_and_latches() -> None:
     outs = [core.tick(TickInputs()) for _ in range(5)]  # 5 ticks without a sample: still fresh (100 ms)
     assert core.ramp.state is BringUpState.ACTIVE and all(o.weight == 1.0 for o in outs)
     out = core.tick(TickInputs())
-    assert core.ramp.state is BringUpState.EMERGENCY_RAMP and any("EMERGENCY" in e and "stale" in e for e in out.events)
+    assert core.ramp.state is BringUpState.EMERGENCY_RAMP and any(
+        "EMERGENCY" in e.text and "stale" in e.text and e.level == logging.ERROR for e in out.events)
     weights = [out.weight] + [core.tick(TickInputs()).weight for _ in range(24)]
     assert weights[-1] == 0.0 and np.max(np.abs(np.diff([1.0, *weights]))) <= 1 / 25 + 1e-12  # type: ignore[list-item]
     assert core.ramp.state is BringUpState.RELEASED

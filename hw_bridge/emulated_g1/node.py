@@ -19,6 +19,7 @@ largest lag of the simulated time behind the wall clock while the task ran.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
@@ -45,6 +46,7 @@ from hw_bridge.g1_motors import (
 from hw_bridge.gripper_bus import GripperCanConfig
 from hw_bridge.limits import arm_limits_from_model
 from hw_bridge.sdk import LowCmd_, LowState_, MotorCmds_, MotorStates_, crc_of, new_dex1_state, new_lowstate
+from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.realtime import RealtimeConfig, apply_realtime
 
 __all__ = ["EmulatorOptions", "run_emulator"]
@@ -106,128 +108,166 @@ def _fill_lowstate(msg: Any, phys: EmulatedG1Physics, tick_ms: int, fault: bool)
     return msg
 
 
-def run_emulator(opts: EmulatorOptions) -> int:
-    """Run until the duration ends or a signal arrives; returns 0."""
-    phys = EmulatedG1Physics(scene=opts.scene, seed=opts.seed)
-    limits = arm_limits_from_model()
-    dds = DdsLink(opts.domain_id, opts.network_interface)
-    writer = dds.writer(LOWSTATE_TOPIC, LowState_)
-    reader = dds.reader(ARM_SDK_TOPIC, LowCmd_, depth=256)
-    can_bus = layout = None
-    if opts.grippers is not None:
-        import can
+@dataclass
+class _Signals:
+    """What the process was told by signals (set in the handlers, read by the loop)."""
 
-        layout = opts.grippers.layout
-        can_bus = can.Bus(interface=opts.grippers.interface, channel=opts.grippers.channel, **opts.grippers.options)
-    dex1_readers = [dds.reader(t, MotorCmds_, depth=16) for t in DEX1_CMD_TOPICS] if opts.dex1 else []
-    dex1_writers = [dds.writer(t, MotorStates_) for t in DEX1_STATE_TOPICS] if opts.dex1 else []
-    dex1_msgs = [new_dex1_state(), new_dex1_state()]
-    record = opts.record_path.open("w") if opts.record_path else None
-    stop = [False]
+    stop: bool = False
+    mark: bool = False  # SIGUSR1: note the target's lift now
+    task_running: bool = False  # from SIGUSR2 (task START) to SIGUSR1 (task end)
 
-    def on_signal(_signum: int, _frame: Any) -> None:
-        stop[0] = True
+    def install(self) -> None:
+        def on_stop(_signum: int, _frame: Any) -> None:
+            self.stop = True
 
-    mark = [False]
-    task_running = [False]
+        def on_mark(_signum: int, _frame: Any) -> None:
+            self.mark, self.task_running = True, False
 
-    def on_mark(_signum: int, _frame: Any) -> None:
-        mark[0] = True
-        task_running[0] = False
+        def on_task_start(_signum: int, _frame: Any) -> None:
+            self.task_running = True
 
-    def on_task_start(_signum: int, _frame: Any) -> None:
-        task_running[0] = True
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_stop)
+        signal.signal(signal.SIGUSR1, on_mark)  # the operator's "task ended now": note the target's lift
+        signal.signal(signal.SIGUSR2, on_task_start)  # "task started": from now on the lag counts as task lag
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
-    signal.signal(signal.SIGUSR1, on_mark)  # the operator's "task ended now": note the target's lift
-    signal.signal(signal.SIGUSR2, on_task_start)  # "task started": from now on the lag counts as task lag
-    task_lag: float | None = None
-    marked_lift: float | None = None
-    period = 1.0 / opts.lowstate_hz
-    steps_per_period = max(1, round(period / phys.dt))
-    period = steps_per_period * phys.dt
-    counts = {"received": 0, "crc_bad": 0, "legs_touched": 0, "waist_changed": 0, "lowstate_sent": 0, "gripper_frames": 0,
-              "dex1_cmds": 0}
-    max_lift = 0.0
-    max_lag = 0.0  # [s] largest lag of the simulated time behind the wall clock
-    first_waist: list[list[float]] | None = None
-    active_at: float | None = None
-    max_limit_violation = 0.0
-    max_weight = 0.0
-    t0 = time.monotonic()
-    k = 0
-    next_gripper = 0.0
-    msg = new_lowstate()
-    apply_realtime(opts.realtime, "emulated_g1")  # a stalled emulator reads to the bridge as a stale robot
-    log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz; grippers: %s; scene: %s", opts.domain_id,
-             opts.network_interface, 1.0 / period,
-             "Dex1-1 service (rt/dex1/*)" if opts.dex1 else ("CAN" if opts.grippers else "none"), opts.scene or "none")
-    while not stop[0]:
-        sim_t = k * period
-        if opts.duration_s and sim_t >= opts.duration_s:
-            break
-        phys.step(steps_per_period)
-        since_active = None if active_at is None else sim_t - active_at
-        stale = opts.stale_after_active_s is not None and since_active is not None and since_active >= opts.stale_after_active_s
-        fault = opts.fault_after_active_s is not None and since_active is not None and since_active >= opts.fault_after_active_s
-        if not stale:
-            writer.write(_fill_lowstate(msg, phys, round(phys.time * 1000), fault))
-            counts["lowstate_sent"] += 1
-        for sample in DdsLink.take_valid(reader, 256):
+
+class _Emulator:
+    """The emulated robot's transports, physics and counters; closed on every way out (context manager)."""
+
+    def __init__(self, opts: EmulatorOptions) -> None:
+        self.opts = opts
+        self.phys = EmulatedG1Physics(scene=opts.scene, seed=opts.seed)
+        self.limits = arm_limits_from_model()
+        self._resources = contextlib.ExitStack()
+        self.dds = dds = DdsLink(opts.domain_id, opts.network_interface)  # kept: its participant owns the endpoints
+        self.writer = dds.writer(LOWSTATE_TOPIC, LowState_)
+        self.reader = dds.reader(ARM_SDK_TOPIC, LowCmd_, depth=256)
+        self.can_bus: Any = None
+        if opts.grippers is not None:
+            import can
+
+            self.can_bus = can.Bus(interface=opts.grippers.interface, channel=opts.grippers.channel,
+                                   **opts.grippers.options)
+            self._resources.callback(self.can_bus.shutdown)
+        self.dex1_readers = [dds.reader(t, MotorCmds_, depth=16) for t in DEX1_CMD_TOPICS] if opts.dex1 else []
+        self.dex1_writers = [dds.writer(t, MotorStates_) for t in DEX1_STATE_TOPICS] if opts.dex1 else []
+        self.dex1_msgs = [new_dex1_state(), new_dex1_state()]
+        self.record = self._resources.enter_context(opts.record_path.open("w")) if opts.record_path else None
+        self.counts = {"received": 0, "crc_bad": 0, "legs_touched": 0, "waist_changed": 0, "lowstate_sent": 0,
+                       "gripper_frames": 0, "dex1_cmds": 0}
+        self.first_waist: list[list[float]] | None = None
+        self.active_at: float | None = None  # [s] sim time of the first command at weight >= 0.999
+        self.max_weight = self.max_lift = self.max_limit_violation = 0.0
+        self.msg = new_lowstate()
+
+    def __enter__(self) -> _Emulator:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._resources.close()
+
+    def _since_active_at_least(self, sim_t: float, after_s: float | None) -> bool:
+        return after_s is not None and self.active_at is not None and sim_t - self.active_at >= after_s
+
+    def publish_lowstate(self, sim_t: float) -> None:
+        """One rt/lowstate, unless the stale fault is due; the motor fault when that one is due."""
+        if self._since_active_at_least(sim_t, self.opts.stale_after_active_s):
+            return
+        fault = self._since_active_at_least(sim_t, self.opts.fault_after_active_s)
+        self.writer.write(_fill_lowstate(self.msg, self.phys, round(self.phys.time * 1000), fault))
+        self.counts["lowstate_sent"] += 1
+
+    def take_arm_sdk(self, sim_t: float, lag_s: float) -> None:
+        """Every rt/arm_sdk sample that arrived: counted, recorded, applied if its CRC is right."""
+        counts, phys = self.counts, self.phys
+        for sample in DdsLink.take_valid(self.reader, 256):
             counts["received"] += 1
             crc_ok = int(sample.crc) == crc_of(sample)
             touched = untouched_motor_fields(sample)
             counts["legs_touched"] += bool(touched)
             waist = waist_fields(sample)
-            first_waist = waist if first_waist is None else first_waist
-            counts["waist_changed"] += waist != first_waist
+            self.first_waist = waist if self.first_waist is None else self.first_waist
+            counts["waist_changed"] += waist != self.first_waist
             targets, weight = targets_from_lowcmd(sample)
-            if record is not None:
-                record.write(json.dumps({"t": round(sim_t, 4), "weight": weight, "crc": int(sample.crc), "crc_ok": crc_ok,
-                                         "touched": touched, "waist": waist, "q_des": targets.q.tolist(),
-                                         "kp": targets.kp.tolist(),
-                                         "q": phys.q.tolist(), "gripper_q": phys.gripper_q.tolist(),
-                                         "lift": round(phys.target_lift(), 4),
-                                         "lag": round(time.monotonic() - t0 - sim_t, 4)}) + "\n")
+            if self.record is not None:
+                self.record.write(json.dumps({
+                    "t": round(sim_t, 4), "weight": weight, "crc": int(sample.crc), "crc_ok": crc_ok, "touched": touched,
+                    "waist": waist, "q_des": targets.q.tolist(), "kp": targets.kp.tolist(), "q": phys.q.tolist(),
+                    "gripper_q": phys.gripper_q.tolist(), "lift": round(phys.target_lift(), 4),
+                    "lag": round(lag_s, 4)}) + "\n")
             if not crc_ok:
                 counts["crc_bad"] += 1
                 continue
             phys.set_arm_sdk(targets, weight)
-            max_weight = max(max_weight, weight)
-            if active_at is None and weight >= 0.999:
-                active_at = sim_t
-        send_gripper_state = sim_t >= next_gripper
-        if send_gripper_state:
-            next_gripper = sim_t + _GRIPPER_STATE_EVERY_S
-        if can_bus is not None and layout is not None:
-            _serve_grippers(can_bus, layout, phys, send_gripper_state, counts)
-        if opts.dex1:
-            _serve_dex1(dex1_readers, dex1_writers, dex1_msgs, phys, send_state=send_gripper_state, counts=counts)
-        max_lift = max(max_lift, phys.target_lift())
-        if mark[0]:
-            mark[0], marked_lift = False, round(phys.target_lift(), 4)
-            log.info("SIGUSR1: target lift %.4f m", marked_lift)
-        q = phys.q
-        max_limit_violation = max(max_limit_violation, float(np.max(np.maximum(limits.q_min - q, q - limits.q_max))))
-        k += 1
-        delay = t0 + k * period - time.monotonic()
-        max_lag = max(max_lag, -delay)
-        if task_running[0]:
-            task_lag = max(task_lag or 0.0, -delay)
-        if delay > 0:
-            time.sleep(delay)
-    if record is not None:
-        record.close()
-    if can_bus is not None:
-        can_bus.shutdown()
-    summary = {**counts, "sim_time_s": round(k * period, 3), "max_weight": max_weight, "final_weight": phys.weight,
-               "max_joint_limit_violation_rad": max_limit_violation, "final_q": phys.q.tolist(),
-               "final_gripper_q": phys.gripper_q.tolist(), "scene": opts.scene, "seed": opts.seed,
-               "target": phys.variation.target if opts.scene else None,
-               "final_target_lift_m": round(phys.target_lift(), 4), "max_target_lift_m": round(max_lift, 4),
-               "marked_target_lift_m": marked_lift, "max_realtime_lag_s": round(max_lag, 4),
-               "task_max_realtime_lag_s": None if task_lag is None else round(task_lag, 4)}
+            self.max_weight = max(self.max_weight, weight)
+            if self.active_at is None and weight >= 0.999:
+                self.active_at = sim_t
+
+    def serve_grippers(self, send_state: bool) -> None:
+        """The gripper side: CAN frames or the Dex1-1 service's topics."""
+        if self.can_bus is not None and self.opts.grippers is not None:
+            _serve_grippers(self.can_bus, self.opts.grippers.layout, self.phys, send_state, self.counts)
+        if self.opts.dex1:
+            _serve_dex1(self.dex1_readers, self.dex1_writers, self.dex1_msgs, self.phys, send_state=send_state,
+                        counts=self.counts)
+
+    def note_extremes(self) -> None:
+        q = self.phys.q
+        self.max_lift = max(self.max_lift, self.phys.target_lift())
+        self.max_limit_violation = max(self.max_limit_violation,
+                                       float(np.max(np.maximum(self.limits.q_min - q, q - self.limits.q_max))))
+
+    def summary(self, sim_time_s: float, marked_lift: float | None, max_lag: float,
+                task_lag: float | None) -> dict[str, Any]:
+        phys, opts = self.phys, self.opts
+        return {**self.counts, "sim_time_s": round(sim_time_s, 3), "max_weight": self.max_weight,
+                "final_weight": phys.weight, "max_joint_limit_violation_rad": self.max_limit_violation,
+                "final_q": phys.q.tolist(), "final_gripper_q": phys.gripper_q.tolist(), "scene": opts.scene,
+                "seed": opts.seed, "target": phys.variation.target if opts.scene else None,
+                "final_target_lift_m": round(phys.target_lift(), 4), "max_target_lift_m": round(self.max_lift, 4),
+                "marked_target_lift_m": marked_lift, "max_realtime_lag_s": round(max_lag, 4),
+                "task_max_realtime_lag_s": None if task_lag is None else round(task_lag, 4)}
+
+
+def run_emulator(opts: EmulatorOptions) -> int:
+    """Run until the duration ends or a signal arrives; returns 0."""
+    signals = _Signals()
+    signals.install()
+    with _Emulator(opts) as emu:
+        steps_per_period = max(1, round(1.0 / opts.lowstate_hz / emu.phys.dt))
+        period = steps_per_period * emu.phys.dt
+        task_lag: float | None = None
+        marked_lift: float | None = None
+        max_lag = 0.0  # [s] largest lag of the simulated time behind the wall clock
+        next_gripper = 0.0
+        apply_realtime(opts.realtime, "emulated_g1")  # a stalled emulator reads to the bridge as a stale robot
+        log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz; grippers: %s; scene: %s",
+                 opts.domain_id, opts.network_interface, 1.0 / period,
+                 "Dex1-1 service (rt/dex1/*)" if opts.dex1 else ("CAN" if opts.grippers else "none"), opts.scene or "none")
+        loop = DeadlineLoop(period)
+        loop.start()
+        while not signals.stop:
+            sim_t = loop.k * period
+            if opts.duration_s and sim_t >= opts.duration_s:
+                break
+            emu.phys.step(steps_per_period)
+            emu.publish_lowstate(sim_t)
+            emu.take_arm_sdk(sim_t, time.monotonic() - loop.t0 - sim_t)
+            send_gripper_state = sim_t >= next_gripper
+            if send_gripper_state:
+                next_gripper = sim_t + _GRIPPER_STATE_EVERY_S
+            emu.serve_grippers(send_gripper_state)
+            emu.note_extremes()
+            if signals.mark:
+                signals.mark, marked_lift = False, round(emu.phys.target_lift(), 4)
+                log.info("SIGUSR1: target lift %.4f m", marked_lift)
+            loop.k += 1  # simulated time never skips: a late emulator catches up, as the lag figures show
+            lag = time.monotonic() - loop.deadline
+            max_lag = max(max_lag, lag)
+            task_lag = max(task_lag or 0.0, lag) if signals.task_running else task_lag
+            loop.wait()
+        summary = emu.summary(loop.k * period, marked_lift, max_lag, task_lag)
     if opts.summary_path is not None:
         opts.summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     log.info("emulated G1 exit: %s", json.dumps(summary))
