@@ -37,6 +37,7 @@ import numpy as np
 
 from g1_description.joint_command import JointCommand
 from g1_description.robot import CONTROL_PERIOD_S
+from g1_description.robot_bridge import RobotBridge
 from hw_bridge.bridge_core import BridgeCore, TickInputs, TickOutput
 from hw_bridge.command_mapping import arm_sdk_lowcmd
 from hw_bridge.config import BridgeConfig
@@ -57,6 +58,7 @@ from lcm_types.codec import decode, encode
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
+from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from lcm_types.text_limits import RateLimitedLog
 
@@ -185,6 +187,8 @@ class HwBridgeNode:
         self.run_state = _RunState()
         self._gc = GcBetweenTicks(False)
         self._signals: _Signals | None = None
+        self._inputs: TickInputs | None = None  # what read() latched for update()
+        self._out: TickOutput | None = None  # what update() decided, for write()
 
     def close(self) -> None:
         """Close the record file, the gripper transport and the LCM subscriptions (idempotent)."""
@@ -327,11 +331,14 @@ class HwBridgeNode:
             SingleWriterError, NoLowStateError, NoGripperStateError: refused to start (nothing was sent).
         """
         self.start_up()
+        announce_ready(f"{'emulated' if self.source == robot_state_t.SOURCE_EMULATED_G1 else 'real'} G1")
         r = self.run_state
         self.loop.start()
         while True:
             try:
-                self.write(self.update(self.read()))
+                self.read()
+                self.update()
+                self.write()
                 if self._finished():
                     break
             except Exception as exc:  # never die at weight > 0: turn an unexpected error into the emergency ramp
@@ -350,8 +357,8 @@ class HwBridgeNode:
         self._exit_summary()
         return r.exit_code
 
-    def read(self) -> TickInputs:
-        """This tick's inputs: the newest lowstate and command, gripper states, stop and emergency requests."""
+    def read(self) -> None:
+        """Latch this tick's inputs: the newest lowstate and command, gripper states, stop and emergency requests."""
         r, signals = self.run_state, self._signals
         assert signals is not None, "read() before start_up()"
         reading_msg = self._take_lowstate()
@@ -370,20 +377,22 @@ class HwBridgeNode:
         if signals.count >= 2 and not r.emergency_sent:
             emergency, r.emergency_sent = "operator: second stop signal", True
         r.stop_sent = r.stop_sent or bool(stop)
-        return TickInputs(reading=reading, command=command, grippers=gripper_states,  # type: ignore[arg-type]
-                          activate=(r.k_prev < 0), stop=bool(stop), emergency=emergency, elapsed_ticks=r.k - r.k_prev)
+        self._inputs = TickInputs(reading=reading, command=command, grippers=gripper_states,  # type: ignore[arg-type]
+                                  activate=(r.k_prev < 0), stop=bool(stop), emergency=emergency,
+                                  elapsed_ticks=r.k - r.k_prev)
 
-    def update(self, inputs: TickInputs) -> TickOutput:
-        """The pure bridge state machine (:class:`BridgeCore`): ramp, freshness, sanitiser."""
-        assert self.core is not None, "update() before start_up()"
-        out = self.core.tick(inputs)
+    def update(self) -> None:
+        """The pure bridge state machine (:class:`BridgeCore`) on the latched inputs: ramp, freshness, sanitiser."""
+        assert self.core is not None and self._inputs is not None, "update() before start_up() and read()"
+        self._out = self.core.tick(self._inputs)
+        self._inputs = None
         self.run_state.k_prev = self.run_state.k
-        return out
 
-    def write(self, out: TickOutput) -> None:
+    def write(self) -> None:
         """G1_STATE first (the controller answers while the DDS writes run), events, rt/arm_sdk, grippers."""
-        r, core = self.run_state, self.core
-        assert core is not None
+        r, core, out = self.run_state, self.core, self._out
+        assert core is not None and out is not None, "write() before update()"
+        self._out = None
         if out.state is not None:
             self.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, out.state))
         for event in out.events:
@@ -454,8 +463,9 @@ def run_bridge(opts: BridgeOptions) -> int:
         NoGripperStateError: the Dex1-1 backend got no ``rt/dex1/*/state`` (nothing was sent).
         DdsUnavailableError: the DDS domain could not be opened.
     """
-    with HwBridgeNode(opts) as node:
-        return node.run()
+    bridge: RobotBridge
+    with HwBridgeNode(opts) as bridge:
+        return bridge.run()
 
 
 def _open_grippers(opts: BridgeOptions, dds: DdsLink) -> GripperBackend | None:

@@ -82,22 +82,23 @@ def demo_stack(scene: str, seed: int, backend: str, *, json_out: Path | None = N
         relays = tuple(
             ProcessSpec(name=f"relay-{end}", argv=(python, "-m", "relay", "run", "--end", end, "--local", local, "--lan",
                                                     relay.lan_url, "--key", str(relay.key), "--sim", "--status-every", "10",
-                                                    *relay.relay_args), ready_line="ready:")
+                                                    *relay.relay_args), ready=True)
             for end, local in (("robot", relay.robot_url), ("ground", relay.ground_url)))
     recorder = () if record is None else (
         ProcessSpec(name="recorder", argv=(python, "-m", "launcher.record", "--out", str(record)),
-                    ready_line="recorder: listening", env=ground_env),)
+                    ready=True, env=ground_env),)
     return StackSpec(processes=(
         *relays,
         *recorder,
         ProcessSpec(name="controller", argv=controller, env=robot_env),
-        # Each process below starts once the one before it has subscribed (ready_line), so no
+        # Each process below starts once the one before it has announced that it subscribed
+        # (ProcessSpec.ready, lcm_types.ready), so no
         # one-shot message (the label, the gain set) is published before its subscriber exists.
-        ProcessSpec(name="retrieval", argv=(python, "-m", "retrieval", "serve"), ready_line="ready: subscribed",
+        ProcessSpec(name="retrieval", argv=(python, "-m", "retrieval", "serve"), ready=True,
                     env=ground_env),
-        ProcessSpec(name="episode", argv=tuple(episode), main=True, ready_line="episode: listening", env=ground_env),
+        ProcessSpec(name="episode", argv=tuple(episode), main=True, ready=True, env=ground_env),
         ProcessSpec(name="perception", argv=(python, "-m", "perception", "serve", "--backend", backend, "--once"),
-                    oneshot=True, ready_line="READY", ready_timeout_s=600.0, env=ground_env),
+                    oneshot=True, ready=True, ready_timeout_s=600.0, env=ground_env),
         # The sim starts last: its first camera frame and state find every subscriber up.
         ProcessSpec(name="sim", argv=(python, "-m", "sim_bridge", "--scene", scene, "--seed", str(seed),
                                       "--lockstep", "--camera-hz", "1"), env=robot_env),

@@ -30,6 +30,7 @@ from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm
+from lcm_types.ready import announce_ready
 
 __all__ = ["EpisodeResult", "run_episode"]
 
@@ -163,6 +164,7 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
     ls = _Listener(lc)
     res = EpisodeResult(scene=scene)
     print("episode: listening on TASK_LABEL, GAIN_SET, CONTROLLER_STATUS, SIM_GROUND_TRUTH", file=out, flush=True)
+    announce_ready("listening")
     _wait(lc, lambda: ls.label is not None, timeout_s, "a task label from perception (TASK_LABEL)")
     label = ls.label
     res.label, res.backend, res.is_oracle = label.label, label.backend, bool(label.is_oracle)

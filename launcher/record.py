@@ -24,6 +24,7 @@ from pathlib import Path
 from launcher.recorder import RECORDED_CHANNELS, RunRecorder, open_recording
 from lcm_types import channels
 from lcm_types.bus import open_lcm
+from lcm_types.ready import announce_ready
 
 __all__ = ["READY_LINE", "record", "start_recorder", "stop_recorder"]
 
@@ -45,6 +46,7 @@ def record(out: Path, stop: threading.Event, *, url: str | None = None, duration
     for channel in RECORDED_CHANNELS:
         lc.subscribe(channel, on_message).set_queue_capacity(_QUEUE_CAPACITY.get(channel, _DEFAULT_QUEUE_CAPACITY))
     print(f"{READY_LINE} on {', '.join(RECORDED_CHANNELS)}; writing {out}", flush=True)
+    announce_ready(f"recording to {out}")
     end = None if duration_s is None else time.monotonic() + duration_s
     while not stop.is_set() and (end is None or time.monotonic() < end):
         try:

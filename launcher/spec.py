@@ -27,10 +27,13 @@ class ProcessSpec:
         start_delay_s: [s] wait this long after the previous process started (e.g. let a
             subscriber come up before a one-shot publisher).
         oneshot: may finish early: exiting 0 does not stop the stack (a non-zero exit still does).
-        ready_line: if set, the next process starts only once this one printed a line containing
-            it (e.g. a node that loads a model before it subscribes); the stack fails if that takes
-            longer than ``ready_timeout_s``.
-        ready_timeout_s: [s] see ``ready_line``.
+        ready: the next process starts only once this one announced that it is ready
+            (:func:`lcm_types.ready.announce_ready`, e.g. a node that loads a model before it
+            subscribes); the stack fails if that takes longer than ``ready_timeout_s``. Every
+            process of this project announces itself.
+        ready_line: the same for a program that cannot announce (not ours): wait for a line of its
+            output containing this text.
+        ready_timeout_s: [s] see ``ready`` and ``ready_line``.
     """
 
     name: str
@@ -39,6 +42,7 @@ class ProcessSpec:
     main: bool = False
     start_delay_s: float = 0.0
     oneshot: bool = False
+    ready: bool = False
     ready_line: str | None = None
     ready_timeout_s: float = 120.0
 
@@ -51,6 +55,8 @@ class ProcessSpec:
             raise LaunchError(f"process {self.name!r}: empty command")
         if self.ready_line is not None and (not self.ready_line or self.ready_timeout_s <= 0):
             raise LaunchError(f"process {self.name!r}: ready_line must be non-empty with ready_timeout_s > 0")
+        if self.ready and (self.ready_line is not None or self.ready_timeout_s <= 0):
+            raise LaunchError(f"process {self.name!r}: `ready` excludes `ready_line` and needs ready_timeout_s > 0")
         if self.start_delay_s < 0:
             raise LaunchError(f"process {self.name!r}: start_delay_s must be >= 0")
 
@@ -84,7 +90,8 @@ def _parse_proc(source: str, index: int, raw: object) -> ProcessSpec:
     where = f"{source}: [[process]] #{index + 1}"
     if not isinstance(raw, dict):
         raise LaunchError(f"{where}: must be a table")
-    unknown = set(raw) - {"name", "cmd", "env", "main", "start_delay_s", "oneshot", "ready_line", "ready_timeout_s"}
+    unknown = set(raw) - {"name", "cmd", "env", "main", "start_delay_s", "oneshot", "ready", "ready_line",
+                        "ready_timeout_s"}
     if unknown:
         raise LaunchError(f"{where}: unknown keys {sorted(unknown)}")
     cmd = raw.get("cmd")
@@ -104,6 +111,7 @@ def _parse_proc(source: str, index: int, raw: object) -> ProcessSpec:
             env=dict(env),
             main=bool(raw.get("main", False)),
             oneshot=bool(raw.get("oneshot", False)),
+            ready=bool(raw.get("ready", False)),
             ready_line=None if raw.get("ready_line") is None else str(raw["ready_line"]),
             ready_timeout_s=float(raw.get("ready_timeout_s", 120.0)),
             start_delay_s=float(raw.get("start_delay_s", 0.0)),

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import IO, TextIO
 
 from launcher.spec import ProcessSpec, StackSpec
+from lcm_types.ready import READY_FD_ENV, is_ready_message
 
 __all__ = ["ProcessOutcome", "Supervisor", "run_stack"]
 
@@ -71,6 +72,16 @@ class Supervisor:
             self._out.write(f"[{name:<{self._width}}] {line.rstrip()}\n")
             self._out.flush()
 
+    def _watch_ready_pipe(self, name: str, read_fd: int) -> None:
+        """Read the child's ready pipe until it announces (:mod:`lcm_types.ready`) or closes it."""
+        with os.fdopen(read_fd, "rb") as pipe:
+            for raw in iter(pipe.readline, b""):
+                line = raw.decode("utf-8", errors="replace").strip()
+                if is_ready_message(line):
+                    self._ready[name].set()
+                    detail = line.partition(" ")[2]
+                    self.log("launcher", f"{name} is ready{': ' + detail if detail else ''}")
+
     def _pump(self, name: str, stream: IO[bytes]) -> None:
         want = self._specs[name].ready_line
         for raw in iter(stream.readline, b""):
@@ -89,13 +100,16 @@ class Supervisor:
             if self._stop_requested.is_set() or self.first_exit() is not None:
                 return
             self._spawn(spec)
-            if spec.ready_line is not None and not self._wait_ready(spec):
+            if (spec.ready or spec.ready_line is not None) and not self._wait_ready(spec):
                 return
 
     def _spawn(self, spec: ProcessSpec) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
         # "python" in a stack file means the launcher's own interpreter (the project's .venv).
         argv = [sys.executable, *spec.argv[1:]] if spec.argv[0] in ("python", "python3") else list(spec.argv)
+        read_fd, write_fd = os.pipe() if spec.ready else (-1, -1)
+        if spec.ready:
+            env[READY_FD_ENV] = str(write_fd)
         try:
             proc = subprocess.Popen(
                 argv,
@@ -105,27 +119,38 @@ class Supervisor:
                 env=env,
                 start_new_session=True,  # own process group: we can signal its whole tree
                 preexec_fn=_die_with_parent,  # noqa: PLW1509 - async-signal-safe: one prctl, libc preloaded
+                pass_fds=(write_fd,) if spec.ready else (),
             )
         except OSError as exc:
+            if spec.ready:
+                os.close(read_fd)
             self.log("launcher", f"cannot start {spec.name}: {exc}")
             self.start_failure = (spec.name, 127)
             self.request_stop()
             return
+        finally:
+            if spec.ready:
+                os.close(write_fd)  # the child holds its own copy: EOF on the pipe once it exits
         self._procs[spec.name] = proc
         self.log("launcher", f"started {spec.name} (pid {proc.pid}): {' '.join(spec.argv)}")
+        if spec.ready:
+            watcher = threading.Thread(target=self._watch_ready_pipe, args=(spec.name, read_fd), daemon=True)
+            watcher.start()
+            self._readers.append(watcher)
         assert proc.stdout is not None
         reader = threading.Thread(target=self._pump, args=(spec.name, proc.stdout), daemon=True)
         reader.start()
         self._readers.append(reader)
 
     def _wait_ready(self, spec: ProcessSpec) -> bool:
-        """Wait for ``spec.ready_line``; False (and the stack fails) on timeout, exit or stop."""
+        """Wait for the ready announcement (or ``spec.ready_line``); False (and the stack fails) on timeout, exit or stop."""
         deadline = time.monotonic() + spec.ready_timeout_s
         while not self._ready[spec.name].wait(0.05):
             if self._stop_requested.is_set() or self.first_exit() is not None:
                 return False
             if time.monotonic() > deadline:
-                self.log("launcher", f"{spec.name} did not print {spec.ready_line!r} within {spec.ready_timeout_s:g} s")
+                what = "announce ready" if spec.ready else f"print {spec.ready_line!r}"
+                self.log("launcher", f"{spec.name} did not {what} within {spec.ready_timeout_s:g} s")
                 self.start_failure = (spec.name, 124)
                 self.request_stop()
                 return False

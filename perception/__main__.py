@@ -21,6 +21,7 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from lcm_types.ready import announce_ready
 from perception.errors import BackendUnavailableError, PerceptionError
 from perception.tree import DEFAULT_TREE
 
@@ -149,6 +150,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     _log.info("ready: backend %s%s, tree %s; subscribed %s%s", backend.name, " (ORACLE)" if backend.is_oracle else "",
               tree.version, "HEAD_CAMERA_RGB", " + SIM_GROUND_TRUTH" if backend.is_oracle else "")
     print("READY", flush=True)
+    announce_ready(f"backend {backend.name}")
     stats = node.run(stop)
     _log.info("stopped: %s", stats)
     return 0

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import lcm
 
 from lcm_types.bus import open_lcm
+from lcm_types.ready import announce_ready
 from relay.errors import RelayError
 from relay.faults import FaultModel, LinkEmulator
 from relay.framing import Direction, Drop, Frame, parse_and_verify, sign_frame
@@ -179,6 +180,7 @@ class RelayNode:
         cfg = self.config
         print(f"relay {cfg.end}: ready: {cfg.outbound.name} {sorted(cfg.policy.allowed(cfg.outbound))} out, "
               f"{cfg.inbound.name} {sorted(cfg.policy.allowed(cfg.inbound))} in, key {self.key.key_id.hex()}", flush=True)
+        announce_ready(f"relay {cfg.end}")
         while not self.stop_event.is_set():
             now = time.monotonic()
             if now >= end:

@@ -31,6 +31,7 @@ from typing import Any, Final
 from lcm_types import channels, gain_set_t
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.ready import announce_ready
 from lcm_types.text_limits import RateLimitedLog
 from retrieval.gain_set import to_gain_set
 from retrieval.retriever import Retriever
@@ -129,6 +130,7 @@ def run_forever(publisher: GainSetPublisher, lc: Any, stop: threading.Event | No
             signal.signal(sig, lambda *_: stop.set())
     subscription = lc.subscribe(channels.TASK_LABEL, publisher.handle)
     log.info("ready: subscribed %s, publishing %s", channels.TASK_LABEL, channels.GAIN_SET)
+    announce_ready(f"subscribed {channels.TASK_LABEL}")
     errors = 0
     try:
         while not stop.is_set():

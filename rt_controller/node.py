@@ -51,6 +51,7 @@ from lcm_types import channels, controller_status_t, robot_state_t
 from lcm_types.codec import decode, encode, type_for_fingerprint
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
+from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, handle_until
 from rt_controller.controller import Controller, TickInputs, TickOutput
 
@@ -209,6 +210,7 @@ class ControllerNode:
     def run(self, max_ticks: int | None = None) -> NodeStats:
         """Publish the start marker, then loop until :attr:`stop_event` is set or ``max_ticks`` ticks ran."""
         self._start_marker()
+        announce_ready(f"{'lockstep' if self.lockstep else 'real-time'} controller, run {self.run_id}")
         if self.lockstep:
             self._run_lockstep(max_ticks)
         else:

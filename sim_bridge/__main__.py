@@ -11,6 +11,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from g1_description.robot_bridge import RobotBridge
 from lcm_types.errors import LcmBusError
 from lcm_types.realtime import add_realtime_arguments, config_from_args
 from sim_bridge.errors import SimBridgeError
@@ -63,8 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         node = SimBridgeNode(cfg)
         logging.getLogger("sim_bridge").info("scene %s seed %d, %s", args.scene, args.seed,
                                              "lockstep" if args.lockstep else "real time")
+        bridge: RobotBridge = node  # the robot-side interface both bridges implement
         with contextlib.suppress(KeyboardInterrupt):
-            node.run()
+            bridge.run()
         c = node.counters
         logging.getLogger("sim_bridge").info(
             "states %d commands %d rejected %d rejected_seq %d clamped %d overruns %d frames %d command_stream_switches %d%s",

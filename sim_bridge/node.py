@@ -59,6 +59,7 @@ from lcm_types.bus import open_lcm
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
+from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime
 from sim_bridge.camera import HeadCamera
 from sim_bridge.errors import SimBridgeError
@@ -130,6 +131,8 @@ class SimBridgeNode:
         self._gc = GcBetweenTicks(False)
         self._sim_fault = (False, "")  # the simulator's own fault flag and reason of the encoded state
         self.loop: DeadlineLoop | None = None  # the real-time schedule, once running
+        self._command_in: JointCommand | None = None  # what read() latched for update()
+        self._encoded: tuple[bytes, str] = (b"", "")  # the state update() encoded, for write()
         if config.viewer:
             from sim_bridge.viewer import open_viewer
 
@@ -217,10 +220,30 @@ class SimBridgeNode:
         running = self._viewer is None or self._viewer.is_running()
         return not running or (d > 0 and self.sim.data.time >= d - 1e-9)
 
-    def step_once(self, command: JointCommand | None) -> None:
-        """Apply ``command`` (if any), advance one control period, publish the next state."""
-        self._advance(command)
-        self.publish_state()
+    # -- the robot-side interface (g1_description.robot_bridge.RobotBridge): read -> update -> write ----------
+    def read(self) -> None:
+        """Latch this period's command: lockstep the oldest received (one period each), real time the newest."""
+        if self.config.lockstep:
+            self._command_in = self._pending.pop(0) if self._pending else None
+        else:
+            self._command_in = next((c for c in reversed(self._pending) if c is not None), None)
+            self._pending.clear()
+
+    def update(self) -> None:
+        """Apply the latched command (sanitised), simulate one control period, encode the state it ends in."""
+        self._advance(self._command_in)
+        self._command_in = None
+        self._encoded = self._encode_state()
+
+    def write(self) -> None:
+        """Publish ``G1_STATE`` (the bytes :meth:`update` encoded); ground truth and camera follow separately."""
+        self._publish_state_bytes(self._encoded)
+
+    def __enter__(self) -> SimBridgeNode:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
 
     def _apply(self, cmd: JointCommand) -> None:
         """Sanitise against the q_des applied in the previous period (so several commands arriving
@@ -248,7 +271,10 @@ class SimBridgeNode:
         while not self._done():
             self.lc.handle_timeout(50)
             while self._pending and not self._done():
-                self.step_once(self._pending.pop(0))
+                self.read()
+                self.update()
+                self.write()
+                self._publish_extras()
                 last_send = time.monotonic()
                 self._gc.collect()
             if self._state_seq == 0 and time.monotonic() - last_send > self.config.keepalive_s:
@@ -258,16 +284,14 @@ class SimBridgeNode:
     def run_realtime(self) -> None:
         """Wall-clock paced loop on absolute deadlines (see the module docstring)."""
         loop = self.loop = DeadlineLoop(CONTROL_PERIOD_S, spin_s=self.config.spin_s)
-        encoded = self._encode_state()
+        self._encoded = self._encode_state()
         loop.start()
         while not self._done():
-            self._publish_state_bytes(encoded)  # at the deadline: the bytes were ready before it
+            self.write()  # at the deadline: the bytes were ready before it
             self._wait_for_answer(loop)
             self._publish_extras()  # after the controller's tick: it never competes with it for a core
-            latest = next((c for c in reversed(self._pending) if c is not None), None)
-            self._pending.clear()
-            self._advance(latest)
-            encoded = self._encode_state()
+            self.read()
+            self.update()
             self._gc.collect()
             loop.next()
             loop.wait(lc=self.lc)
@@ -278,8 +302,8 @@ class SimBridgeNode:
         answer_by = min(loop.deadline + CONTROL_PERIOD_S, time.monotonic() + self.config.command_wait_s)
         loop.wait(answer_by, lc=self.lc, done=lambda: self._answered_seq >= self._state_seq, spin_from=math.inf)
 
-    def run(self) -> None:
-        """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
+    def run(self) -> int:
+        """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes); returns 0."""
         # Lockstep is as fast as possible, not real time: at SCHED_FIFO it would take the cores from
         # everything else on the machine until it ends.
         rt_cfg = self.config.realtime
@@ -288,10 +312,12 @@ class SimBridgeNode:
         if rt_cfg.enabled:
             self.config = replace(self.config, spin_s=rt_cfg.loop_spin_s())
         self._gc = GcBetweenTicks(rt.gc_frozen)
+        announce_ready(f"scene {self.config.scene} seed {self.config.seed}")
         try:
             (self.run_lockstep if self.config.lockstep else self.run_realtime)()
         finally:
             self.close()
+        return 0
 
     def close(self) -> None:
         """Unsubscribe and free the renderer and viewer."""

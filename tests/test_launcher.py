@@ -163,6 +163,46 @@ def test_a_process_that_never_gets_ready_fails_the_stack() -> None:
     assert "mute did not print 'ready' within 0.5 s" in out.getvalue()
 
 
+def test_the_next_process_waits_for_the_ready_announcement_not_for_log_text(tmp_path: Path) -> None:
+    order = tmp_path / "order"
+    # It prints "ready" long before it is: the log text is not what the launcher waits for.
+    slow = (f"import time; from lcm_types.ready import announce_ready; print('ready', flush=True); time.sleep(0.7); "
+            f"open({str(order)!r}, 'a').write('slow '); assert announce_ready('serving'); "
+            "assert not announce_ready(); time.sleep(30)")
+    fast = f"import os; open({str(order)!r}, 'a').write('fast ' + os.environ.get('HVLM_READY_FD', '-'))"
+    stack = StackSpec(processes=(
+        _proc("slow", slow, ready=True, env={"PYTHONPATH": str(ROOT)}),
+        _proc("fast", fast, main=True),
+    ), grace_s=1.0)
+    out = io.StringIO()
+    assert run_stack(stack, out=out, install_signal_handlers=False) == 0
+    assert order.read_text().split() == ["slow", "fast", "-"]  # only a process that was asked is told the pipe
+    assert "slow is ready: serving" in out.getvalue()
+
+
+def test_a_process_that_exits_without_announcing_fails_the_stack() -> None:
+    stack = StackSpec(processes=(
+        _proc("mute", "print('ready', flush=True)", ready=True, ready_timeout_s=30.0),
+        _proc("job", "pass", main=True),
+    ), grace_s=1.0)
+    out = io.StringIO()
+    assert run_stack(stack, out=out, install_signal_handlers=False) != 0
+    assert "started mute" in out.getvalue() and "started job" not in out.getvalue()
+
+
+def test_announce_ready_outside_a_launcher_does_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    from lcm_types.ready import READY_FD_ENV, announce_ready, is_ready_message
+
+    monkeypatch.delenv(READY_FD_ENV, raising=False)
+    assert announce_ready("x") is False
+    assert is_ready_message("READY=1 serving") and is_ready_message("READY=1") and not is_ready_message("ready: x")
+
+
+def test_ready_and_ready_line_exclude_each_other() -> None:
+    with pytest.raises(LaunchError, match="excludes"):
+        ProcessSpec(name="x", argv=("true",), ready=True, ready_line="up")
+
+
 def test_python_in_a_stack_file_is_the_launchers_interpreter() -> None:
     out = io.StringIO()
     stack = StackSpec(processes=(ProcessSpec(name="who", argv=("python", "-c", "import sys; print(sys.executable)"),

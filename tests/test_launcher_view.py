@@ -281,12 +281,12 @@ def test_a_logged_lockstep_episode_and_its_live_recording_hold_every_tick(tmp_pa
 @pytest.mark.lcm_bus
 def test_the_live_recorder_process_writes_what_it_hears_and_finishes_the_file_on_sigint(tmp_path: Path) -> None:
     from launcher.demo import demo_stack
-    from launcher.record import READY_LINE, start_recorder, stop_recorder
+    from launcher.record import start_recorder, stop_recorder
     from lcm_types.bus import open_lcm
 
     # make demo VIEW=1 waits for exactly this line before it starts the next process
     stack = demo_stack("follow_surface", 0, "oracle", record=tmp_path / "x.rrd")
-    assert stack.processes[0].name == "recorder" and stack.processes[0].ready_line == READY_LINE
+    assert stack.processes[0].name == "recorder" and stack.processes[0].ready
     out = tmp_path / "live.rrd"
     proc = start_recorder(out)
     lc = open_lcm()
