@@ -274,10 +274,10 @@ def main(argv: list[str] | None = None) -> int:
         timings["controller"] = time.monotonic() - t0
 
         seconds = args.loop_seconds or (2.0 if quick else 15.0)
-        method = ("listener in the bench process stamps G1_STATE / G1_COMMAND / CONTROLLER_STATUS arrivals with "
-                  "time.monotonic_ns(); jitter = |G1_COMMAND inter-arrival - 20 ms|; latency = first command with "
-                  "state_seq == seq minus arrival of that state (the controller is state-triggered: receive -> tick -> "
-                  "send); {rt}")
+        method = ("kernel receive timestamps (SO_TIMESTAMPNS, taken in the publisher's sendto on loopback) of every "
+                  "G1_STATE / G1_COMMAND / CONTROLLER_STATUS packet on a socket of the bench process; jitter = "
+                  "|G1_COMMAND inter-departure - 20 ms|; latency = first command with state_seq == seq minus departure "
+                  "of that state (the controller is state-triggered: receive -> tick -> send); {rt}")
         log(f"real-time loop over LCM ({seconds:g} s window, real-time scheduling on)", "realtime_loop")
         t0 = time.monotonic()
         rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=True)
@@ -285,8 +285,8 @@ def main(argv: list[str] | None = None) -> int:
         result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
         result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
         rt["method"] = method.format(rt="controller and sim bridge with their default real-time scheduling (SCHED_FIFO "
-                                        "50 + mlockall + frozen gc where permitted), the listener at SCHED_FIFO 60 "
-                                        f"for the window (permitted here: {_fifo_permitted()})")
+                                        "50 + mlockall + frozen gc + 0.5 ms busy-poll before each deadline where "
+                                        f"permitted; permitted here: {_fifo_permitted()}), controller cache warm-up on")
         result["realtime_loop"] = rt
         timings["realtime_loop"] = time.monotonic() - t0
         log(f"real-time loop over LCM ({seconds:g} s window, --no-rt)", "realtime_loop_no_rt")
@@ -295,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
         result["loop_period_jitter_us_p99_no_rt"] = nrt["command_jitter_us"]["p99"]
         result["state_to_command_latency_us_p50_no_rt"] = nrt["state_to_command_latency_us"]["p50"]
         result["state_to_command_latency_us_p99_no_rt"] = nrt["state_to_command_latency_us"]["p99"]
-        nrt["method"] = method.format(rt="controller and sim bridge with --no-rt, listener SCHED_OTHER")
+        nrt["method"] = method.format(rt="controller and sim bridge with --no-rt (SCHED_OTHER, no busy-poll), "
+                                         "controller cache warm-up on")
         result["realtime_loop_no_rt"] = nrt
         timings["realtime_loop_no_rt"] = time.monotonic() - t0
 

@@ -1,30 +1,30 @@
-"""Controller loop over LCM: real-time period jitter and state -> command latency, seen by one listener.
+"""Controller loop over LCM: real-time period jitter and state -> command latency, from kernel timestamps.
 
 Starts ``python -m rt_controller`` (real-time, 50 Hz) and a robot side that publishes states on its
 own 50 Hz clock (``python -m sim_bridge --scene follow_surface --seed 0 --camera-hz 0``, real time,
 or ``python -m rt_controller.fake_robot``) as subprocesses on a private LCM port; this process
-listens and stamps every ``G1_STATE`` / ``G1_COMMAND`` / ``CONTROLLER_STATUS`` packet with its own
-``time.monotonic_ns()`` on arrival (one clock: no offset between processes):
+opens its own UDP socket on the bus's multicast group with ``SO_TIMESTAMPNS`` and stamps every
+``G1_STATE`` / ``G1_COMMAND`` / ``CONTROLLER_STATUS`` packet with the **kernel's receive time**.
+On loopback that is taken in the publisher's ``sendto``: the time the packet left its process, one
+clock (CLOCK_REALTIME) for all of them, and nothing of this listener's own scheduling (until
+2026-12-16 the listener stamped packets when it woke up to read them, at SCHED_FIFO 60, and its
+wake-up delay was in every figure):
 
-* **period jitter**: |inter-arrival period − 20 ms| of ``G1_COMMAND`` (and, as extras, of
+* **period jitter**: |inter-departure period − 20 ms| of ``G1_COMMAND`` (and, as extras, of
   ``CONTROLLER_STATUS`` and of the robot's ``G1_STATE``), p50 / p99 / max;
-* **state -> command latency**: for each state seq, arrival of the first ``joint_command_t`` with
-  ``state_seq == seq`` minus arrival of that ``robot_state_t``. In real-time mode the controller
-  is state-triggered (it ticks when a state arrives, its own clock is only a watchdog), so this
-  is receive -> tick -> send, as in lockstep, while the robot side keeps its own 50 Hz clock.
+* **state -> command latency**: for each state seq, departure of the first ``joint_command_t``
+  with ``state_seq == seq`` minus departure of that ``robot_state_t``. In real-time mode the
+  controller is state-triggered (it ticks when a state arrives, its own clock is only a watchdog),
+  so this is receive -> tick -> send, as in lockstep, while the robot side keeps its own 50 Hz clock;
 * **with and without real-time scheduling**: ``rt=True`` runs the children as they run by
-  default (SCHED_FIFO 50 + mlockall + frozen gc where permitted, :mod:`lcm_types.realtime`) and
-  raises this listener to SCHED_FIFO 60 for the window, above the children: it must stamp a
-  packet when it arrives, not after the controller's tick (at equal priority it often ran after
-  the tick and stamped state and command together, reading a latency near zero), and a listener
-  delayed by the shared machine's load would do the same; ``rt=False`` passes ``--no-rt`` and
-  leaves the listener as it is.
+  default (SCHED_FIFO 50 + mlockall + frozen gc + a 0.5 ms busy-poll before each deadline where
+  permitted, :mod:`lcm_types.realtime`, :mod:`lcm_types.deadline_loop`; the controller's cache
+  warm-up, :class:`rt_controller.node.CacheWarmer`, is on in both); ``rt=False`` passes ``--no-rt``;
+* the machine's state: load average and the vCPU steal time (``/proc/stat``) over the window;
 * ``--lockstep`` also runs both in lockstep (the controller ticks on each state, the sim steps on
   each command), where the same latency is the pure receive -> compute -> send path.
 
-The listener's own wake-up delay is in every figure (same for both stamps of a latency).
-
-    .venv/bin/python benchmarks/bench_loop.py [--seconds 15] [--robot sim|fake] [--lockstep]
+    .venv/bin/python benchmarks/bench_loop.py [--seconds 15] [--robot sim|fake] [--lockstep] [--no-rt]
 """
 
 from __future__ import annotations
@@ -323,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     print(_line("|CONTROLLER_STATUS period - 20 ms|", r["status_jitter_us"]))
     print(_line("|G1_STATE period - 20 ms|", r["state_jitter_us"]))
     print(_line("state -> command latency", r["state_to_command_latency_us"]))
-    print(f"  controller overruns in window: {r['controller_overruns_during_window']}; "
+    print(f"  load average {r['load_average'][0]:.2f}, vCPU steal {r['vcpu_steal_s']:.2f} s in the window; "
+          f"controller overruns in window: {r['controller_overruns_during_window']}; "
           f"states answered {r['state_to_command_latency_us']['states_answered']}/"
           f"{r['state_to_command_latency_us']['states_received']}")
     if args.lockstep:

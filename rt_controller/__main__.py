@@ -12,7 +12,7 @@ from lcm_types.realtime import GcBetweenTicks, add_realtime_arguments, apply_rea
 from rt_controller.config import ControllerConfig, load_config
 from rt_controller.controller import Controller
 from rt_controller.errors import ControllerError
-from rt_controller.node import ControllerNode
+from rt_controller.node import CacheWarmer, ControllerNode
 
 __all__ = ["main"]
 
@@ -26,6 +26,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=None, help="[Hz] real-time tick rate (default 1/dt_nominal)")
     parser.add_argument("--ticks", type=int, default=None, help="stop after this many ticks (tests)")
     parser.add_argument("--url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
+    parser.add_argument("--warm-up-us", type=float, default=1500.0,
+                        help="[us] real time: run a shadow tick this long before each state is due, to bring the "
+                             "controller back into the CPU caches (0 = off; see rt_controller.node.CacheWarmer)")
     add_realtime_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s rt_controller %(levelname)s %(message)s")
@@ -46,10 +49,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     # Lockstep is as fast as possible, not real time: at SCHED_FIFO a lockstep run would take the
     # cores from everything else on the machine (tests, evaluations, other users) until it ends.
+    # Built before the real-time set-up, so gc.freeze() takes the shadow's start-up objects too.
+    warmer = CacheWarmer(Controller(cfg)) if args.warm_up_us > 0 and not args.lockstep else None
     rt_config = replace(rt_config, enabled=rt_config.enabled and not args.lockstep)
     rt = apply_realtime(rt_config, "rt_controller")
     node = ControllerNode(controller, lc, lockstep=args.lockstep, rate_hz=rate, gc=GcBetweenTicks(rt.gc_frozen),
-                          spin_s=rt_config.loop_spin_s())
+                          spin_s=rt_config.loop_spin_s(), warmer=warmer,
+                          warm_lead_s=args.warm_up_us * 1e-6)
     node.install_signal_handlers()
     log.info("model %s; %s mode at %.3g Hz on %s", controller.model.source,
              "lockstep" if args.lockstep else "real-time", rate, bus_url(args.url))

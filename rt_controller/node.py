@@ -55,7 +55,7 @@ from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, handle_until
 from rt_controller.controller import Controller, TickInputs, TickOutput
 
-__all__ = ["ControllerNode", "NodeStats"]
+__all__ = ["CacheWarmer", "ControllerNode", "NodeStats"]
 
 log = logging.getLogger("rt_controller")
 
@@ -79,6 +79,45 @@ class NodeStats:
     compute_s: list[float] = field(default_factory=list)
 
 
+class CacheWarmer:
+    """A second controller, fed each tick's inputs one tick late, stepped just before the next state is due.
+
+    Between two ticks 20 ms apart the machine's other work evicts the controller's code and data
+    from the CPU caches: on our 2-core box a tick took 0.90 ms (p50) 20 ms after the previous one
+    and 0.24 ms back to back (same inputs, ``Controller.step`` in a loop). Running the same code
+    on a shadow controller a moment before the state arrives brings it back into the caches
+    (0.34 ms p50 for the real tick). The shadow never publishes, and the real controller's inputs
+    and state are never touched, so what the node sends (and a replay) is unchanged; the cost is
+    one extra tick of CPU per period.
+
+    Args:
+        shadow: a controller built like the real one (its own model: nothing is shared).
+    """
+
+    def __init__(self, shadow: Controller) -> None:
+        self.shadow = shadow
+        self._due: tuple[int, TickInputs] | None = None
+        self.warm_ups = 0
+
+    def remember(self, tick: int, inputs: TickInputs) -> None:
+        """Keep what the real tick got (copied: the node reuses nothing, but the shadow must not alias it)."""
+        self._due = (tick, TickInputs(states=list(inputs.states), gain_sets=list(inputs.gain_sets),
+                                      task_commands=list(inputs.task_commands)))
+
+    @property
+    def due(self) -> bool:
+        """A remembered tick waits to be run."""
+        return self._due is not None
+
+    def warm(self) -> None:
+        """Run the remembered tick on the shadow."""
+        if self._due is not None:
+            tick, inputs = self._due
+            self._due = None
+            self.shadow.step(tick, inputs)
+            self.warm_ups += 1
+
+
 class ControllerNode:
     """Runs a :class:`Controller` on an LCM bus.
 
@@ -95,14 +134,18 @@ class ControllerNode:
         lockstep_resend_s: [s] lockstep: a state that is not newer still triggers after this long.
         spin_s: [s] real time: poll the bus without blocking this long either side of the time the
             next state is expected (:mod:`lcm_types.deadline_loop`); 0 = always block.
+        warmer: real time: a :class:`CacheWarmer`, run ``warm_lead_s`` before the next state is due.
+        warm_lead_s: [s] see ``warmer``.
     """
 
     def __init__(self, controller: Controller, lc: lcm.LCM, *, lockstep: bool = False, rate_hz: float = CONTROL_RATE_HZ,
                  watchdog_grace: float = 0.5, min_spacing: float = 0.5, gc: GcBetweenTicks | None = None,
-                 drain_budget: float = 0.25, lockstep_resend_s: float = 0.25, spin_s: float = 0.0) -> None:
-        if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0 and 0.0 <= spin_s < 0.5 / rate_hz):
-            raise ValueError(f"need watchdog_grace > 0, 0 <= min_spacing < 1 and 0 <= spin_s < half a period, got "
-                             f"{watchdog_grace}, {min_spacing}, {spin_s}")
+                 drain_budget: float = 0.25, lockstep_resend_s: float = 0.25, spin_s: float = 0.0,
+                 warmer: CacheWarmer | None = None, warm_lead_s: float = 0.0015) -> None:
+        if not (watchdog_grace > 0.0 and 0.0 <= min_spacing < 1.0 and 0.0 <= spin_s < 0.5 / rate_hz
+                and 0.0 <= warm_lead_s < 0.5 / rate_hz):
+            raise ValueError(f"need watchdog_grace > 0, 0 <= min_spacing < 1, 0 <= spin_s and warm_lead_s < half a "
+                             f"period, got {watchdog_grace}, {min_spacing}, {spin_s}, {warm_lead_s}")
         self.controller, self.lc, self.lockstep, self.period = controller, lc, lockstep, 1.0 / rate_hz
         self.watchdog_grace, self.min_spacing = watchdog_grace, min_spacing
         self.gc = gc or GcBetweenTicks(False)
@@ -113,6 +156,7 @@ class ControllerNode:
         self._state_ready = False
         self.drain_budget, self.lockstep_resend_s, self.spin_s = drain_budget, lockstep_resend_s, spin_s
         self.loop: DeadlineLoop | None = None  # the real-time schedule, once running
+        self.warmer, self.warm_lead_s = (None if lockstep else warmer), warm_lead_s
         self._trigger_seq = -1  # seq of the newest state that triggered a tick (or the controller accepted)
         self._last_tick_t = -math.inf  # time.monotonic() of the last tick
         self.stats_ignored_triggers = 0
@@ -151,6 +195,8 @@ class ControllerNode:
         self._last_tick_t = time.monotonic()
         t0 = time.perf_counter()
         out = self.controller.step(tick, inputs)
+        if self.warmer is not None:
+            self.warmer.remember(tick, inputs)
         if self.controller.state is not None:  # follow the controller's stream (a restart re-based it)
             self._trigger_seq = int(self.controller.state.seq)
         self.stats.compute_s.append(time.perf_counter() - t0)
@@ -260,12 +306,18 @@ class ControllerNode:
         earliest = expected - (1.0 - self.min_spacing) * self.period
         watchdog = expected + self.watchdog_grace * self.period
         spin_from, spin_to = expected - self.spin_s, expected + self.spin_s
+        warm_at = expected - self.warm_lead_s
         while not self.stop_event.is_set():
             now = time.monotonic()
             if self._state_ready and now >= earliest:
                 return True
             if now >= watchdog:
                 return False
+            if self.warmer is not None and self.warmer.due and not self._state_ready:
+                if now >= warm_at:
+                    self.warmer.warm()  # the caches, just before the state
+                    continue
+                spin_from = min(spin_from, warm_at)  # wake for the warm-up
             if self._state_ready:
                 target = earliest
             elif spin_from <= now < spin_to:
