@@ -18,9 +18,9 @@ from lcm_types import channels, controller_status_t, joint_command_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
-from rt_controller.controller import Controller
+from rt_controller.controller import Controller, TickInputs
 from rt_controller.fake_robot import FakeRobot
-from rt_controller.node import ControllerNode
+from rt_controller.node import CacheWarmer, ControllerNode
 
 pytestmark = [pytest.mark.lcm_bus]
 MODE = controller_status_t
@@ -44,9 +44,11 @@ class _Peer:
             handle_until(self.lc, time.monotonic() + 0.01)
 
 
-@pytest.fixture
-def running_node():
-    node = ControllerNode(Controller(), open_lcm(), rate_hz=50.0, gc=GcBetweenTicks(True))
+@pytest.fixture(params=["plain", "warm+spin"])
+def running_node(request):
+    # "warm+spin": the CLI's real-time defaults (cache warm-up shadow, busy-poll around the expected state)
+    extra = {"warmer": CacheWarmer(Controller()), "spin_s": 0.0005} if request.param == "warm+spin" else {}
+    node = ControllerNode(Controller(), open_lcm(), rate_hz=50.0, gc=GcBetweenTicks(True), **extra)
     thread = threading.Thread(target=node.run, daemon=True)
     peer = _Peer()
     thread.start()
@@ -74,6 +76,8 @@ def test_each_state_is_answered_by_one_command_for_it(running_node) -> None:
     assert len(answered) - 20 <= _node.stats.watchdog_ticks
     seqs = [c.seq for c in peer.commands]
     assert seqs == sorted(set(seqs))
+    if _node.warmer is not None:  # the shadow ran, yet only the real controller's commands went out (one per tick)
+        assert _node.warmer.warm_ups > 0 and _node.warmer.shadow is not _node.controller
 
 
 def test_watchdog_ticks_without_states_into_the_stale_hold_and_recovers(running_node) -> None:
@@ -97,9 +101,27 @@ def test_watchdog_ticks_without_states_into_the_stale_hold_and_recovers(running_
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # one status per tick, consecutive
 
 
+def test_the_cache_warmer_changes_nothing_the_controller_computes() -> None:
+    robot = FakeRobot()
+    plain, warmed, warmer = Controller(), Controller(), CacheWarmer(Controller())
+    for tick in range(60):
+        inputs = TickInputs(states=[encode(channels.ROBOT_STATE, robot.state())])
+        out_plain = plain.step(tick, inputs)
+        warmer.warm()  # the shadow runs the previous tick first, as the node does before a state
+        out_warm = warmed.step(tick, inputs)
+        warmer.remember(tick, inputs)
+        assert (out_plain.command is None) == (out_warm.command is None)
+        if out_plain.command is not None:
+            assert encode(channels.JOINT_COMMAND, out_plain.command) == encode(channels.JOINT_COMMAND, out_warm.command)
+            robot.apply(out_plain.command)
+    assert warmer.warm_ups == 59
+
+
 def test_realtime_config_validates_and_off_changes_nothing() -> None:
     with pytest.raises(ValueError):
         RealtimeConfig(priority=0)
+    with pytest.raises(ValueError):
+        RealtimeConfig(spin_s=0.1)
     with pytest.raises(ValueError):
         RealtimeConfig(cpus=(-1,))
     rep = apply_realtime(RealtimeConfig(enabled=False), "test")
