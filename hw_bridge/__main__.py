@@ -15,7 +15,7 @@ from hw_bridge.dex1_mapping import DEX1_Q_OPEN, DEX1_STEP_MAX, DEX1_STROKE_M, De
 from hw_bridge.errors import HwBridgeError, NoGripperStateError, NoLowStateError, SingleWriterError
 from hw_bridge.gripper_backend import GRIPPER_BACKENDS
 from hw_bridge.gripper_bus import GripperCanConfig
-from lcm_types.realtime import add_realtime_arguments, config_from_args
+from lcm_types.realtime import BRIDGE_PRIORITY, add_realtime_arguments, config_from_args
 
 __all__ = ["build_parser", "main"]
 
@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--record", type=Path, help="JSONL: one line per command sent (or that would be sent)")
     o.add_argument("--summary", type=Path, help="JSON written at exit: counters, final state, reasons")
     o.add_argument("--log-level", default="INFO")
-    add_realtime_arguments(p)
+    add_realtime_arguments(p, priority=BRIDGE_PRIORITY)
     return p
 
 

@@ -63,9 +63,11 @@ class LoopStats:
 
     def summary(self) -> str:
         """One line for the node's exit log."""
+        line = f"{self.periods} periods, {self.overruns} overruns ({self.skipped} deadlines skipped)"
+        if not self.lateness_s:  # an event-triggered loop (the controller) does not wait on its deadlines
+            return line
         late = self.lateness_us()
-        return (f"{self.periods} periods, {self.overruns} overruns ({self.skipped} deadlines skipped), wake-up "
-                f"lateness p50 {late['p50']:.0f} us p99 {late['p99']:.0f} us max {late['max']:.0f} us")
+        return f"{line}, wake-up lateness p50 {late['p50']:.0f} us p99 {late['p99']:.0f} us max {late['max']:.0f} us"
 
 
 class DeadlineLoop:

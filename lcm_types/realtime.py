@@ -40,7 +40,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_arguments", "apply_realtime",
+__all__ = ["BRIDGE_PRIORITY", "GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_arguments", "apply_realtime",
            "config_from_args", "handle_until"]
 
 log = logging.getLogger("realtime")
@@ -190,11 +190,19 @@ def handle_until(lc: Any, deadline: float) -> bool:
     return False
 
 
-def add_realtime_arguments(parser: Any) -> None:
-    """Add ``--no-rt``, ``--rt-priority`` and ``--rt-cpus`` to an ``argparse`` parser."""
+BRIDGE_PRIORITY = 60  # the robot side is the loop's clock: above the controller (50), which it triggers
+
+
+def add_realtime_arguments(parser: Any, priority: int = RealtimeConfig.priority) -> None:
+    """Add ``--no-rt``, ``--rt-priority``, ``--rt-cpus`` and ``--rt-spin-us`` to an ``argparse`` parser.
+
+    Args:
+        parser: the parser.
+        priority: the default SCHED_FIFO priority of this process (:data:`BRIDGE_PRIORITY` for a bridge).
+    """
     parser.add_argument("--no-rt", action="store_true",
                         help="no real-time scheduling (default: SCHED_FIFO + mlockall + frozen gc where permitted)")
-    parser.add_argument("--rt-priority", type=int, default=RealtimeConfig.priority,
+    parser.add_argument("--rt-priority", type=int, default=priority,
                         help="SCHED_FIFO priority 1-99 (default %(default)s)")
     parser.add_argument("--rt-cpus", default="", help="comma-separated cores to pin to (default: leave as is)")
     parser.add_argument("--rt-spin-us", type=float, default=RealtimeConfig.spin_s * 1e6,

@@ -13,7 +13,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from g1_description.robot_bridge import RobotBridge
 from lcm_types.errors import LcmBusError
-from lcm_types.realtime import add_realtime_arguments, config_from_args
+from lcm_types.realtime import BRIDGE_PRIORITY, add_realtime_arguments, config_from_args
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.scenes import SCENES, ood_scene_names, scene_names, template
 
@@ -35,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=0.0, help="[s] sim time to run; 0 = forever")
     p.add_argument("--lcm-url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
     p.add_argument("--out", type=Path, default=Path("docs/images"), help="snapshot: output folder")
-    add_realtime_arguments(p)
+    add_realtime_arguments(p, priority=BRIDGE_PRIORITY)
     return p
 
 
