@@ -10,8 +10,8 @@ Figures (how each is measured: see the module of each part and ``"method"`` in t
   ticks); ``controller_tick_no_rt`` the same without;
 * ``loop_period_jitter_us_p99``, ``state_to_command_latency_us_p50`` / ``_p99``:
   :func:`bench_loop.realtime_loop` (``python -m rt_controller`` real-time, state-triggered +
-  ``python -m sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, one listener
-  clock) with real-time scheduling (the processes' default); the same keys suffixed ``_no_rt``
+  ``python -m sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, kernel
+  timestamps of the packets) with real-time scheduling (the processes' default); the same keys suffixed ``_no_rt``
   and ``realtime_loop_no_rt`` with ``--no-rt``;
 * ``retrieval_latency_ms_p99``: ``benchmarks/bench_retrieval.py`` as a subprocess (label ->
   gain set, per database size, a label not seen before; ``retrieval_latency_ms_p99_seen`` from
@@ -226,6 +226,35 @@ def _table(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _loop_figures(result: dict[str, Any], timings: dict[str, float], log: Any, seconds: float, quick: bool) -> None:
+    """The real-time loop with and without real-time scheduling (``bench_loop.realtime_loop``) into ``result``."""
+    method = ("kernel receive timestamps (SO_TIMESTAMPNS, taken in the publisher's sendto on loopback) of every "
+              "G1_STATE / G1_COMMAND / CONTROLLER_STATUS packet on a socket of the bench process; jitter = "
+              "|G1_COMMAND inter-departure - 20 ms|; latency = first command with state_seq == seq minus departure "
+              "of that state (the controller is state-triggered: receive -> tick -> send); {rt}")
+    log(f"real-time loop over LCM ({seconds:g} s window, real-time scheduling on)", "realtime_loop")
+    t0 = time.monotonic()
+    rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=True)
+    result["loop_period_jitter_us_p99"] = rt["command_jitter_us"]["p99"]
+    result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
+    result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
+    rt["method"] = method.format(rt="controller and sim bridge with their default real-time scheduling (SCHED_FIFO "
+                                    "50 / 60 + mlockall + frozen gc + 0.5 ms busy-poll before each deadline where "
+                                    f"permitted; permitted here: {_fifo_permitted()}), controller cache warm-up on")
+    result["realtime_loop"] = rt
+    timings["realtime_loop"] = time.monotonic() - t0
+    log(f"real-time loop over LCM ({seconds:g} s window, --no-rt)", "realtime_loop_no_rt")
+    t0 = time.monotonic()
+    nrt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=False)
+    result["loop_period_jitter_us_p99_no_rt"] = nrt["command_jitter_us"]["p99"]
+    result["state_to_command_latency_us_p50_no_rt"] = nrt["state_to_command_latency_us"]["p50"]
+    result["state_to_command_latency_us_p99_no_rt"] = nrt["state_to_command_latency_us"]["p99"]
+    nrt["method"] = method.format(rt="controller and sim bridge with --no-rt (SCHED_OTHER, no busy-poll), "
+                                     "controller cache warm-up on")
+    result["realtime_loop_no_rt"] = nrt
+    timings["realtime_loop_no_rt"] = time.monotonic() - t0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench.json")
@@ -273,32 +302,7 @@ def main(argv: list[str] | None = None) -> int:
                                            "method": "the same, SCHED_OTHER and Python's automatic collector"}
         timings["controller"] = time.monotonic() - t0
 
-        seconds = args.loop_seconds or (2.0 if quick else 15.0)
-        method = ("kernel receive timestamps (SO_TIMESTAMPNS, taken in the publisher's sendto on loopback) of every "
-                  "G1_STATE / G1_COMMAND / CONTROLLER_STATUS packet on a socket of the bench process; jitter = "
-                  "|G1_COMMAND inter-departure - 20 ms|; latency = first command with state_seq == seq minus departure "
-                  "of that state (the controller is state-triggered: receive -> tick -> send); {rt}")
-        log(f"real-time loop over LCM ({seconds:g} s window, real-time scheduling on)", "realtime_loop")
-        t0 = time.monotonic()
-        rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=True)
-        result["loop_period_jitter_us_p99"] = rt["command_jitter_us"]["p99"]
-        result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
-        result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
-        rt["method"] = method.format(rt="controller and sim bridge with their default real-time scheduling (SCHED_FIFO "
-                                        "50 + mlockall + frozen gc + 0.5 ms busy-poll before each deadline where "
-                                        f"permitted; permitted here: {_fifo_permitted()}), controller cache warm-up on")
-        result["realtime_loop"] = rt
-        timings["realtime_loop"] = time.monotonic() - t0
-        log(f"real-time loop over LCM ({seconds:g} s window, --no-rt)", "realtime_loop_no_rt")
-        t0 = time.monotonic()
-        nrt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=False)
-        result["loop_period_jitter_us_p99_no_rt"] = nrt["command_jitter_us"]["p99"]
-        result["state_to_command_latency_us_p50_no_rt"] = nrt["state_to_command_latency_us"]["p50"]
-        result["state_to_command_latency_us_p99_no_rt"] = nrt["state_to_command_latency_us"]["p99"]
-        nrt["method"] = method.format(rt="controller and sim bridge with --no-rt (SCHED_OTHER, no busy-poll), "
-                                         "controller cache warm-up on")
-        result["realtime_loop_no_rt"] = nrt
-        timings["realtime_loop_no_rt"] = time.monotonic() - t0
+        _loop_figures(result, timings, log, args.loop_seconds or (2.0 if quick else 15.0), quick)
 
         if not quick:
             log("lockstep loop over LCM (extra: latency with no clock at all)", "lockstep_loop")

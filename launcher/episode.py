@@ -153,6 +153,26 @@ def _print_gains(g: Any, out: Any) -> None:
               f"effort {a.gripper_effort_max_nm:.2f} N m", file=out)
 
 
+def _start_task(lc: Any, ls: _Listener, g: Any, timeout_s: float) -> None:
+    """Start the task with exactly this gain set; repeat the command until the controller runs it."""
+    _wait(lc, lambda: ls.status is not None and ls.status.mode == controller_status_t.MODE_IDLE, timeout_s,
+          "the controller to be IDLE (CONTROLLER_STATUS)")
+    cmd = task_command_t()
+    cmd.command, cmd.trajectory, cmd.gain_set_seq = task_command_t.COMMAND_START, g.trajectory, g.seq
+    cmd.seq = int(time.time() * 1e6)
+    ls.recording = True
+    started = time.monotonic()
+    while not (ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == g.trajectory):
+        if time.monotonic() - started > 10.0:
+            raise TimeoutError(f"the controller did not start {g.trajectory!r}: last rejection "
+                               f"{ls.status.last_rejection_reason!r}, mode {_MODE.get(ls.status.mode)}")
+        cmd.utime = int(time.time() * 1e6)
+        lc.publish(channels.TASK_COMMAND, encode(channels.TASK_COMMAND, cmd))
+        cmd.seq += 1
+        for _ in range(5):
+            _handle(lc, 20)
+
+
 def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 120.0, *, out: Any = sys.stdout,
                 progress: bool = True, url: str | None = None) -> EpisodeResult:
     """Run one episode against a running stack (sim bridge, controller, retrieval, perception).
@@ -186,23 +206,7 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
         res.success_reason = "no task run: out-of-distribution / default gain set"
         return res
 
-    # Start the task with exactly this gain set; repeat the command until the controller runs it.
-    _wait(lc, lambda: ls.status is not None and ls.status.mode == controller_status_t.MODE_IDLE, timeout_s,
-          "the controller to be IDLE (CONTROLLER_STATUS)")
-    cmd = task_command_t()
-    cmd.command, cmd.trajectory, cmd.gain_set_seq = task_command_t.COMMAND_START, g.trajectory, g.seq
-    cmd.seq = int(time.time() * 1e6)
-    ls.recording = True
-    started = time.monotonic()
-    while not (ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == g.trajectory):
-        if time.monotonic() - started > 10.0:
-            raise TimeoutError(f"the controller did not start {g.trajectory!r}: last rejection "
-                               f"{ls.status.last_rejection_reason!r}, mode {_MODE.get(ls.status.mode)}")
-        cmd.utime = int(time.time() * 1e6)
-        lc.publish(channels.TASK_COMMAND, encode(channels.TASK_COMMAND, cmd))
-        cmd.seq += 1
-        for _ in range(5):
-            _handle(lc, 20)
+    _start_task(lc, ls, g, timeout_s)
     res.ran = True
     # Progress: a bar on a terminal, one line per segment under the launcher (a pipe).
     bar = tqdm(total=100, desc=g.trajectory, unit="%", disable=not (progress and out.isatty()), file=out,
