@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import IO, TextIO
 
 from launcher.spec import ProcessSpec, StackSpec
-from lcm_types.ready import READY_FD_ENV, is_ready_message
+from lcm_types.ready import ReadyPipe, is_ready_message
 
 __all__ = ["ProcessOutcome", "Supervisor", "run_stack"]
 
@@ -107,9 +107,9 @@ class Supervisor:
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}
         # "python" in a stack file means the launcher's own interpreter (the project's .venv).
         argv = [sys.executable, *spec.argv[1:]] if spec.argv[0] in ("python", "python3") else list(spec.argv)
-        read_fd, write_fd = os.pipe() if spec.ready else (-1, -1)
-        if spec.ready:
-            env[READY_FD_ENV] = str(write_fd)
+        pipe = ReadyPipe() if spec.ready else None
+        if pipe is not None:
+            env = pipe.child_env(env)
         try:
             proc = subprocess.Popen(
                 argv,
@@ -119,22 +119,22 @@ class Supervisor:
                 env=env,
                 start_new_session=True,  # own process group: we can signal its whole tree
                 preexec_fn=_die_with_parent,  # noqa: PLW1509 - async-signal-safe: one prctl, libc preloaded
-                pass_fds=(write_fd,) if spec.ready else (),
+                pass_fds=pipe.pass_fds if pipe is not None else (),
             )
         except OSError as exc:
-            if spec.ready:
-                os.close(read_fd)
+            if pipe is not None:
+                pipe.close()
             self.log("launcher", f"cannot start {spec.name}: {exc}")
             self.start_failure = (spec.name, 127)
             self.request_stop()
             return
         finally:
-            if spec.ready:
-                os.close(write_fd)  # the child holds its own copy: EOF on the pipe once it exits
+            if pipe is not None:
+                pipe.spawned()  # the child holds its own copy: EOF on the pipe once it exits
         self._procs[spec.name] = proc
         self.log("launcher", f"started {spec.name} (pid {proc.pid}): {' '.join(spec.argv)}")
-        if spec.ready:
-            watcher = threading.Thread(target=self._watch_ready_pipe, args=(spec.name, read_fd), daemon=True)
+        if pipe is not None:
+            watcher = threading.Thread(target=self._watch_ready_pipe, args=(spec.name, pipe.read_fd), daemon=True)
             watcher.start()
             self._readers.append(watcher)
         assert proc.stdout is not None

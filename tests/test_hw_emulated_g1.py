@@ -28,6 +28,7 @@ from lcm_types import channels, joint_command_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.joints import ArmJoint
+from lcm_types.ready import ReadyPipe
 
 pytestmark = [pytest.mark.slow, pytest.mark.lcm_bus]
 REPO = Path(__file__).resolve().parents[1]
@@ -49,9 +50,13 @@ class Procs:
         self.can_port = _RNG.randint(20000, 60000)
         self.procs: list[subprocess.Popen[bytes]] = []
 
-    def _start(self, name: str, args: list[str]) -> subprocess.Popen[bytes]:
+    def _start(self, name: str, args: list[str], ready: ReadyPipe | None = None) -> subprocess.Popen[bytes]:
         log = (self.tmp / f"{name}.log").open("wb")
-        proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        env = os.environ.copy() if ready is None else ready.child_env(os.environ.copy())
+        proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                pass_fds=ready.pass_fds if ready is not None else ())
+        if ready is not None:
+            ready.spawned()
         self.procs.append(proc)
         return proc
 
@@ -62,10 +67,14 @@ class Procs:
 
     def emulator(self, *extra: str, gripper: str | None = None) -> subprocess.Popen[bytes]:
         grip = ["--gripper", gripper] if gripper else self.can_args()
+        ready = ReadyPipe()
         proc = self._start("emu", ["-m", "hw_bridge.emulated_g1", "--network-interface", "lo", "--domain-id", str(self.domain),
                                    "--record", str(self.tmp / "emu.jsonl"), "--summary", str(self.tmp / "emu.json"),
-                                   *grip, *extra])
-        self.wait_log("emu", "emulated G1 up")
+                                   *grip, *extra], ready=ready)
+        try:  # its announcement (lcm_types.ready), not a log line
+            assert ready.wait(60.0) is not None, (self.tmp / "emu.log").read_text(errors="replace")
+        finally:
+            ready.close()
         return proc
 
     def bridge(self, *extra: str) -> subprocess.Popen[bytes]:

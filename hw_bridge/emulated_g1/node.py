@@ -47,6 +47,7 @@ from hw_bridge.gripper_bus import GripperCanConfig
 from hw_bridge.limits import arm_limits_from_model
 from hw_bridge.sdk import LowCmd_, LowState_, MotorCmds_, MotorStates_, crc_of, new_dex1_state, new_lowstate
 from lcm_types.deadline_loop import DeadlineLoop
+from lcm_types.ready import announce_ready
 from lcm_types.realtime import RealtimeConfig, apply_realtime
 
 __all__ = ["EmulatorOptions", "run_emulator"]
@@ -136,10 +137,17 @@ class _Emulator:
     """The emulated robot's transports, physics and counters; closed on every way out (context manager)."""
 
     def __init__(self, opts: EmulatorOptions) -> None:
+        self._resources = contextlib.ExitStack()
+        try:
+            self._open(opts)
+        except BaseException:
+            self._resources.close()
+            raise
+
+    def _open(self, opts: EmulatorOptions) -> None:
         self.opts = opts
         self.phys = EmulatedG1Physics(scene=opts.scene, seed=opts.seed)
         self.limits = arm_limits_from_model()
-        self._resources = contextlib.ExitStack()
         self.dds = dds = DdsLink(opts.domain_id, opts.network_interface)  # kept: its participant owns the endpoints
         self.writer = dds.writer(LOWSTATE_TOPIC, LowState_)
         self.reader = dds.reader(ARM_SDK_TOPIC, LowCmd_, depth=256)
@@ -245,6 +253,7 @@ def run_emulator(opts: EmulatorOptions) -> int:
         log.info("emulated G1 up: DDS domain %d via %s, rt/lowstate at %.0f Hz; grippers: %s; scene: %s",
                  opts.domain_id, opts.network_interface, 1.0 / period,
                  "Dex1-1 service (rt/dex1/*)" if opts.dex1 else ("CAN" if opts.grippers else "none"), opts.scene or "none")
+        announce_ready("rt/lowstate")
         loop = DeadlineLoop(period)
         loop.start()
         while not signals.stop:
