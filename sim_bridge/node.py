@@ -15,7 +15,12 @@ frame every ``1 / camera_hz`` s of sim time).
   deadline and publishes the result. The physics time (which varies with contacts) is thus hidden
   in the period instead of delaying the state, and the command computed from state k acts over
   [t_k, t_k+1] of sim time as in lockstep. A late command is used for the following period. The
-  waits are ``select`` with a float timeout (:func:`lcm_types.realtime.handle_until`).
+  ground truth and camera frame of state k go out once the answer is in (never beside the
+  controller's tick), and state k+1 is encoded right after its physics, so at the deadline only
+  its bytes are sent. The schedule is :class:`lcm_types.deadline_loop.DeadlineLoop` (one overrun
+  rule, missed deadlines skipped, a busy poll of ``spin_s`` before each deadline).
+* the node is ``read`` (latch the command) → ``update`` (sanitise, physics, encode) → ``write``
+  (publish the state): :class:`g1_description.robot_bridge.RobotBridge`, as the hardware bridge.
 
 Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is applied once
 the scene is loaded, before the real-time loop (never in lockstep, which runs as fast as it can);
