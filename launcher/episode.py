@@ -30,6 +30,7 @@ from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm
+from lcm_types.ready import announce_ready
 
 __all__ = ["EpisodeResult", "run_episode"]
 
@@ -152,6 +153,26 @@ def _print_gains(g: Any, out: Any) -> None:
               f"effort {a.gripper_effort_max_nm:.2f} N m", file=out)
 
 
+def _start_task(lc: Any, ls: _Listener, g: Any, timeout_s: float) -> None:
+    """Start the task with exactly this gain set; repeat the command until the controller runs it."""
+    _wait(lc, lambda: ls.status is not None and ls.status.mode == controller_status_t.MODE_IDLE, timeout_s,
+          "the controller to be IDLE (CONTROLLER_STATUS)")
+    cmd = task_command_t()
+    cmd.command, cmd.trajectory, cmd.gain_set_seq = task_command_t.COMMAND_START, g.trajectory, g.seq
+    cmd.seq = int(time.time() * 1e6)
+    ls.recording = True
+    started = time.monotonic()
+    while not (ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == g.trajectory):
+        if time.monotonic() - started > 10.0:
+            raise TimeoutError(f"the controller did not start {g.trajectory!r}: last rejection "
+                               f"{ls.status.last_rejection_reason!r}, mode {_MODE.get(ls.status.mode)}")
+        cmd.utime = int(time.time() * 1e6)
+        lc.publish(channels.TASK_COMMAND, encode(channels.TASK_COMMAND, cmd))
+        cmd.seq += 1
+        for _ in range(5):
+            _handle(lc, 20)
+
+
 def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 120.0, *, out: Any = sys.stdout,
                 progress: bool = True, url: str | None = None) -> EpisodeResult:
     """Run one episode against a running stack (sim bridge, controller, retrieval, perception).
@@ -163,6 +184,7 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
     ls = _Listener(lc)
     res = EpisodeResult(scene=scene)
     print("episode: listening on TASK_LABEL, GAIN_SET, CONTROLLER_STATUS, SIM_GROUND_TRUTH", file=out, flush=True)
+    announce_ready("listening")
     _wait(lc, lambda: ls.label is not None, timeout_s, "a task label from perception (TASK_LABEL)")
     label = ls.label
     _take_label(res, label)
@@ -204,26 +226,6 @@ def _take_gains(res: EpisodeResult, g: Any) -> None:
                                             "open_rad": a.gripper_open_rad, "close_rad": a.gripper_close_rad,
                                             "effort_max_nm": a.gripper_effort_max_nm}
                     for a in g.arms}
-
-
-def _start_task(lc: Any, ls: _Listener, g: Any, timeout_s: float) -> None:
-    """Start the task with exactly this gain set; repeat the command until the controller runs it."""
-    _wait(lc, lambda: ls.status is not None and ls.status.mode == controller_status_t.MODE_IDLE, timeout_s,
-          "the controller to be IDLE (CONTROLLER_STATUS)")
-    cmd = task_command_t()
-    cmd.command, cmd.trajectory, cmd.gain_set_seq = task_command_t.COMMAND_START, g.trajectory, g.seq
-    cmd.seq = int(time.time() * 1e6)
-    ls.recording = True
-    started = time.monotonic()
-    while not (ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == g.trajectory):
-        if time.monotonic() - started > 10.0:
-            raise TimeoutError(f"the controller did not start {g.trajectory!r}: last rejection "
-                               f"{ls.status.last_rejection_reason!r}, mode {_MODE.get(ls.status.mode)}")
-        cmd.utime = int(time.time() * 1e6)
-        lc.publish(channels.TASK_COMMAND, encode(channels.TASK_COMMAND, cmd))
-        cmd.seq += 1
-        for _ in range(5):
-            _handle(lc, 20)
 
 
 def _follow_task(lc: Any, ls: _Listener, res: EpisodeResult, trajectory: str, used: set[int], *, task_timeout_s: float,

@@ -11,8 +11,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from g1_description.robot_bridge import RobotBridge
 from lcm_types.errors import LcmBusError
-from lcm_types.realtime import add_realtime_arguments, config_from_args
+from lcm_types.realtime import BRIDGE_PRIORITY, add_realtime_arguments, config_from_args
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.scenes import SCENES, ood_scene_names, scene_names, template
 
@@ -34,7 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=0.0, help="[s] sim time to run; 0 = forever")
     p.add_argument("--lcm-url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
     p.add_argument("--out", type=Path, default=Path("docs/images"), help="snapshot: output folder")
-    add_realtime_arguments(p)
+    add_realtime_arguments(p, priority=BRIDGE_PRIORITY)
     return p
 
 
@@ -63,12 +64,14 @@ def main(argv: list[str] | None = None) -> int:
         node = SimBridgeNode(cfg)
         logging.getLogger("sim_bridge").info("scene %s seed %d, %s", args.scene, args.seed,
                                              "lockstep" if args.lockstep else "real time")
+        bridge: RobotBridge = node  # the robot-side interface both bridges implement
         with contextlib.suppress(KeyboardInterrupt):
-            node.run()
+            bridge.run()
         c = node.counters
         logging.getLogger("sim_bridge").info(
-            "states %d commands %d rejected %d rejected_seq %d clamped %d overruns %d frames %d command_stream_switches %d",
-            c.states, c.commands, c.rejected, c.rejected_seq, c.clamped, c.overruns, c.frames, node.watch.switches)
+            "states %d commands %d rejected %d rejected_seq %d clamped %d overruns %d frames %d command_stream_switches %d%s",
+            c.states, c.commands, c.rejected, c.rejected_seq, c.clamped, c.overruns, c.frames, node.watch.switches,
+            f"; deadline loop: {node.loop.stats.summary()}" if node.loop else "")
         return 0
     except (SimBridgeError, LcmBusError, ValueError) as exc:
         print(f"sim_bridge: error: {exc}", file=sys.stderr)

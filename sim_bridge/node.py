@@ -15,7 +15,12 @@ frame every ``1 / camera_hz`` s of sim time).
   deadline and publishes the result. The physics time (which varies with contacts) is thus hidden
   in the period instead of delaying the state, and the command computed from state k acts over
   [t_k, t_k+1] of sim time as in lockstep. A late command is used for the following period. The
-  waits are ``select`` with a float timeout (:func:`lcm_types.realtime.handle_until`).
+  ground truth and camera frame of state k go out once the answer is in (never beside the
+  controller's tick), and state k+1 is encoded right after its physics, so at the deadline only
+  its bytes are sent. The schedule is :class:`lcm_types.deadline_loop.DeadlineLoop` (one overrun
+  rule, missed deadlines skipped, a busy poll of ``spin_s`` before each deadline).
+* the node is ``read`` (latch the command) → ``update`` (sanitise, physics, encode) → ``write``
+  (publish the state): :class:`g1_description.robot_bridge.RobotBridge`, as the hardware bridge.
 
 Real-time scheduling (:mod:`lcm_types.realtime`, ``BridgeConfig.realtime``) is applied once
 the scene is loaded, before the real-time loop (never in lockstep, which runs as fast as it can);
@@ -37,6 +42,7 @@ every state carries ``fault`` with the reason, so the controller holds too. Malf
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -55,9 +61,11 @@ from g1_description.joint_command import JointCommand
 from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types import channels, codec
 from lcm_types.bus import open_lcm
+from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
-from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
+from lcm_types.ready import announce_ready
+from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime
 from sim_bridge.camera import HeadCamera
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.sim import G1Sim
@@ -80,6 +88,7 @@ class BridgeConfig:
     duration_s: float = 0.0  # [s] of sim time to run; 0 = forever
     keepalive_s: float = 0.5  # [s] wall time between re-sends of the initial state in lockstep
     command_wait_s: float = 0.010  # [s] real time: longest wait for the answer to a state before stepping
+    spin_s: float = 0.0  # [s] real time: busy-poll the bus this long before each deadline (0: block; the CLI's --rt-spin-us)
     viewer: bool = False
     lcm_url: str | None = None
     ground_truth: bool = True
@@ -89,7 +98,7 @@ class BridgeConfig:
 
     def __post_init__(self) -> None:
         if self.camera_hz < 0 or self.camera_width <= 0 or self.camera_height <= 0 or self.duration_s < 0 or \
-                not 0.0 <= self.command_wait_s < CONTROL_PERIOD_S:
+                not 0.0 <= self.command_wait_s < CONTROL_PERIOD_S or not 0.0 <= self.spin_s < CONTROL_PERIOD_S:
             raise SimBridgeError(f"bad BridgeConfig: {self}")
 
 
@@ -125,6 +134,10 @@ class SimBridgeNode:
         self._next_frame_t = 0.0
         self._viewer = None
         self._gc = GcBetweenTicks(False)
+        self._sim_fault = (False, "")  # the simulator's own fault flag and reason of the encoded state
+        self.loop: DeadlineLoop | None = None  # the real-time schedule, once running
+        self._command_in: JointCommand | None = None  # what read() latched for update()
+        self._encoded: tuple[bytes, str] = (b"", "")  # the state update() encoded, for write()
         if config.viewer:
             from sim_bridge.viewer import open_viewer
 
@@ -168,13 +181,33 @@ class SimBridgeNode:
 
     def publish_state(self) -> None:
         """Publish the current state (and ground truth, and a camera frame when one is due)."""
+        self._publish_state_bytes(self._encode_state())
+        self._publish_extras()
+
+    def _encode_state(self) -> tuple[bytes, str]:
+        """The current state as bytes, with the second-publisher reason it carries ("" when none)."""
         state = self.sim.read_state()
         state.seq = self._state_seq
+        self._sim_fault = (bool(state.fault), str(state.fault_reason))
         second = self.watch.second_publisher
         if second:
             state.fault = True
             state.fault_reason = "; ".join(r for r in (state.fault_reason, second) if r)
-        self.lc.publish(channels.ROBOT_STATE, codec.encode(channels.ROBOT_STATE, state))
+        return codec.encode(channels.ROBOT_STATE, state), second
+
+    def _publish_state_bytes(self, encoded: tuple[bytes, str]) -> None:
+        data, second = encoded
+        if self.watch.second_publisher != second:  # seen since it was encoded: the state must carry it now
+            state = codec.decode(channels.ROBOT_STATE, data)
+            second = self.watch.second_publisher
+            state.fault = self._sim_fault[0] or bool(second)
+            state.fault_reason = "; ".join(r for r in (self._sim_fault[1], second) if r)
+            data = codec.encode(channels.ROBOT_STATE, state)
+        self.lc.publish(channels.ROBOT_STATE, data)
+        self.counters.states += 1
+
+    def _publish_extras(self) -> None:
+        """Ground truth of the state just published, a camera frame when due, the viewer."""
         if self.config.ground_truth:
             gt = self.sim.ground_truth()
             gt.state_seq = self._state_seq
@@ -186,17 +219,36 @@ class SimBridgeNode:
             self._next_frame_t += 1.0 / self.config.camera_hz
         if self._viewer is not None:
             self._viewer.sync()
-        self.counters.states += 1
 
     def _done(self) -> bool:
         d = self.config.duration_s
         running = self._viewer is None or self._viewer.is_running()
         return not running or (d > 0 and self.sim.data.time >= d - 1e-9)
 
-    def step_once(self, command: JointCommand | None) -> None:
-        """Apply ``command`` (if any), advance one control period, publish the next state."""
-        self._advance(command)
-        self.publish_state()
+    # -- the robot-side interface (g1_description.robot_bridge.RobotBridge): read -> update -> write ----------
+    def read(self) -> None:
+        """Latch this period's command: lockstep the oldest received (one period each), real time the newest."""
+        if self.config.lockstep:
+            self._command_in = self._pending.pop(0) if self._pending else None
+        else:
+            self._command_in = next((c for c in reversed(self._pending) if c is not None), None)
+            self._pending.clear()
+
+    def update(self) -> None:
+        """Apply the latched command (sanitised), simulate one control period, encode the state it ends in."""
+        self._advance(self._command_in)
+        self._command_in = None
+        self._encoded = self._encode_state()
+
+    def write(self) -> None:
+        """Publish ``G1_STATE`` (the bytes :meth:`update` encoded); ground truth and camera follow separately."""
+        self._publish_state_bytes(self._encoded)
+
+    def __enter__(self) -> SimBridgeNode:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
 
     def _apply(self, cmd: JointCommand) -> None:
         """Sanitise against the q_des applied in the previous period (so several commands arriving
@@ -224,7 +276,10 @@ class SimBridgeNode:
         while not self._done():
             self.lc.handle_timeout(50)
             while self._pending and not self._done():
-                self.step_once(self._pending.pop(0))
+                self.read()
+                self.update()
+                self.write()
+                self._publish_extras()
                 last_send = time.monotonic()
                 self._gc.collect()
             if self._state_seq == 0 and time.monotonic() - last_send > self.config.keepalive_s:
@@ -233,36 +288,41 @@ class SimBridgeNode:
 
     def run_realtime(self) -> None:
         """Wall-clock paced loop on absolute deadlines (see the module docstring)."""
-        self.publish_state()
-        t0 = time.monotonic()
-        tick = 0
+        loop = self.loop = DeadlineLoop(CONTROL_PERIOD_S, spin_s=self.config.spin_s)
+        self._encoded = self._encode_state()
+        loop.start()
         while not self._done():
-            tick += 1
-            deadline = t0 + tick * CONTROL_PERIOD_S
-            answer_by = min(deadline, time.monotonic() + self.config.command_wait_s)
-            while self._answered_seq < self._state_seq and time.monotonic() < answer_by:
-                handle_until(self.lc, answer_by)
-            latest = next((c for c in reversed(self._pending) if c is not None), None)
-            self._pending.clear()
-            self._advance(latest)
-            while time.monotonic() < deadline:
-                handle_until(self.lc, deadline)
-            self.publish_state()
-            if time.monotonic() > deadline + CONTROL_PERIOD_S:
-                self.counters.overruns += 1
+            self.write()  # at the deadline: the bytes were ready before it
+            self._wait_for_answer(loop)
+            self._publish_extras()  # after the controller's tick: it never competes with it for a core
+            self.read()
+            self.update()
             self._gc.collect()
+            loop.next()
+            loop.wait(lc=self.lc)
+        self.counters.overruns = loop.stats.overruns
 
-    def run(self) -> None:
-        """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes)."""
+    def _wait_for_answer(self, loop: DeadlineLoop) -> None:
+        """Serve the bus until the command answering the state just sent arrived (or the wait ends)."""
+        answer_by = min(loop.deadline + CONTROL_PERIOD_S, time.monotonic() + self.config.command_wait_s)
+        loop.wait(answer_by, lc=self.lc, done=lambda: self._answered_seq >= self._state_seq, spin_from=math.inf)
+
+    def run(self) -> int:
+        """Run in the configured clock mode until ``duration_s`` of sim time (or the viewer closes); returns 0."""
         # Lockstep is as fast as possible, not real time: at SCHED_FIFO it would take the cores from
         # everything else on the machine until it ends.
         rt_cfg = self.config.realtime
-        rt = apply_realtime(replace(rt_cfg, enabled=rt_cfg.enabled and not self.config.lockstep), "sim_bridge")
+        rt_cfg = replace(rt_cfg, enabled=rt_cfg.enabled and not self.config.lockstep)
+        rt = apply_realtime(rt_cfg, "sim_bridge")
+        if rt_cfg.enabled:
+            self.config = replace(self.config, spin_s=rt_cfg.loop_spin_s())
         self._gc = GcBetweenTicks(rt.gc_frozen)
+        announce_ready(f"scene {self.config.scene} seed {self.config.seed}")
         try:
             (self.run_lockstep if self.config.lockstep else self.run_realtime)()
         finally:
             self.close()
+        return 0
 
     def close(self) -> None:
         """Unsubscribe and free the renderer and viewer."""
