@@ -199,12 +199,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-startup", action="store_true", help="skip the process start-up measurement")
     p.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
     p.add_argument("--embedder", choices=EMBEDDER_CHOICES, default="auto", help="as `python -m retrieval --embedder`")
+    p.add_argument("--model-threads", type=int, default=RetrieverConfig().model_threads,
+                   help="as `python -m retrieval --model-threads`")
     args = p.parse_args(argv)
 
     faiss.omp_set_num_threads(1)
     out: dict[str, Any] = {"machine": {"cpus": os.cpu_count()}, "sizes": {}}
     t0 = time.perf_counter()
-    embedder = load_embedder(RetrieverConfig(embedder=args.embedder))  # as the process runs it (--threads 1)
+    embedder = load_embedder(RetrieverConfig(embedder=args.embedder, model_threads=args.model_threads))  # as the process
     assert isinstance(embedder, CachingEmbedder)
     out["model_load_s"] = time.perf_counter() - t0
     out["embedder"] = embedder.identity

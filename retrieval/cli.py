@@ -45,8 +45,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="blend validated entries for an unseen task instead of the default (flagged interpolated)")
     common.add_argument("--interp-floor", type=float, default=INTERP_FLOOR, help="lowest score blended (default %(default)s)")
     common.add_argument(
-        "--threads", type=int, default=1, help="embedding model + FAISS CPU threads (default %(default)s; 0 = library default)"
+        "--threads", type=int, default=1,
+        help="FAISS (and sentence-transformers) CPU threads (default %(default)s; 0 = library default)",
     )
+    common.add_argument("--model-threads", type=int, default=2,
+                        help="ONNX Runtime intra-op threads of the embedding model (default %(default)s)")
     common.add_argument(
         "--embedder", choices=EMBEDDER_CHOICES, default="auto",
         help="onnx (ONNX Runtime, no torch), sentence-transformers (torch reference), auto (onnx when exported)",
@@ -191,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         interp_floor=args.interp_floor,
         force_rebuild=args.command == "build",
         threads=args.threads or None,
+        model_threads=args.model_threads,
         embedder=args.embedder,
         onnx_dir=args.onnx_dir,
         cache_entries=args.cache,

@@ -41,6 +41,9 @@ class RetrieverConfig:
         threads: CPU threads for the embedding model and FAISS (search), process-wide; ``None`` keeps
             the libraries' defaults. 1 by default: single queries gain little from more, and a
             shared machine makes multi-threaded tails long (see ``SentenceTransformerEmbedder``).
+        model_threads: ONNX Runtime intra-op threads of the embedding model (one batched run per
+            call, its matrix products split over them; threads never spin). ``threads`` still sets
+            FAISS, and sentence-transformers uses ``threads``.
         embedder: ``"onnx"`` (ONNX Runtime, no torch: :mod:`retrieval.onnx_embedder`),
             ``"sentence-transformers"`` (torch, the reference) or ``"auto"``: ONNX when the exported
             graph is present, else sentence-transformers with a warning.
@@ -58,6 +61,7 @@ class RetrieverConfig:
     interp_floor: float = INTERP_FLOOR
     force_rebuild: bool = False
     threads: int | None = 1
+    model_threads: int = 2
     embedder: str = "auto"
     onnx_dir: Path = DEFAULT_ONNX_DIR
     cache_entries: int = 4096
@@ -67,6 +71,8 @@ class RetrieverConfig:
             raise ValueError(f"embedder must be one of {EMBEDDER_CHOICES}, got {self.embedder!r}")
         if self.cache_entries < 0:
             raise ValueError(f"cache_entries must be >= 0, got {self.cache_entries}")
+        if self.model_threads < 1:
+            raise ValueError(f"model_threads must be >= 1, got {self.model_threads}")
 
 
 @dataclass(frozen=True)
@@ -98,7 +104,7 @@ def load_embedder(config: RetrieverConfig) -> Embedder:
                         config.onnx_dir)
     embedder: Embedder
     if kind == "onnx":
-        embedder = OnnxEmbedder(config.model_path, config.onnx_dir, num_threads=config.threads or 1)
+        embedder = OnnxEmbedder(config.model_path, config.onnx_dir, num_threads=config.model_threads)
     else:
         from retrieval.st_embedder import SentenceTransformerEmbedder  # slow import (torch), on use
 

@@ -13,12 +13,16 @@ Transformer -> Pooling(mean) -> Normalize):
 * last hidden state -> mean over the tokens whose attention mask is 1 (sum / max(count, 1e-9));
 * L2 normalisation.
 
-Each text runs as its own batch of one (no padding), so a text's vector does not depend on which
-other texts it was embedded with: an embedding cache (:mod:`retrieval.embedding_cache`) and a
-batch build of the index give the same bits for the same text. The texts of one call run
-concurrently on ``parallel`` threads (ONNX Runtime releases the GIL in ``run``; one session serves
-concurrent runs): a query's two stage-1 texts (the label and the label with its objects masked)
-cost one model run of wall time instead of two on a two-core machine, with the same vectors.
+The texts of one :meth:`OnnxEmbedder.embed` call run as **one batch**, each padded to the longest
+of its batch and pooled over its own tokens only (a query's label and masked label; the two arms'
+stage-2 texts). A model run of a short text is bound by streaming the ~42 MB of transformer weights
+through the core, not by arithmetic, so one run of two texts costs ~1.4 runs of one instead of two,
+and leaves the other core free. Texts whose lengths differ by more than a run's fixed cost (in
+padded token rows, :data:`PAD_BUDGET`) go into separate runs. Padding does not change a text's
+vector: attention masks the padded keys (their softmax weight is exactly 0), every other operator
+is row-wise and pooling reads the text's own rows, so a text's vector is the same bits alone, in
+any batch and on any number of intra-op threads (tested), and an embedding cache
+(:mod:`retrieval.embedding_cache`) and a batch build of the index give the same bits for the same text.
 """
 
 from __future__ import annotations
@@ -26,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Final
 
@@ -37,8 +40,8 @@ from retrieval.embedder import normalize_rows
 from retrieval.errors import EmbedderError
 from retrieval.st_embedder import default_model_path, model_fingerprint
 
-__all__ = ["DEFAULT_ONNX_DIR", "EXPORT_MANIFEST", "ONNX_DATA_FILE", "ONNX_FILE", "OPSET", "OnnxEmbedder", "mean_pool",
-           "onnx_available"]
+__all__ = ["DEFAULT_ONNX_DIR", "EXPORT_MANIFEST", "MAX_BATCH", "ONNX_DATA_FILE", "ONNX_FILE", "OPSET", "PAD_BUDGET",
+           "OnnxEmbedder", "batches", "mean_pool", "onnx_available"]
 
 #: Where ``scripts/export_onnx.py`` writes the graph (an ignored build folder of the repository).
 DEFAULT_ONNX_DIR: Final = Path(__file__).resolve().parent.parent / "build" / "onnx" / "all-MiniLM-L6-v2"
@@ -47,6 +50,10 @@ ONNX_DATA_FILE: Final = "model.onnx.data"  # the weights, as ONNX external data 
 EXPORT_MANIFEST: Final = "export.json"
 OPSET: Final = 17
 _DEFAULT_MAX_SEQ = 256  # [tokens] sentence-transformers' max_seq_length for all-MiniLM-L6-v2
+#: [padded token rows] what a batch may spend on padding before a separate run is cheaper: a run
+#: costs ~2 ms fixed (the weights) + ~0.25 ms per token row on this project's CPUs (one thread).
+PAD_BUDGET: Final = 8
+MAX_BATCH: Final = 32  # texts per model run (an index build embeds hundreds)
 
 
 def onnx_available(onnx_dir: Path = DEFAULT_ONNX_DIR) -> bool:
@@ -75,6 +82,29 @@ def mean_pool(hidden: npt.NDArray[np.float32], mask: npt.NDArray[np.int64]) -> n
     return np.asarray((hidden * m).sum(axis=1) / np.maximum(m.sum(axis=1), 1e-9), dtype=np.float32)
 
 
+def batches(lengths: Sequence[int], pad_budget: int = PAD_BUDGET, max_batch: int = MAX_BATCH) -> list[list[int]]:
+    """Group texts into model runs: shortest first, a text joins the current run while the padding
+    it adds (its length over the run's longest, times the run's texts) stays within ``pad_budget``.
+
+    Args:
+        lengths: token count of each text.
+        pad_budget: padded token rows a text may add to a run [tokens].
+        max_batch: texts per run at most.
+
+    Returns:
+        Indices into ``lengths`` per run, every index exactly once.
+    """
+    runs: list[list[int]] = []
+    width = 0
+    for i in sorted(range(len(lengths)), key=lambda j: (lengths[j], j)):
+        if runs and len(runs[-1]) < max_batch and (lengths[i] - width) * len(runs[-1]) <= pad_budget:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+        width = lengths[i]
+    return runs
+
+
 class OnnxEmbedder:
     """The exported MiniLM on ONNX Runtime's CPU provider.
 
@@ -82,10 +112,10 @@ class OnnxEmbedder:
         model_path: the sentence-transformers folder the graph was exported from (tokenizer and
             pooling config are read from it); ``None`` = the offline all-MiniLM-L6-v2.
         onnx_dir: folder with ``model.onnx`` and ``export.json``.
-        num_threads: ONNX Runtime intra-op threads (1: single queries gain little from more and a
-            shared machine makes multi-threaded tails long; threads do not spin between queries).
-        parallel: texts of one :meth:`embed` call run concurrently on this many threads (each text
-            still its own batch of one, so the vectors do not change).
+        num_threads: ONNX Runtime intra-op threads: one run's matrix products are split over
+            them. The threads never spin (a spinning pool on a shared machine steals the cores it
+            waits for), and a work item a late thread has not started is taken back by the caller,
+            so a busy core delays a run little.
 
     Raises:
         EmbedderError: a file is missing, the export was made from other weights, or the session
@@ -93,7 +123,7 @@ class OnnxEmbedder:
     """
 
     def __init__(self, model_path: str | Path | None = None, onnx_dir: str | Path = DEFAULT_ONNX_DIR,
-                 num_threads: int = 1, parallel: int = 2) -> None:
+                 num_threads: int = 1) -> None:
         path = Path(model_path) if model_path is not None else default_model_path()
         onnx_dir = Path(onnx_dir)
         graph, manifest = onnx_dir / ONNX_FILE, onnx_dir / EXPORT_MANIFEST
@@ -129,33 +159,28 @@ class OnnxEmbedder:
         graph_hash = hashlib.sha256(graph.read_bytes()).hexdigest()[:8]  # the graph; the weights are in `fingerprint`
         self.model_path = path
         self.identity = f"onnx:{path.name}:{fingerprint}:{graph_hash}"
-        self._parallel = max(1, int(parallel))
-        self._pool = ThreadPoolExecutor(self._parallel - 1, thread_name_prefix="onnx") if self._parallel > 1 else None
 
-    def _embed_one(self, text: str) -> npt.NDArray[np.float32]:
-        enc = self._tokenizer.encode(text)
-        ids = np.asarray([enc.ids], dtype=np.int64)
-        mask = np.asarray([enc.attention_mask], dtype=np.int64)
+    def _run(self, encodings: Sequence[Any]) -> npt.NDArray[np.float32]:
+        """One model run over ``encodings`` padded to the longest; mean-pooled rows, shape (n, dim)."""
+        width = max(len(e.ids) for e in encodings)
+        ids = np.zeros((len(encodings), width), dtype=np.int64)
+        mask = np.zeros_like(ids)
+        for r, e in enumerate(encodings):
+            ids[r, :len(e.ids)] = e.ids
+            mask[r, :len(e.ids)] = 1
         feed = {"input_ids": ids, "attention_mask": mask, "token_type_ids": np.zeros_like(ids)}
-        hidden = self._session.run(None, {k: v for k, v in feed.items() if k in self._inputs})[0]
-        return mean_pool(np.asarray(hidden, dtype=np.float32), mask)[0]
+        hidden = np.asarray(self._session.run(None, {k: v for k, v in feed.items() if k in self._inputs})[0],
+                            dtype=np.float32)
+        # each text pooled over its own rows only, as a batch of one (the same arithmetic)
+        return np.stack([mean_pool(hidden[r:r + 1, :len(e.ids)], mask[r:r + 1, :len(e.ids)])[0]
+                         for r, e in enumerate(encodings)])
 
     def embed(self, texts: Sequence[str]) -> npt.NDArray[np.float32]:
-        """Embed ``texts`` (see :meth:`retrieval.embedder.Embedder.embed`)."""
+        """Embed ``texts`` (see :meth:`retrieval.embedder.Embedder.embed`), in as few model runs as :func:`batches` allows."""
         if not texts:
             return np.zeros((0, self.dim), dtype=np.float32)
-        if self._pool is None or len(texts) == 1:
-            return normalize_rows(np.stack([self._embed_one(t) for t in texts]))
-        # this thread takes every parallel-th text, the pool the others (in order, same vectors)
-        rows: list[npt.NDArray[np.float32] | None] = [None] * len(texts)
-        step = self._parallel
-        futures = [self._pool.submit(self._embed_range, texts, rows, j, step) for j in range(1, step)]
-        self._embed_range(texts, rows, 0, step)
-        for f in futures:
-            f.result()
-        return normalize_rows(np.stack(rows))  # type: ignore[arg-type]
-
-    def _embed_range(self, texts: Sequence[str], rows: list[npt.NDArray[np.float32] | None], start: int,
-                     step: int) -> None:
-        for i in range(start, len(texts), step):
-            rows[i] = self._embed_one(texts[i])
+        encodings = [self._tokenizer.encode(t) for t in texts]
+        rows = np.empty((len(texts), self.dim), dtype=np.float32)
+        for run in batches([len(e.ids) for e in encodings]):
+            rows[run] = self._run([encodings[i] for i in run])
+        return normalize_rows(rows)

@@ -3,7 +3,9 @@ and a retrieval process that never imports torch.
 
 * the exported graph's vectors match sentence-transformers' (cosine >= 0.9999) on a fixed set of
   texts, and are unit-norm float32 of dim 384;
-* a text's ONNX vector does not depend on the batch it came in;
+* a text's ONNX vector does not depend on the batch it came in (padded beside longer texts, alone,
+  or on two intra-op threads: the same bits), and the texts of one call go through as few model
+  runs as the padding budget allows (a query's two texts: one run);
 * mean pooling ignores masked tokens;
 * the cache returns exactly the wrapped embedder's rows, sends only unseen texts to it, keeps its
   identity, evicts the least recently used text, and its rows cannot be changed by a caller;
@@ -25,7 +27,7 @@ import pytest
 
 from retrieval.embedding_cache import CachingEmbedder
 from retrieval.hashing_embedder import HashingEmbedder
-from retrieval.onnx_embedder import OnnxEmbedder, mean_pool, onnx_available
+from retrieval.onnx_embedder import MAX_BATCH, PAD_BUDGET, OnnxEmbedder, batches, mean_pool, onnx_available
 
 ROOT = Path(__file__).resolve().parent.parent
 needs_export = pytest.mark.skipif(not onnx_available(), reason="no exported ONNX model (make setup)")
@@ -67,7 +69,53 @@ def test_onnx_vector_does_not_depend_on_the_batch(onnx_embedder: OnnxEmbedder) -
     alone = onnx_embedder.embed(["pick up the egg"])
     batched = onnx_embedder.embed(["a much longer sentence about a sauce bottle and a fork", "pick up the egg"])
     assert np.array_equal(alone[0], batched[1])
+    one_by_one = np.stack([onnx_embedder.embed([t])[0] for t in TEXTS])
+    assert np.array_equal(onnx_embedder.embed(TEXTS), one_by_one)
+    padded = [onnx_embedder.embed([t, TEXTS[2]])[0] for t in TEXTS[:6]]  # each beside a longer text, one run
+    assert np.array_equal(np.stack(padded), one_by_one[:6])
+    assert np.array_equal(OnnxEmbedder(num_threads=2).embed(TEXTS), one_by_one)
     assert onnx_embedder.embed([]).shape == (0, 384)
+
+
+class _CountingSession:
+    """Forwards to an ONNX Runtime session and records the batch shape of every run."""
+
+    def __init__(self, inner: object) -> None:
+        self.inner = inner
+        self.shapes: list[tuple[int, ...]] = []
+
+    def run(self, outputs: object, feed: dict[str, npt.NDArray[np.int64]]) -> object:
+        self.shapes.append(feed["input_ids"].shape)
+        return self.inner.run(outputs, feed)  # type: ignore[attr-defined]
+
+
+@needs_export
+def test_a_querys_texts_go_through_one_model_run() -> None:
+    embedder = OnnxEmbedder()
+    counting = _CountingSession(embedder._session)
+    embedder._session = counting
+    embedder.embed(["pick up the egg next to the cup", "pick up the object next to the object"])
+    assert len(counting.shapes) == 1 and counting.shapes[0][0] == 2
+    counting.shapes.clear()
+    embedder.embed(["poke", TEXTS[-1]])  # 3 vs 142 tokens: padding would cost more than a second run
+    assert sorted(s for s in counting.shapes) == [(1, 3), (1, 142)]
+
+
+def test_batches_cover_every_text_once_within_the_padding_budget() -> None:
+    rng = np.random.default_rng(0)
+    lengths = [int(n) for n in rng.integers(2, 60, size=200)]
+    runs = batches(lengths)
+    assert sorted(i for run in runs for i in run) == list(range(200))
+    for run in runs:
+        assert len(run) <= MAX_BATCH
+        widths = [lengths[i] for i in run]
+        assert widths == sorted(widths)
+        # each text added at most PAD_BUDGET padded rows to the texts before it in its run
+        assert all((widths[k] - widths[k - 1]) * k <= PAD_BUDGET for k in range(1, len(widths)))
+    assert batches([10, 11]) == [[0, 1]]
+    assert batches([3, 256]) == [[0], [1]]
+    assert batches([]) == []
+    assert batches([5] * 40) == [list(range(32)), list(range(32, 40))]
 
 
 def test_mean_pool_ignores_masked_tokens() -> None:
