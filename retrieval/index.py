@@ -9,9 +9,12 @@ Index type per size (figures from ``benchmarks/bench_retrieval.py`` on the proje
 machines, FAISS on one thread; see the retrieval README section):
 
 * up to :data:`EXACT_MAX_ROWS` (200 000) rows: ``IndexFlatIP``, **exact**. ~40 us at 9 entries,
-  ~0.13 ms at 1 000, ~13 ms at 100 000 (idle machine): at 100 000 the same order as embedding the
-  label (~9 ms), for a query that arrives at most about once per task. Exactness is worth more than
-  those milliseconds: a wrong nearest entry means wrong gains on the robot. At 100 000 the
+  ~0.13 ms at 1 000, ~13 ms at 100 000 for a flat scan (idle machine). From
+  :data:`PREFILTER_MIN_ROWS` rows a row search reads an 8-bit copy of the rows first and scores
+  its best rows exactly, with a bound that proves no other row can be among the best
+  (:mod:`retrieval.prefilter`): the flat search's rows and scores (to float32 rounding) from a
+  quarter of the bytes. Exactness is worth more than milliseconds: a wrong nearest entry means wrong gains on
+  the robot. At 100 000 the
   alternative, ``IndexHNSWFlat`` (M 32, efSearch 128), searched in ~0.3 ms but took 43-127 s to
   build and, on the benchmark's synthetic data, missed the exact best entry for ~9 % of real labels.
 * above it: ``IndexHNSWFlat`` (M = 32, efConstruction 80, efSearch 128, inner product),
@@ -23,7 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Final
 
@@ -32,14 +35,16 @@ import numpy as np
 import numpy.typing as npt
 
 from retrieval.errors import RetrievalError
+from retrieval.prefilter import ExactPrefilter
 
-__all__ = ["EXACT_MAX_ROWS", "EntryIndex", "best_per_entry", "make_faiss_index"]
+__all__ = ["EXACT_MAX_ROWS", "PREFILTER_MIN_ROWS", "EntryIndex", "best_per_entry", "make_faiss_index"]
 
 EXACT_MAX_ROWS: Final = 200_000
 HNSW_M: Final = 32
 HNSW_EF_SEARCH: Final = 128
 HNSW_EF_CONSTRUCTION: Final = 80
 SEARCH_ROWS: Final = 64  # rows fetched per query before folding into entries (>= rows of any one entry)
+PREFILTER_MIN_ROWS: Final = 20_000  # from this many rows a flat index is searched through its 8-bit copy
 CONCURRENT_MIN_ROWS: Final = 20_000  # from this many rows the searches of a query's vectors run concurrently
 _POOL: list[ThreadPoolExecutor] = []  # one worker, made on first use
 
@@ -96,11 +101,18 @@ class EntryIndex:
         faiss_index: the FAISS index (inner product).
         row_entry: entry index of every row, shape (n_rows,).
         n_entries: number of entries.
+        prefilter: the exact 8-bit pre-scan of a large flat index (:mod:`retrieval.prefilter`),
+            made when the index is; ``None`` below :data:`PREFILTER_MIN_ROWS` rows or on HNSW.
     """
 
     faiss_index: faiss.Index
     row_entry: npt.NDArray[np.int64]
     n_entries: int
+    prefilter: ExactPrefilter | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.prefilter is None and self.exact and self.faiss_index.ntotal >= PREFILTER_MIN_ROWS:
+            self.prefilter = ExactPrefilter(self.faiss_index)
 
     @classmethod
     def build(cls, vectors: npt.NDArray[np.float32], row_entry: Sequence[int], *, kind: str = "auto") -> EntryIndex:
@@ -129,6 +141,9 @@ class EntryIndex:
             ``(scores, rows)``, best first, shapes (k,); scores as float64 (the same values FAISS gave).
         """
         k = min(self.faiss_index.ntotal, max(1, k_rows))
+        if self.prefilter is not None:
+            exact_scores, exact_rows = self.prefilter.search(query, k)
+            return exact_scores.astype(np.float64), exact_rows
         scores, rows = self.faiss_index.search(np.ascontiguousarray(query.reshape(1, -1), dtype=np.float32), k)
         keep = rows[0] >= 0
         return scores[0][keep].astype(np.float64), rows[0][keep].astype(np.int64)
@@ -177,6 +192,5 @@ class EntryIndex:
         Returns:
             ``[(entry_index, cosine), ...]``, best first (fewer if the index has fewer entries).
         """
-        k_rows = min(self.faiss_index.ntotal, max(SEARCH_ROWS, k_entries))
-        scores, rows = self.faiss_index.search(np.ascontiguousarray(query.reshape(1, -1), dtype=np.float32), k_rows)
-        return best_per_entry(scores[0].tolist(), rows[0].tolist(), self.row_entry)[:k_entries]
+        scores, rows = self.search_rows(query, max(SEARCH_ROWS, k_entries))
+        return best_per_entry(scores.tolist(), rows.tolist(), self.row_entry)[:k_entries]

@@ -1,5 +1,6 @@
 """Stage-1 candidate set (retrieval.candidates): the same results as fusing every entry, and work
-bounded by the candidates, not by the database size (counted, never timed)."""
+bounded by the candidates, not by the database size (counted, never timed); on a large index
+the exact 8-bit pre-scan (retrieval.prefilter) changes no result."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ import pytest
 from retrieval.candidates import INITIAL_ROWS, stage1_candidates
 from retrieval.database import load_gripper_db, load_impedance_db
 from retrieval.hashing_embedder import HashingEmbedder
-from retrieval.index import EntryIndex
+from retrieval.index import PREFILTER_MIN_ROWS, EntryIndex
 from retrieval.knowledge_base import KnowledgeBase, build_knowledge_base
 from retrieval.lexicon import action_class, lexical_text
+from retrieval.result import RetrievalResult
 from retrieval.retriever import N_CANDIDATES, RetrievalOptions, _named_categories, retrieve
 from retrieval.schema import ImpedanceDatabase
 from retrieval.text import mask_words, strip_distractors
@@ -108,3 +110,28 @@ def test_entries_scored_per_query_stay_bounded_as_the_database_grows(embedder: H
     # at most the entries of the rows fetched for the two vectors plus the 9 real entries the
     # lexicon can hit: the same bound at 1 000 and 10 000 entries (the synthetic ones never widen it)
     assert max(worst.values()) <= 2 * INITIAL_ROWS + 9, worst
+
+
+def _scores_apart(r: RetrievalResult) -> tuple[RetrievalResult, list[float]]:
+    """``r`` with its stage-1 scores taken out, and those scores."""
+    scores = [r.task_score, r.action_score, *(s for _, s in r.candidates), *(w for _, w in r.sources)]
+    bare = replace(r, task_score=0.0, action_score=0.0, candidates=tuple((i, 0.0) for i, _ in r.candidates),
+                   sources=tuple((i, 0.0) for i, _ in r.sources))
+    return bare, scores
+
+
+def test_the_exact_prefilter_of_a_large_index_changes_no_result(embedder: HashingEmbedder, base: KnowledgeBase) -> None:
+    kb = grow(base, PREFILTER_MIN_ROWS)
+    assert kb.task_index.prefilter is not None  # rows searched through the 8-bit copy (retrieval.prefilter)
+    plain_index = replace(kb.task_index)
+    plain_index.prefilter = None
+    plain = replace(kb, task_index=plain_index)
+    for text in _texts("paraphrases.jsonl"):
+        got = retrieve(text, embedder, kb)
+        assert got == retrieve(text, embedder, kb, options=EXHAUSTIVE), text
+        # against a flat search: the same entries, decisions and gains; the scores of the same rows,
+        # up to float32 rounding (FAISS's flat kernel rounds a row's inner product by its position)
+        bare, scores = _scores_apart(got)
+        flat_bare, flat_scores = _scores_apart(retrieve(text, embedder, plain))
+        assert bare == flat_bare, text
+        np.testing.assert_allclose(scores, flat_scores, rtol=0, atol=1e-6)
