@@ -20,7 +20,7 @@ from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB
 from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR
 from retrieval.errors import RetrievalError
 from retrieval.evaluate import calibrate, evaluate, load_cases
-from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_retriever
+from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_retriever, warm_up
 from retrieval.onnx_embedder import DEFAULT_ONNX_DIR
 from retrieval.result import RetrievalResult
 from retrieval.store import DEFAULT_INDEX_DIR
@@ -160,14 +160,17 @@ def _serve(args: argparse.Namespace, config: RetrieverConfig) -> int:
     from retrieval.node import GainSetPublisher, run_forever
 
     retriever, report = load_retriever(config)
+    warm_s = warm_up(retriever)  # the first real label then costs what any label costs
     lc = open_lcm(args.lcm_url)
     publisher = GainSetPublisher(retriever, lc.publish, seq_start=args.seq_start)
     log.info(
-        "start-up %.2f s since import (model %.2f s, databases+index %.2f s, index %s), floor %.2f, first seq %d",
+        "start-up %.2f s since import (model %.2f s, databases+index %.2f s, index %s, warm-up %.0f ms), floor %.2f,"
+        " first seq %d",
         time.perf_counter() - _T_START,
         report.model_s,
         report.index_s,
         "rebuilt" if report.rebuilt else "loaded",
+        warm_s * 1e3,
         retriever.ood_floor,
         publisher.next_seq,
     )

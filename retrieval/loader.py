@@ -17,11 +17,14 @@ from retrieval.onnx_embedder import DEFAULT_ONNX_DIR, OnnxEmbedder, onnx_availab
 from retrieval.retriever import RetrievalOptions, Retriever
 from retrieval.store import DEFAULT_INDEX_DIR, load_or_build
 
-__all__ = ["EMBEDDER_CHOICES", "LoadReport", "RetrieverConfig", "load_embedder", "load_retriever"]
+__all__ = ["EMBEDDER_CHOICES", "WARM_UP_LABEL", "LoadReport", "RetrieverConfig", "load_embedder", "load_retriever",
+           "warm_up"]
 
 log = logging.getLogger(__name__)
 
 EMBEDDER_CHOICES = ("auto", "onnx", "sentence-transformers")
+#: What :func:`warm_up` asks: both stages, two arms (so both batch shapes of the model run once).
+WARM_UP_LABEL = "place the sauce bottle with the left hand and the egg with the right hand"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -144,3 +147,18 @@ def load_retriever(config: RetrieverConfig, embedder: Embedder | None = None) ->
     options = RetrievalOptions(ood_floor=config.ood_floor, gripper_floor=config.gripper_floor,
                                interpolate=config.interpolate, interp_floor=config.interp_floor)
     return Retriever(embedder, kb, options=options), LoadReport(rebuilt, t2 - t1, (t1 - t0) + (t3 - t2))
+
+
+def warm_up(retriever: Retriever) -> float:
+    """Answer :data:`WARM_UP_LABEL` once and forget its texts; returns the seconds it took.
+
+    The first label a fresh process answers otherwise pays for first-use work (ONNX Runtime's
+    first runs allocate their buffers; the knowledge base builds its lexical indices and arrays
+    on first use): ~70-150 ms instead of ~15 ms on a loaded 2-core machine. The answer is
+    discarded and the embedding cache emptied, so no later result changes.
+    """
+    t0 = time.perf_counter()
+    retriever.query(WARM_UP_LABEL)
+    if isinstance(retriever.embedder, CachingEmbedder):
+        retriever.embedder.clear()
+    return time.perf_counter() - t0

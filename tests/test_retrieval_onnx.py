@@ -9,6 +9,7 @@ and a retrieval process that never imports torch.
 * mean pooling ignores masked tokens;
 * the cache returns exactly the wrapped embedder's rows, sends only unseen texts to it, keeps its
   identity, evicts the least recently used text, and its rows cannot be changed by a caller;
+* the start-up warm-up answers once, forgets its texts and changes no later result;
 * ``python -m retrieval`` (query path and the serve modules) runs with the ONNX embedder and
   ``torch`` never appears in ``sys.modules``.
 """
@@ -27,6 +28,7 @@ import pytest
 
 from retrieval.embedding_cache import CachingEmbedder
 from retrieval.hashing_embedder import HashingEmbedder
+from retrieval.loader import WARM_UP_LABEL, RetrieverConfig, load_retriever, warm_up
 from retrieval.onnx_embedder import MAX_BATCH, PAD_BUDGET, OnnxEmbedder, batches, mean_pool, onnx_available
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -192,3 +194,14 @@ def test_retrieval_process_never_imports_torch(tmp_path: Path) -> None:
     assert report == {"rc": 0, "bad": []}
     first = json.loads(out.stdout.strip().splitlines()[0])
     assert first["task_id"] == "grasp_fragile"
+
+
+def test_warm_up_answers_once_and_changes_no_later_result(tmp_path: Path) -> None:
+    config = RetrieverConfig(index_dir=tmp_path / "index")
+    warm, _ = load_retriever(config, embedder=CachingEmbedder(HashingEmbedder()))
+    cold, _ = load_retriever(config, embedder=CachingEmbedder(HashingEmbedder()))
+    assert warm_up(warm) > 0.0
+    assert isinstance(warm.embedder, CachingEmbedder) and len(warm.embedder) == 0  # its texts forgotten
+    assert warm.embedder.misses > 0  # it did run the model
+    for label in ("pick up the egg", WARM_UP_LABEL, "play some music"):
+        assert warm.query(label) == cold.query(label)
