@@ -128,6 +128,10 @@ def _retrieval_figures(raw: dict[str, Any], params: dict[str, Any]) -> tuple[dic
                "search_only_p99_ms": v["search_only"]["p99_ms"], "queries": v["label_to_gain_set"]["n"],
                "seen_label_to_gain_set_p50_ms": v["label_to_gain_set_seen"]["p50_ms"],
                "seen_label_to_gain_set_p99_ms": v["label_to_gain_set_seen"]["p99_ms"]}
+        if "profile" in v:
+            prof = v["profile"]
+            row["profile_model_p50_ms"], row["profile_model_p99_ms"] = prof["model"]["p50_ms"], prof["model"]["p99_ms"]
+            row["profile_rest_p50_ms"], row["profile_rest_p99_ms"] = prof["rest"]["p50_ms"], prof["rest"]["p99_ms"]
         if "alternative" in v:
             alt = v["alternative"]
             row["alternative"] = {"index": alt["index"], "build_s": alt["build_s"],
@@ -355,8 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         peaks = [p for p in (warm.get("peak_rss_mib"), cold.get("peak_rss_mib")) if p is not None]
         result["retrieval_peak_rss_mb"] = max(peaks) if peaks else None
         result["retrieval_torch_loaded"] = any(x.get("torch_loaded") for x in (warm, cold))
-        result["retrieval"] = {**detail, "method": "benchmarks/bench_retrieval.py (subprocess): embed (MiniLM, 1 thread "
-                                                   "per text, a query's texts 2 at a time) + FAISS stages (candidate set) + "
+        result["retrieval"] = {**detail, "method": "benchmarks/bench_retrieval.py (subprocess): embed (MiniLM, a call's "
+                                                   "texts in one batched ONNX Runtime run on 2 intra-op threads) + FAISS "
+                                                   "stages (candidate set; exact 8-bit pre-scan from 20 000 rows) + "
                                                    "gain_set_t encode per label (embedding cache cleared "
                                                    "before each: a label not seen before); synthetic entries beyond 9, "
                                                    "each with an alias word of its own; "

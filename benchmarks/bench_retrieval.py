@@ -4,18 +4,23 @@
 
 What is measured (CPU, FAISS single-threaded as in the process):
 
-* **label -> gain set** (the embedding model and FAISS on 1 thread, the process default; the
-  embedder the process uses by default: all-MiniLM-L6-v2 on ONNX Runtime, ``--embedder`` picks
-  sentence-transformers instead): embed the label, stage 1 search, stage 2 search(es), build and
+* **label -> gain set** (as the process runs by default: FAISS on 1 thread, all-MiniLM-L6-v2 on
+  ONNX Runtime with ``--model-threads`` intra-op threads, a call's texts in one batched run;
+  ``--embedder`` picks sentence-transformers instead): embed the label, stage 1 search, stage 2 search(es), build and
   encode the ``gain_set_t``: the whole per-message work of ``python -m retrieval serve`` minus
   the LCM send. p50 / p99 over ``--queries`` labels from the paraphrase set, each **not seen
   before** (the process's embedding cache is cleared before every query, so both texts are
   embedded), and, as ``label_to_gain_set_seen``, with the cache warm (a label asked before).
+  ``profile``: of an unseen label's time, what was spent inside the model (tokenizer, ONNX
+  Runtime, pooling; summed over its embed calls: stage 1, then stage 2 when a task matched) and
+  the rest (FAISS, candidate fusion, lexical signals, stage 2 scoring, message encode).
 * **search only**: the stage-1 FAISS search + per-entry fold, without embedding.
 * Sizes: 9 is the real database. Larger sizes keep the 9 real entries and add synthetic entries
   (copies of the real ones' arms and gains, each with an alias word of its own that no query
   has) whose vectors are random unit vectors (embedding 100 000 texts would take ~15 min here and the
-  search cost does not depend on where the vectors came from). The index type is the one
+  search cost does not depend on where the vectors came from). From 20 000 rows the flat index
+  is searched through its exact 8-bit pre-scan (:mod:`retrieval.prefilter`; its build is in
+  ``build_s``). The index type is the one
   :func:`retrieval.index.make_faiss_index` picks for the size; from ``--compare-from`` entries on
   the other type (HNSW vs exact flat) is measured too, with HNSW's top-1 agreement with the exact
   search on the real labels.
@@ -102,18 +107,39 @@ def _grow(kb: KnowledgeBase, size: int, rng: np.random.Generator, kind: str) -> 
     return replace(kb, impedance=impedance, task_index=index), build_s
 
 
+class _TimedModel:
+    """Wraps the model behind the cache and adds up the seconds spent in it (the profile's model part)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.dim, self.identity = inner, inner.dim, inner.identity
+        self.seconds = 0.0
+        self.runs = 0
+
+    def embed(self, texts: Any) -> Any:
+        t0 = time.perf_counter()
+        out = self.inner.embed(texts)
+        self.seconds += time.perf_counter() - t0
+        self.runs += 1
+        return out
+
+
 def _bench_size(kb: KnowledgeBase, embedder: CachingEmbedder, labels: list[str], n: int) -> dict[str, Any]:
     vectors = embedder.embed(labels)
     for label in labels[:5]:  # warm-up
         retrieve(label, embedder, kb)
-    full, seen, search = [], [], []
+    full, seen, search, model, calls = [], [], [], [], []
+    timed = _TimedModel(embedder.inner)
+    embedder.inner = timed
     for i in range(n):
         label = labels[i % len(labels)]
         embedder.clear()  # a label not seen before: both texts go through the model
+        timed.seconds, timed.runs = 0.0, 0
         t0 = time.perf_counter()
         result = retrieve(label, embedder, kb)
         encode(channels.GAIN_SET, to_gain_set(result, seq=i, label_seq=i, utime=0))
         full.append(time.perf_counter() - t0)
+        model.append(timed.seconds)
+        calls.append(timed.runs)
         t0 = time.perf_counter()  # the same label again: from the cache
         result = retrieve(label, embedder, kb)
         encode(channels.GAIN_SET, to_gain_set(result, seq=i, label_seq=i, utime=0))
@@ -122,7 +148,12 @@ def _bench_size(kb: KnowledgeBase, embedder: CachingEmbedder, labels: list[str],
         t0 = time.perf_counter()
         kb.task_index.search(v, 3)
         search.append(time.perf_counter() - t0)
-    return {"label_to_gain_set": _pct(full), "label_to_gain_set_seen": _pct(seen), "search_only": _pct(search)}
+    embedder.inner = timed.inner
+    rest = [f - m for f, m in zip(full, model, strict=True)]
+    return {"label_to_gain_set": _pct(full), "label_to_gain_set_seen": _pct(seen), "search_only": _pct(search),
+            # where an unseen label's time goes: inside the model (tokenizer + ONNX Runtime + pooling,
+            # per embed() call: stage 1, then stage 2 when a task matched) and everything else
+            "profile": {"model": _pct(model), "rest": _pct(rest), "model_calls_mean": float(np.mean(calls))}}
 
 
 def _agreement(a: KnowledgeBase, b: KnowledgeBase, queries: np.ndarray) -> float:
@@ -241,6 +272,10 @@ def main(argv: list[str] | None = None) -> int:
             f"  | search p50 {srch['p50_ms'] * 1e3:8.1f} us p99 {srch['p99_ms'] * 1e3:8.1f} us"
         )
         print(line)
+        prof = row["profile"]
+        print(f"{'':>7}  unseen label: model p50 {prof['model']['p50_ms']:6.2f} ms p99 {prof['model']['p99_ms']:6.2f} ms"
+              f" ({prof['model_calls_mean']:.2f} embed calls), rest (search, fusion, stage 2, encode)"
+              f" p50 {prof['rest']['p50_ms']:6.2f} ms p99 {prof['rest']['p99_ms']:6.2f} ms")
         if "alternative" in row:
             f = row["alternative"]
             print(
