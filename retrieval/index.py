@@ -176,14 +176,22 @@ class EntryIndex:
 
     def entry_scores(self, query: npt.NDArray[np.float32], entries: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
         """Exact score of each of ``entries`` (its best row's inner product with ``query``), computed
-        from the stored vectors of those entries only (for entries a row search did not reach)."""
+        from the stored vectors of those entries only (for entries a row search did not reach).
+
+        Entries with the same number of rows are scored together, as one stack of their row blocks
+        (one FAISS call and one matmul per row count instead of one each per entry): numpy runs
+        the same product per block, so each score has the bits of a per-entry product.
+        """
         ptr, rows = self.rows_of_entry
+        entries = np.asarray(entries, dtype=np.int64)
         out = np.full(len(entries), -1.0)
         q = np.asarray(query, dtype=np.float32).reshape(-1)
-        for k, e in enumerate(entries):
-            own = rows[ptr[e]:ptr[e + 1]]
-            if len(own):
-                out[k] = float(np.max(self.faiss_index.reconstruct_batch(own) @ q))
+        counts = ptr[entries + 1] - ptr[entries]
+        for n in np.unique(counts[counts > 0]).tolist():
+            at = np.flatnonzero(counts == n)
+            own = rows[ptr[entries[at]][:, None] + np.arange(n)]  # (len(at), n) row numbers
+            blocks = self.faiss_index.reconstruct_batch(own.reshape(-1)).reshape(len(at), n, -1)
+            out[at] = np.max(blocks @ q, axis=1)
         return out
 
     def search(self, query: npt.NDArray[np.float32], k_entries: int = 2) -> list[tuple[int, float]]:

@@ -1,4 +1,4 @@
-"""The exact 8-bit pre-scan of a large flat index (retrieval/prefilter.py) returns the flat search.
+"""The exact 8-bit pre-scan of a large flat index (retrieval/prefilter.py) and the per-entry scores of EntryIndex.
 
 * the answer is an exact top k (against float64 scores of every row) and agrees with
   ``IndexFlatIP.search`` (scores within float32 rounding, the same rows away from ties), for k from
@@ -7,6 +7,8 @@
 * rows packed so close that the 8-bit error exceeds their spread force the pre-scan to grow, and
   the answer is still the flat one;
 * the bound holds: every row's 8-bit score is within ``eps`` of its exact score;
+* ``EntryIndex.entry_scores`` (entries a row search did not reach, scored in stacks by row count)
+  gives each entry's best row with the bits of a per-entry product;
 * an ``EntryIndex`` from ``PREFILTER_MIN_ROWS`` rows uses it, and its row and entry searches agree
   with those of the same index without it.
 """
@@ -110,3 +112,15 @@ def test_entry_index_uses_the_prefilter_from_its_threshold() -> None:
             np.testing.assert_allclose(a[0], b[0], atol=1e-6)
             assert np.array_equal(a[1][:-1], b[1][:-1])  # random rows: no ties
         assert [e for e, _ in big.search(q, 3)] == [e for e, _ in plain.search(q, 3)]
+
+
+def test_entry_scores_are_each_entrys_best_row_as_a_per_entry_product() -> None:
+    rng = np.random.default_rng(6)
+    owners = np.unique(np.sort(rng.integers(0, 400, size=1500)), return_inverse=True)[1]  # 1 to ~10 rows each
+    rows = _unit(rng.standard_normal((1500, 48)))
+    index = EntryIndex.build(rows, owners.tolist())
+    q = _unit(rng.standard_normal((1, 48)))[0]
+    entries = rng.choice(index.n_entries, size=150, replace=False)
+    expected = [float(np.max(rows[owners == e] @ q)) for e in entries]  # one product per entry, as before
+    assert index.entry_scores(q, entries).tolist() == expected
+    assert index.entry_scores(q, np.array([], dtype=np.int64)).shape == (0,)
