@@ -20,7 +20,7 @@ from retrieval.database import DEFAULT_GRIPPER_DB, DEFAULT_IMPEDANCE_DB
 from retrieval.defaults import GRIPPER_FLOOR, INTERP_FLOOR, OOD_FLOOR
 from retrieval.errors import RetrievalError
 from retrieval.evaluate import calibrate, evaluate, load_cases
-from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_retriever
+from retrieval.loader import EMBEDDER_CHOICES, RetrieverConfig, load_retriever, warm_up
 from retrieval.onnx_embedder import DEFAULT_ONNX_DIR
 from retrieval.result import RetrievalReason, RetrievalResult
 from retrieval.retriever import Retriever
@@ -46,8 +46,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="blend validated entries for an unseen task instead of the default (flagged interpolated)")
     common.add_argument("--interp-floor", type=float, default=INTERP_FLOOR, help="lowest score blended (default %(default)s)")
     common.add_argument(
-        "--threads", type=int, default=1, help="embedding model + FAISS CPU threads (default %(default)s; 0 = library default)"
+        "--threads", type=int, default=1,
+        help="FAISS (and sentence-transformers) CPU threads (default %(default)s; 0 = library default)",
     )
+    common.add_argument("--model-threads", type=int, default=2,
+                        help="ONNX Runtime intra-op threads of the embedding model (default %(default)s)")
     common.add_argument(
         "--embedder", choices=EMBEDDER_CHOICES, default="auto",
         help="onnx (ONNX Runtime, no torch), sentence-transformers (torch reference), auto (onnx when exported)",
@@ -158,14 +161,17 @@ def _serve(args: argparse.Namespace, config: RetrieverConfig) -> int:
     from retrieval.node import GainSetPublisher, run_forever
 
     retriever, report = load_retriever(config)
+    warm_s = warm_up(retriever)  # the first real label then costs what any label costs
     lc = open_lcm(args.lcm_url)
     publisher = GainSetPublisher(retriever, lc.publish, seq_start=args.seq_start)
     log.info(
-        "start-up %.2f s since import (model %.2f s, databases+index %.2f s, index %s), floor %.2f, first seq %d",
+        "start-up %.2f s since import (model %.2f s, databases+index %.2f s, index %s, warm-up %.0f ms), floor %.2f,"
+        " first seq %d",
         time.perf_counter() - _T_START,
         report.model_s,
         report.index_s,
         "rebuilt" if report.rebuilt else "loaded",
+        warm_s * 1e3,
         retriever.ood_floor,
         publisher.next_seq,
     )
@@ -185,6 +191,7 @@ def _config(args: argparse.Namespace) -> RetrieverConfig:
         interp_floor=args.interp_floor,
         force_rebuild=args.command == "build",
         threads=args.threads or None,
+        model_threads=args.model_threads,
         embedder=args.embedder,
         onnx_dir=args.onnx_dir,
         cache_entries=args.cache,

@@ -17,11 +17,14 @@ from retrieval.onnx_embedder import DEFAULT_ONNX_DIR, OnnxEmbedder, onnx_availab
 from retrieval.retriever import RetrievalOptions, Retriever
 from retrieval.store import DEFAULT_INDEX_DIR, load_or_build
 
-__all__ = ["EMBEDDER_CHOICES", "LoadReport", "RetrieverConfig", "load_embedder", "load_retriever"]
+__all__ = ["EMBEDDER_CHOICES", "WARM_UP_LABEL", "LoadReport", "RetrieverConfig", "load_embedder", "load_retriever",
+           "warm_up"]
 
 log = logging.getLogger(__name__)
 
 EMBEDDER_CHOICES = ("auto", "onnx", "sentence-transformers")
+#: What :func:`warm_up` asks: both stages, two arms (so both batch shapes of the model run once).
+WARM_UP_LABEL = "place the sauce bottle with the left hand and the egg with the right hand"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,6 +44,9 @@ class RetrieverConfig:
         threads: CPU threads for the embedding model and FAISS (search), process-wide; ``None`` keeps
             the libraries' defaults. 1 by default: single queries gain little from more, and a
             shared machine makes multi-threaded tails long (see ``SentenceTransformerEmbedder``).
+        model_threads: ONNX Runtime intra-op threads of the embedding model (one batched run per
+            call, its matrix products split over them; threads never spin). ``threads`` still sets
+            FAISS, and sentence-transformers uses ``threads``.
         embedder: ``"onnx"`` (ONNX Runtime, no torch: :mod:`retrieval.onnx_embedder`),
             ``"sentence-transformers"`` (torch, the reference) or ``"auto"``: ONNX when the exported
             graph is present, else sentence-transformers with a warning.
@@ -58,6 +64,7 @@ class RetrieverConfig:
     interp_floor: float = INTERP_FLOOR
     force_rebuild: bool = False
     threads: int | None = 1
+    model_threads: int = 2
     embedder: str = "auto"
     onnx_dir: Path = DEFAULT_ONNX_DIR
     cache_entries: int = 4096
@@ -67,6 +74,8 @@ class RetrieverConfig:
             raise ValueError(f"embedder must be one of {EMBEDDER_CHOICES}, got {self.embedder!r}")
         if self.cache_entries < 0:
             raise ValueError(f"cache_entries must be >= 0, got {self.cache_entries}")
+        if self.model_threads < 1:
+            raise ValueError(f"model_threads must be >= 1, got {self.model_threads}")
 
 
 @dataclass(frozen=True)
@@ -98,7 +107,7 @@ def load_embedder(config: RetrieverConfig) -> Embedder:
                         config.onnx_dir)
     embedder: Embedder
     if kind == "onnx":
-        embedder = OnnxEmbedder(config.model_path, config.onnx_dir, num_threads=config.threads or 1)
+        embedder = OnnxEmbedder(config.model_path, config.onnx_dir, num_threads=config.model_threads)
     else:
         from retrieval.st_embedder import SentenceTransformerEmbedder  # slow import (torch), on use
 
@@ -138,3 +147,18 @@ def load_retriever(config: RetrieverConfig, embedder: Embedder | None = None) ->
     options = RetrievalOptions(ood_floor=config.ood_floor, gripper_floor=config.gripper_floor,
                                interpolate=config.interpolate, interp_floor=config.interp_floor)
     return Retriever(embedder, kb, options=options), LoadReport(rebuilt, t2 - t1, (t1 - t0) + (t3 - t2))
+
+
+def warm_up(retriever: Retriever) -> float:
+    """Answer :data:`WARM_UP_LABEL` once and forget its texts; returns the seconds it took.
+
+    The first label a fresh process answers otherwise pays for first-use work (ONNX Runtime's
+    first runs allocate their buffers; the knowledge base builds its lexical indices and arrays
+    on first use): ~70-150 ms instead of ~15 ms on a loaded 2-core machine. The answer is
+    discarded and the embedding cache emptied, so no later result changes.
+    """
+    t0 = time.perf_counter()
+    retriever.query(WARM_UP_LABEL)
+    if isinstance(retriever.embedder, CachingEmbedder):
+        retriever.embedder.clear()
+    return time.perf_counter() - t0
