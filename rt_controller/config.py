@@ -101,6 +101,9 @@ class ControllerConfig:
             K, D, M act as force_scale × K [N/m], × D [N s/m], × M [kg] on the hand (100: the paper's
             F_virt 0.1-0.33 at 1-3.5 cm reads as 10-33 N, and a 100 kg virtual mass keeps the
             admittance loop stable against a stiff contact through the estimator lag).
+        force_ref_weight: in force mode, the weight of the reference acceleration in the model's input
+            (0: the pure admittance M ë + D ė + K e = −F_ext / force_scale; 1: also the paper mode's
+            reference filtering). See :func:`rt_controller.force_feedback.model_input`.
         force_deadband_n: [N] radial dead band on the force that drives the model (static friction
             of 0.6 N m per joint and the tau_est noise make a few N of the estimate unknowable).
         force_max_default_n: [N] force limit of an arm whose gain set carries none (``F_max_N`` 0).
@@ -111,6 +114,9 @@ class ControllerConfig:
         wrench_damping: [m²] damping of the least-squares map from joint residuals to the hand force.
         wrench_friction_nm: [N m] Coulomb friction per arm joint the estimator corrects for while a
             joint slides (0.6: Unitree's static friction figure for the G1 arm actuators).
+        wrench_friction_v_s: [rad/s] velocity scale of that correction, f_c tanh(q̇ / v_s).
+        wrench_band_nm: [N m] per-joint dead band of the estimate (unmodelled torque: 2 σ of the noise).
+        wrench_band_stick: fraction of f_c (1 − |tanh(q̇ / v_s)|) added to the band (sticking friction).
     """
 
     dt_nominal: float = CONTROL_PERIOD_S
@@ -147,12 +153,16 @@ class ControllerConfig:
     impedance_mode: str = "paper"
     force_scale: float = 100.0
     force_deadband_n: float = 3.0
+    force_ref_weight: float = 0.0
     force_max_default_n: float = 40.0
     force_backoff_speed: float = 0.05
     force_hold_s: float = 1.0
-    wrench_tau_s: float = 0.06
+    wrench_tau_s: float = 0.04
     wrench_damping: float = 3e-4
     wrench_friction_nm: float = 0.6
+    wrench_friction_v_s: float = 0.02
+    wrench_band_nm: float = 0.3
+    wrench_band_stick: float = 0.6
     _alpha: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
@@ -179,6 +189,7 @@ class ControllerConfig:
             "dt_nominal", "d_rate_max", "pending_max_age_s", "stale_timeout_s", "kp_shoulder_elbow",
             "kp_wrist", "slew_rate_max", "ik_damping", "ik_fail_residual", "trajectory_time_scale",
             "force_scale", "force_max_default_n", "force_backoff_speed", "force_hold_s", "wrench_damping",
+            "wrench_friction_v_s",
         )
         for name in positive:
             value = getattr(self, name)
@@ -189,7 +200,8 @@ class ControllerConfig:
         if not (isinstance(self.wrench_tau_s, int | float) and self.wrench_tau_s >= self.dt_nominal):
             raise ConfigError(f"wrench_tau_s: must be >= dt_nominal ({self.dt_nominal:g} s), got {self.wrench_tau_s!r}")
         for name in ("kd_shoulder_elbow", "kd_wrist", "joint_limit_margin", "ik_rot_weight", "gripper_effort_max",
-                     "gripper_effort_bound", "force_deadband_n", "wrench_friction_nm"):
+                     "gripper_effort_bound", "force_deadband_n", "force_ref_weight", "wrench_friction_nm", "wrench_band_nm",
+                     "wrench_band_stick"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name}: must be a finite number >= 0, got {value!r}")

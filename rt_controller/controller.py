@@ -205,7 +205,8 @@ class Controller:
         self.de = np.zeros((2, 3))  # [m/s]
         # --- external force (estimated from tau_est) and force limits
         self.wrench = WrenchEstimator(self.model, dt=self.dt, tau_s=cfg.wrench_tau_s, damping=cfg.wrench_damping,
-                                      friction_nm=cfg.wrench_friction_nm)
+                                      friction_nm=cfg.wrench_friction_nm, friction_v_s=cfg.wrench_friction_v_s,
+                                      band_nm=cfg.wrench_band_nm, band_stick=cfg.wrench_band_stick)
         self._observer: ObserverState | None = None  # None: latch on the next state
         self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
         self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
@@ -606,8 +607,10 @@ class Controller:
         mode = _MODE.MODE_RUNNING if self.task is not None else _MODE.MODE_IDLE
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
-        # 8. Advance the impedance model to the next tick (exact ZOH of ẍ_ref − F / (s M) held over the tick).
-        a_in = model_input(a_ref, F_drive, self.M, cfg.force_scale) if cfg.impedance_mode == "force" else a_ref
+        # 8. Advance the impedance model to the next tick (exact ZOH of its input held over the tick:
+        #    paper: ẍ_ref; force: w ẍ_ref − F / (s M)).
+        a_in = (model_input(a_ref, F_drive, self.M, cfg.force_scale, cfg.force_ref_weight)
+                if cfg.impedance_mode == "force" else a_ref)
         nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_in.ravel(), self._disc(self.K, self.D))
         self.e, self.de = nxt.e.reshape(2, 3), nxt.de.reshape(2, 3)
         return TickOutput(command, status)

@@ -62,19 +62,24 @@ def deadband(F: np.ndarray, band: float) -> np.ndarray:
     return F * scale
 
 
-def model_input(a_ref: np.ndarray, F: np.ndarray, M: np.ndarray, scale: float) -> np.ndarray:
-    """The acceleration the impedance model is driven with: a_ref − F / (scale M).
+def model_input(a_ref: np.ndarray, F: np.ndarray, M: np.ndarray, scale: float, ref_weight: float = 0.0) -> np.ndarray:
+    """The acceleration the impedance model is driven with: w a_ref − F / (scale M).
 
     Args:
         a_ref: [m/s²] reference accelerations, shape (n, 3).
         F: [N] driving forces (environment on hand), shape (n, 3).
         M: [virtual kg] mass per axis, shape (3,).
         scale: [N per virtual N] ``force_scale``.
+        ref_weight: w, how much of the reference acceleration also drives the model (0: the pure
+            admittance M ë + D ė + K e = −F / s, the hand follows the reference exactly in free space;
+            1: the paper mode's reference filtering as well).
 
     Returns:
         [m/s²] shape (n, 3).
     """
-    return a_ref - F / (scale * M)
+    if ref_weight == 0.0:
+        return -F / (scale * M)
+    return ref_weight * a_ref - F / (scale * M)
 
 
 def force_limit_step(offset: np.ndarray, F: np.ndarray, F_max: np.ndarray, *, step: float

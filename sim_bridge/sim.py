@@ -141,6 +141,7 @@ class G1Sim:
         # tau_est noise: one generator per episode, seeded by the scene seed (same episode, same noise).
         self._tau_rng = np.random.default_rng([int(self.variation.seed), 0x7A0E])
         self._tau_sum, self._tau_count = np.zeros(NUM_ARM_JOINTS), 0  # motor torque since the last read_state
+        self._hand_force_mean: np.ndarray | None = None  # [N] (2, 3) over the last advance(); None before one
 
     # ---------------------------------------------------------- RobotSide API
     def write_command(self, command: JointCommand) -> JointCommand:
@@ -180,9 +181,15 @@ class G1Sim:
             self._check_egg()
 
     def advance(self) -> None:
-        """One control period (CONTROL_PERIOD_S of physics), then the held-object release rule."""
+        """One control period (CONTROL_PERIOD_S of physics), then the held-object release rule.
+
+        Also averages the hands' net external force over the period's physics steps (the ground truth
+        :meth:`ground_truth` reports: what a 50 Hz measurement of the period can see)."""
+        f_sum = np.zeros((2, 3))
         for _ in range(self.n_substeps):
             self.physics_step()
+            f_sum += self.hand_external_forces()
+        self._hand_force_mean = f_sum / self.n_substeps
         for arm, eq in list(self._welds.items()):
             obj = self.variation.held_by(arm)
             assert obj is not None
@@ -336,7 +343,7 @@ class G1Sim:
         msg.state_seq = 0
         msg.scene = self.variation.scene
         msg.seed = self.variation.seed
-        external = self.hand_external_forces(records)
+        external = self.hand_external_forces(records) if self._hand_force_mean is None else self._hand_force_mean
         msg.hand_external_force = external.ravel().tolist()
         msg.hand_contact_force = np.linalg.norm(external, axis=1).tolist()
         msg.contacts = []
