@@ -78,6 +78,8 @@ def database_gain_set(scene: str, sim: G1Sim, *, seq: int = 1, utime: int = 1000
         a.K, a.D = [float(v) for v in spec.K], [float(v) for v in spec.D]
         a.gripper_id, a.gripper_score, a.gripper_open_rad, a.gripper_close_rad = "", -1.0, 0.0, 0.0
         a.F_max_N = float(spec.force_limit())
+        a.K_rot = [float(v) for v in spec.K_rot] if spec.K_rot is not None else [0.0, 0.0, 0.0]
+        a.D_rot = [float(v) for v in spec.D_rot] if spec.D_rot is not None else [0.0, 0.0, 0.0]
         if spec.gripper == "retrieve":
             held = sim.variation.held_by(Arm(spec.arm))
             entry = grip[held.kind if held is not None else sim.variation.target]

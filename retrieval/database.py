@@ -59,7 +59,7 @@ _TOP_OPTIONAL = {"comment"}
 _IMP_KEYS = {"id", "scenario_id", "scenario", "descriptions", "trajectory", "arms", "notes"}
 _IMP_OPTIONAL = frozenset({"aliases", "validation"})
 _ARM_KEYS = {"K", "D", "provenance", "gripper", "gripper_context"}
-_ARM_OPTIONAL = frozenset({"gripper_categories", "F_max_N"})
+_ARM_OPTIONAL = frozenset({"gripper_categories", "F_max_N", "K_rot", "D_rot"})
 _GRIP_OPTIONAL = frozenset({"aliases"})
 _PROV_KEYS = {"K", "D"}
 _GRIP_KEYS = {
@@ -217,6 +217,7 @@ def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
         f_max = ctx.number(raw["F_max_N"], f"{field}.F_max_N")
         if f_max <= 0.0:
             raise ctx.error(f"{field}.F_max_N", f"expected null or a number > 0 [N], got {f_max!r}")
+    k_rot, d_rot = _rotational(ctx, field, raw)
     return ArmGainSpec(
         arm=ARM_NAMES[name],
         K=ctx.gains3(raw["K"], f"{field}.K", K_BOUNDS),
@@ -227,7 +228,27 @@ def _arm(ctx: _Ctx, name: str, raw: Any) -> ArmGainSpec:
         gripper_context=context,
         gripper_categories=cats,
         F_max_N=f_max,
+        K_rot=k_rot,
+        D_rot=d_rot,
     )
+
+
+def _rotational(ctx: _Ctx, field: str, raw: Any) -> tuple[tuple[float, float, float] | None, tuple[float, float, float] | None]:
+    """Optional ``K_rot`` / ``D_rot`` (three numbers > 0 each, both or neither)."""
+    k_raw, d_raw = raw.get("K_rot"), raw.get("D_rot")
+    if (k_raw is None) != (d_raw is None):
+        raise ctx.error(f"{field}.K_rot", "K_rot and D_rot go together: give both or neither")
+    if k_raw is None:
+        return None, None
+    out = []
+    for key, value in (("K_rot", k_raw), ("D_rot", d_raw)):
+        if not isinstance(value, list) or len(value) != 3:
+            raise ctx.error(f"{field}.{key}", f"expected null or a list of 3 numbers > 0, got {value!r}")
+        vals = tuple(ctx.number(v, f"{field}.{key}[{i}]") for i, v in enumerate(value))
+        if any(v <= 0.0 for v in vals):
+            raise ctx.error(f"{field}.{key}", f"expected numbers > 0, got {value!r}")
+        out.append((vals[0], vals[1], vals[2]))
+    return out[0], out[1]
 
 
 _VALIDATION_KEYS = {"candidate_sha256", "accepted_utc", "code_version", "task", "n_trials", "best_score"}

@@ -57,6 +57,8 @@ def to_gain_set(result: RetrievalResult, *, seq: int, label_seq: int, utime: int
         g.gripper_effort_max_nm = float(arm.gripper.effort_max_nm)
         g.gripper_below_floor = bool(arm.gripper.below_floor)
         g.F_max_N = float(arm.F_max_N)
+        g.K_rot = [float(v) for v in arm.K_rot] if arm.K_rot is not None else [0.0, 0.0, 0.0]
+        g.D_rot = [float(v) for v in arm.D_rot] if arm.D_rot is not None else [0.0, 0.0, 0.0]
         msg.arms.append(g)
     msg.num_arms = len(msg.arms)
     return msg

@@ -55,6 +55,7 @@ class ArmResult:
         gripper: the stage-2 result.
         F_max_N: [N] force limit of the hand (database entry or its category default); 0 = the
             controller's default (defaults, interpolated sets).
+        K_rot, D_rot: rotational gains (virtual units) or ``None`` (fixed orientation).
     """
 
     arm: Arm
@@ -62,6 +63,8 @@ class ArmResult:
     D: tuple[float, float, float]
     gripper: GripperMatch
     F_max_N: float = 0.0
+    K_rot: tuple[float, float, float] | None = None
+    D_rot: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -268,7 +268,7 @@ def _stage2(entry: ImpedanceEntry, query: str, embedder: Embedder, kb: Knowledge
             runner_up=runner,
         )
     return tuple(ArmResult(arm=a.arm, K=a.K, D=a.D, gripper=matches.get(int(a.arm), _no_gripper()),
-                           F_max_N=a.force_limit()) for a in entry.arms)
+                           F_max_N=a.force_limit(), K_rot=a.K_rot, D_rot=a.D_rot) for a in entry.arms)
 
 
 class Retriever:

@@ -99,6 +99,9 @@ class ArmGainSpec:
             only those; stage 1 uses them as the object signal); ``None`` = any.
         F_max_N: [N] force limit of this hand in this task (> 0); ``None``: :meth:`force_limit`'s
             category default.
+        K_rot: [virtual N m/rad] rotational stiffness about world x, y, z (each > 0), optional;
+            ``None``: the hand keeps its fixed orientation (:mod:`rt_controller.rotational`).
+        D_rot: [virtual N m s/rad] rotational damping (each > 0); given exactly when K_rot is.
     """
 
     arm: Arm
@@ -110,6 +113,8 @@ class ArmGainSpec:
     gripper_context: str | None
     gripper_categories: tuple[str, ...] | None = None
     F_max_N: float | None = None
+    K_rot: tuple[float, float, float] | None = None
+    D_rot: tuple[float, float, float] | None = None
 
     def force_limit(self) -> float:
         """[N] F_max_N, else the lowest F_MAX_DEFAULT_N of gripper_categories, else CONTACT_F_MAX_DEFAULT_N."""

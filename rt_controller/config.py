@@ -104,6 +104,10 @@ class ControllerConfig:
         force_ref_weight: in force mode, the weight of the reference acceleration in the model's input
             (0: the pure admittance M ë + D ė + K e = −F_ext / force_scale; 1: also the paper mode's
             reference filtering). See :func:`rt_controller.force_feedback.model_input`.
+        rot_inertia: [virtual kg m²] inertia of the rotational model (tasks with ``K_rot``;
+            :mod:`rt_controller.rotational`).
+        rot_scale: [N m per virtual N m] physical moment of one virtual unit of the rotational model.
+        rot_max_angle: [rad] bound on the hand's rotation away from its reference orientation.
         force_deadband_n: [N] radial dead band on the force that drives the model (static friction
             of 0.6 N m per joint and the tau_est noise make a few N of the estimate unknowable).
         force_max_default_n: [N] force limit of an arm whose gain set carries none (``F_max_N`` 0).
@@ -154,6 +158,9 @@ class ControllerConfig:
     force_scale: float = 100.0
     force_deadband_n: float = 3.0
     force_ref_weight: float = 0.0
+    rot_inertia: float = 0.05
+    rot_scale: float = 1.0
+    rot_max_angle: float = 0.35
     force_max_default_n: float = 40.0
     force_backoff_speed: float = 0.05
     force_hold_s: float = 1.0
@@ -189,7 +196,7 @@ class ControllerConfig:
             "dt_nominal", "d_rate_max", "pending_max_age_s", "stale_timeout_s", "kp_shoulder_elbow",
             "kp_wrist", "slew_rate_max", "ik_damping", "ik_fail_residual", "trajectory_time_scale",
             "force_scale", "force_max_default_n", "force_backoff_speed", "force_hold_s", "wrench_damping",
-            "wrench_friction_v_s",
+            "wrench_friction_v_s", "rot_inertia", "rot_scale", "rot_max_angle",
         )
         for name in positive:
             value = getattr(self, name)

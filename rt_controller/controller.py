@@ -80,6 +80,7 @@ from rt_controller.ik import DlsIk
 from rt_controller.impedance import ImpedanceState, ZohDiscretisation, discretise, impedance_step, virtual_force
 from rt_controller.input_gate import STATE_SEQ_WINDOW, GateVerdict, SeqGate
 from rt_controller.model import ArmModel
+from rt_controller.rotational import RotationalImpedance
 from rt_controller.safety import clip_workspace, first_non_finite, joint_target_bounds, slew_limit
 from rt_controller.trajectories import TRAJECTORIES, TaskPlan, TaskTrajectory, closes_gripper, plan
 from rt_controller.wrench import ObserverState, WrenchEstimator
@@ -208,6 +209,8 @@ class Controller:
                                       friction_nm=cfg.wrench_friction_nm, friction_v_s=cfg.wrench_friction_v_s,
                                       band_nm=cfg.wrench_band_nm, band_stick=cfg.wrench_band_stick)
         self._observer: ObserverState | None = None  # None: latch on the next state
+        self.rot = RotationalImpedance(cfg)  # issue 12 item 5: optional K_rot / D_rot (rt_controller.rotational)
+        self.tau_ext: np.ndarray | None = None  # [N m] friction-corrected joint residual of the last estimate
         self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
         self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
         self.F_max = np.full(2, cfg.force_max_default_n)  # [N] limit per arm of the running task
@@ -462,6 +465,7 @@ class Controller:
                 self.grip_effort[arm] = effort
                 self.F_max[arm] = entry.F_max if entry is not None and entry.F_max > 0.0 else self.cfg.force_max_default_n
         self.F_tare = self.F_ext.copy()
+        self.rot.start(self.active.arms if self.active is not None else {})  # rotational gains + moment tare
         self.force_offset = np.zeros((2, 3))
         self.force_limited_ticks = np.zeros(2, dtype=np.int64)
         pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
@@ -497,6 +501,7 @@ class Controller:
         self.e, self.de = np.zeros((2, 3)), np.zeros((2, 3))
         self.force_offset = np.zeros((2, 3))
         self._observer = None
+        self.rot.reset()
         self.task, self.segment_index = None, -1
         restarted, self._robot_restarted = self._robot_restarted, False
         if self.q_cmd is None or restarted or float(np.max(np.abs(q - self.q_cmd))) > _RESEED_TOLERANCE:
@@ -588,7 +593,7 @@ class Controller:
         q_last = self.q_cmd
         if q_last is None:  # pragma: no cover - set by _seed()
             raise RuntimeError("no command to slew from")
-        ik = self.ik.solve(q_last, x_cmd, self.R_ref, q_rest=self.q_rest)
+        ik = self.ik.solve(q_last, x_cmd, self.rot.command(self.R_ref), q_rest=self.q_rest)
         if not ik.ok or np.any(ik.pos_residual > cfg.ik_fail_residual):
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"IK failure: residual {np.round(ik.pos_residual, 4).tolist()} m")
         q_des = slew_limit(ik.q, q_last, self.slew_step)
@@ -613,6 +618,7 @@ class Controller:
                 if cfg.impedance_mode == "force" else a_ref)
         nxt = impedance_step(ImpedanceState(self.e.ravel(), self.de.ravel()), a_in.ravel(), self._disc(self.K, self.D))
         self.e, self.de = nxt.e.reshape(2, 3), nxt.de.reshape(2, 3)
+        self.rot.advance(jac, self.tau_ext, self.F_ext, drive=cfg.impedance_mode == "force" and self.task is not None)
         return TickOutput(command, status)
 
     def _external_force(self, q: np.ndarray, jac: np.ndarray) -> np.ndarray:
@@ -626,7 +632,7 @@ class Controller:
             self.F_ext = np.zeros((2, 3))
         else:
             self._observer, est = self.wrench.update(self._observer, q, dq, tau, jac)
-            self.F_ext = est.F_ext
+            self.F_ext, self.tau_ext = est.F_ext, est.tau_ext
         if self.task is None:
             self.force_limited[:] = False
             self.force_limited_ticks[:] = 0

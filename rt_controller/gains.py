@@ -70,6 +70,8 @@ class ArmGains:
         gripper_effort: [N m] gripper effort limit from the gain set; 0 = the controller's default.
         gripper_below_floor: stage 2 found no gripper entry for this arm (grasp tasks are refused).
         F_max: [N] force limit from the gain set; 0 = the controller's default.
+        K_rot: [virtual N m/rad] rotational stiffness, shape (3,), or ``None`` (fixed orientation).
+        D_rot: [virtual N m s/rad] rotational damping, shape (3,), or ``None``.
     """
 
     K: np.ndarray
@@ -80,6 +82,8 @@ class ArmGains:
     gripper_effort: float
     gripper_below_floor: bool = False
     F_max: float = 0.0
+    K_rot: np.ndarray | None = None
+    D_rot: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -217,9 +221,23 @@ def validate_gain_content(msg: Any, cfg: ControllerConfig) -> GainSet:
                     if not lo <= v <= hi:
                         raise GainSetError(f"{where}: interpolated {arm.name} {name}[{i}] = {v:g} outside its "
                                            f"database range [{lo:g}, {hi:g}]")
-        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated, f_max)
+        k_rot, d_rot = _rotational_gains(f"{where}: {arm.name}", entry)
+        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated, f_max,
+                            k_rot, d_rot)
     return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out,
                    interpolated=interpolated, sources=sources)
+
+
+def _rotational_gains(where: str, entry: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``K_rot`` / ``D_rot`` of an ``arm_gains_t``: all zero (or absent) = none; else every value finite and > 0."""
+    k_rot = _vec3(f"{where} K_rot", getattr(entry, "K_rot", (0.0, 0.0, 0.0)))
+    d_rot = _vec3(f"{where} D_rot", getattr(entry, "D_rot", (0.0, 0.0, 0.0)))
+    if not (np.any(k_rot != 0.0) or np.any(d_rot != 0.0)):
+        return None, None
+    if not (np.all(k_rot > 0.0) and np.all(d_rot > 0.0)):
+        raise GainSetError(f"{where} K_rot {k_rot.tolist()} / D_rot {d_rot.tolist()}: all six > 0, or all zero (none)")
+    k_rot.flags.writeable = d_rot.flags.writeable = False
+    return k_rot, d_rot
 
 
 def _range(value: Any) -> tuple[float, float]:

@@ -84,10 +84,12 @@ class WrenchEstimate:
     Attributes:
         F_ext: [N] force of the environment on each hand (and what it holds), world frame, shape (2, 3).
         r: [N m] joint residual, shape (14,).
+        tau_ext: [N m] the residual with the sliding friction added back (what the hand forces explain), (14,).
     """
 
     F_ext: np.ndarray
     r: np.ndarray
+    tau_ext: np.ndarray | None = None
 
 
 def dls_force(jac_lin: np.ndarray, r_arm: np.ndarray, damping: float) -> np.ndarray:
@@ -180,7 +182,7 @@ class WrenchEstimator:
         tau_ext = r + self.friction_nm * slide if self.friction_nm > 0.0 else r
         band = self.band_nm + self.band_stick * self.friction_nm * (1.0 - np.abs(slide))
         F = self.hand_forces(tau_ext, jac, band)
-        return ObserverState(integral, r, beta), WrenchEstimate(F, r)
+        return ObserverState(integral, r, beta), WrenchEstimate(F, r, tau_ext)
 
     def hand_forces(self, tau_ext: np.ndarray, jac: np.ndarray, band: np.ndarray | float) -> np.ndarray:
         """min over F, |f| <= band of |τ_ext − f − Jᵀ F|² + λ |F|², both arms (module docstring, step 3).
