@@ -111,7 +111,10 @@ _R = (Arm.RIGHT,)
 # overshoot, not the reference, first meets a surface. (2) The joint servos are stiff: once in
 # contact the hand pushes ~3–6 N per mm that the compliant target x_cmd lies past the surface, so
 # contact targets are only a few mm past the measured contact height (follow_surface: the open
-# jaw's tip touches the dome top at TCP z ≈ 0.801 m, the target is 0.789 m, peaks ~8 N).
+# jaw's tip touches the dome top at TCP z ≈ 0.801 m, the target is 0.785 m: 1.6 cm past it, so
+# the compliant force mode, which yields at force_scale × K = 300 N/m above its 3 N dead band,
+# still keeps contact (88-92 % of the action ticks, seeds 0-4; 0.789 m gave 80-86 %, seed 3 under
+# the 80 % rule); peaks 6-7 N in force mode, 9-9.5 N in paper mode).
 TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
     t.name: t
     for t in (
@@ -119,8 +122,8 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         # (y, its long axis; the open moving jaw, 7 cm inside the TCP, is what touches), back.
         TaskTrajectory("follow_surface", _R, (
             _seg("approach", 3.0, right=(-0.08, 0.075, -0.065)),
-            _seg("contact", 2.5, right=(-0.08, 0.075, -0.089)),
-            _seg("action", 4.0, right=(-0.08, -0.005, -0.089)),
+            _seg("contact", 2.5, right=(-0.08, 0.075, -0.093)),
+            _seg("action", 4.0, right=(-0.08, -0.005, -0.093)),
             _seg("lift", 1.5, right=(-0.08, -0.005, -0.05)),
             _seg("retreat", 2.0, right=_ZERO),
         )),
