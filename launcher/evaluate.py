@@ -272,7 +272,8 @@ def _force_summary(rows: list[dict[str, Any]], meta: dict[str, Any]) -> list[str
             f"{s['median_f_ext_contact_corr']:.2f}, median F_ext rms error {s['median_f_ext_rms_error_N']:.1f} N, "
             f"median corr(|F_virt|, contact) {s['median_f_virt_contact_corr']:.2f}; largest peak contact force "
             f"{s['max_contact_force_N']:.1f} N. Contact force = |net external force on the hand and what it holds| "
-            "(every contact from another entity + the held object's weight; the grip's squeeze cancels)."]
+            "(every contact from another entity + the held object's weight; the grip's squeeze cancels), averaged "
+            "over each 20 ms control period (the 10 physics steps the state's tau_est also averages)."]
 
 
 K_SWEEP_K_Z = (2.0, 5.0, 10.0)

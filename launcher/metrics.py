@@ -29,7 +29,8 @@ class ArmMetrics:
         max_abs_F_virt_z: [virtual N] max |F_virt,z| (paper: "arb." units).
         max_contact_force_N: [N] peak over the task of |net external force on the hand and what it
             holds| (``sim_ground_truth_t.hand_external_force``: every contact force from another
-            entity plus the held object's weight; the grip's internal squeeze cancels) (sim only).
+            entity plus the held object's weight; the grip's internal squeeze cancels), averaged over
+            the control period that ended at the state (:meth:`sim_bridge.sim.G1Sim.advance`) (sim only).
         f_virt_contact_corr: Pearson correlation of |F_virt| and that force's magnitude over
             the task (nan when either is constant).
         f_ext_contact_corr: Pearson correlation of |F_ext| (the controller's estimate) and the same

@@ -151,3 +151,73 @@ def test_force_mode_episode_in_the_sim_is_bit_identical_on_a_second_run() -> Non
     assert a.outcome.success
     assert [t.status.encode() for t in a.ticks] == [t.status.encode() for t in b.ticks]
     assert max(abs(t.status.arms[Arm.RIGHT].F_ext[2]) for t in a.ticks if t.status.arms) > 3.0  # it felt the ball
+
+
+def _log_force_mode_episode(path: str, cfg: ControllerConfig, model: ArmModel, ticks: int = 400) -> None:
+    """An in-process force-mode sim episode written as the controller node logs it (start marker,
+    inputs, command, status per tick), for :func:`rt_controller.replay.replay_log`."""
+    import lcm
+
+    from g1_description.joint_command import JointCommand
+    from launcher.sim_episode import database_gain_set
+    from lcm_types import channels
+    from sim_bridge.sim import G1Sim
+
+    sim = G1Sim("apply_pressure", 2)
+    ctrl = Controller(cfg, model)
+    gs = database_gain_set("apply_pressure", sim)
+    log = lcm.EventLog(path, "w", overwrite=True)
+    utime = 0
+
+    def write(channel: str, data: bytes) -> None:
+        nonlocal utime
+        utime += 1
+        log.write_event(utime, channel, data)
+
+    marker = controller_status_t()
+    marker.tick, marker.run_id = -1, 7
+    write(channels.CONTROLLER_STATUS, marker.encode())
+    for k in range(ticks):
+        state = sim.read_state()
+        state.seq = k
+        inputs = TickInputs(states=[state.encode()], gain_sets=[gs.encode()] if k == 0 else [],
+                            task_commands=[task_command(1, gs.trajectory, gain_set_seq=gs.seq).encode()] if k == 5 else [])
+        for channel, batch in ((channels.ROBOT_STATE, inputs.states), (channels.GAIN_SET, inputs.gain_sets),
+                               (channels.TASK_COMMAND, inputs.task_commands)):
+            for data in batch:
+                write(channel, data)
+        out = ctrl.step(k, inputs)
+        if out.command is not None:
+            write(channels.JOINT_COMMAND, out.command.encode())
+            sim.write_command(JointCommand.from_lcm(out.command))
+        out.status.run_id = 7
+        write(channels.CONTROLLER_STATUS, out.status.encode())
+        sim.advance()
+    log.close()
+
+
+def test_a_force_mode_log_replays_bit_identically_and_not_in_paper_mode(model: ArmModel, tmp_path) -> None:
+    from rt_controller.replay import replay_log
+
+    path = str(tmp_path / "force.lcmlog")
+    cfg = ControllerConfig(impedance_mode="force")
+    _log_force_mode_episode(path, cfg, model)
+    result = replay_log(path, Controller(cfg, model))
+    assert len(result.recorded) == 400
+    assert result.identical, f"first mismatch at command {result.first_mismatch}"
+    # The mode is part of what is replayed: the same inputs through a paper-mode controller differ
+    # once the ball touches the cushion.
+    other = replay_log(path, Controller(ControllerConfig(impedance_mode="paper"), model))
+    assert not other.identical
+
+
+def test_switching_the_mode_between_tasks_needs_a_new_controller_and_keeps_the_estimate(model: ArmModel) -> None:
+    """The mode is configuration (fixed for a run); the estimate and the force limit run in both modes."""
+    push = np.array([0.0, 0.0, 12.0])
+    for mode in ("paper", "force"):
+        _, outs = _x_cmd_after(model, mode, push)
+        st = outs[-1].status.arms[Arm.RIGHT]
+        np.testing.assert_allclose(st.F_ext, push, atol=2.0)
+        assert st.F_max > 0.0 and not st.force_limited
+    with pytest.raises(ConfigError):
+        ControllerConfig(impedance_mode="force", force_ref_weight=-1.0)
