@@ -253,7 +253,7 @@ def _summarise(res: EpisodeResult, ls: _Listener, used: set[int], out: Any) -> N
             name = ARM_NAMES[Arm(a.arm)]
             force = float(gt.hand_contact_force[a.arm]) if gt is not None else 0.0
             vec = list(gt.hand_external_force[3 * a.arm:3 * a.arm + 3]) if gt is not None else None
-            recs.setdefault(name, EpisodeRecorder()).add(a, force, vec)
+            recs.setdefault(name, EpisodeRecorder()).add(a, force, vec, known=gt is not None)
     outcome = judge(res.scene, [Sample(st.segment, gt) for st, gt in running if gt is not None])
     if not res.success_reason:
         res.success, res.success_reason = outcome.success, outcome.reason

@@ -78,10 +78,13 @@ class EpisodeRecorder:
     F_ext: list[list[float]] = field(default_factory=list)  # [N] estimate (arm_status_t.F_ext)
     F_true: list[list[float]] = field(default_factory=list)  # [N] ground truth vector (zeros when unknown)
     force_limited: list[bool] = field(default_factory=list)
+    gt_known: list[bool] = field(default_factory=list)  # the tick's ground truth arrived (its force figures count)
 
-    def add(self, arm_status: object, contact_force_n: float, external_force: list[float] | None = None) -> None:
+    def add(self, arm_status: object, contact_force_n: float, external_force: list[float] | None = None, *,
+            known: bool = True) -> None:
         """Append one tick of an ``arm_status_t``, the hand's true external force magnitude [N] and,
-        when known, its vector [N] (world)."""
+        when known, its vector [N] (world); ``known`` False: this tick's ground truth never arrived
+        (its force figures are left out)."""
         s = arm_status
         self.e.append(list(s.e))  # type: ignore[attr-defined]
         self.F_virt.append(list(s.F_virt))  # type: ignore[attr-defined]
@@ -93,6 +96,7 @@ class EpisodeRecorder:
         self.F_ext.append(list(getattr(s, "F_ext", (0.0, 0.0, 0.0))))
         self.F_true.append(list(external_force) if external_force is not None else [0.0, 0.0, 0.0])
         self.force_limited.append(bool(getattr(s, "force_limited", False)))
+        self.gt_known.append(bool(known))
 
 
 def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
@@ -101,8 +105,11 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
         raise ValueError("no samples recorded for this arm")
     e = np.asarray(rec.e)
     f = np.asarray(rec.F_virt)
-    contact = np.asarray(rec.contact_force)
-    f_ext, f_true = np.asarray(rec.F_ext), np.asarray(rec.F_true)
+    # Force figures over the ticks whose ground truth arrived (over UDP a lost sim_ground_truth_t
+    # would otherwise read as 0 N); the e figures over every tick.
+    known = np.asarray(rec.gt_known, dtype=bool) if len(rec.gt_known) == len(rec.e) else np.ones(len(rec.e), bool)
+    contact = np.asarray(rec.contact_force)[known]
+    f_ext, f_true, f_known = np.asarray(rec.F_ext)[known], np.asarray(rec.F_true)[known], f[known]
     in_contact = contact > CONTACT_THRESHOLD_N
     err = np.linalg.norm(f_ext[in_contact] - f_true[in_contact], axis=1)
     return ArmMetrics(
@@ -112,7 +119,7 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
         max_abs_e_z_m=float(np.max(np.abs(e[:, 2]))),
         max_abs_F_virt_z=float(np.max(np.abs(f[:, 2]))),
         max_contact_force_N=float(np.max(contact)) if len(contact) else 0.0,
-        f_virt_contact_corr=pearson(np.linalg.norm(f, axis=1), contact),
+        f_virt_contact_corr=pearson(np.linalg.norm(f_known, axis=1), contact),
         ticks=len(e),
         f_ext_contact_corr=pearson(np.linalg.norm(f_ext, axis=1), contact),
         f_ext_rms_error_N=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
