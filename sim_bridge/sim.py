@@ -73,6 +73,9 @@ class G1Sim:
         egg = self._object_bodies.get("egg")
         self._egg_body: int | None = egg
         self._egg_geoms = set(np.flatnonzero(m.geom_bodyid == egg).tolist()) if egg is not None else set()
+        geom_entity = [self._entity_of_body[int(b)] for b in m.geom_bodyid]
+        self._hand_geoms = {g for g, e in enumerate(geom_entity) if e in ("left_hand", "right_hand")}
+        self._object_geoms = {name: {g for g, e in enumerate(geom_entity) if e == name} for name in self._object_bodies}
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -186,9 +189,11 @@ class G1Sim:
         Also averages the hands' net external force over the period's physics steps (the ground truth
         :meth:`ground_truth` reports: what a 50 Hz measurement of the period can see)."""
         f_sum = np.zeros((2, 3))
+        held = self.holding()  # what each hand holds, once per period (the sum below needs only its contacts)
+        geoms = self._hand_geoms | {g for name in held.values() for g in self._object_geoms[name]}
         for _ in range(self.n_substeps):
             self.physics_step()
-            f_sum += self.hand_external_forces()
+            f_sum += self.hand_external_forces(self.contact_records(geoms), held=held)
         self._hand_force_mean = f_sum / self.n_substeps
         for arm, eq in list(self._welds.items()):
             obj = self.variation.held_by(arm)
@@ -304,7 +309,8 @@ class G1Sim:
                 "hands": {_side(a): held.get(a) for a in Arm},
                 "egg_broken": self.egg_broken}
 
-    def hand_external_forces(self, records: list[ContactRecord] | None = None) -> np.ndarray:
+    def hand_external_forces(self, records: list[ContactRecord] | None = None, *,
+                             held: dict[Arm, str] | None = None) -> np.ndarray:
         """[N] Net external force the environment applies on each hand *and what it holds*, world frame.
 
         Per arm: the sum of every contact force on the hand's bodies and on the object it holds
@@ -314,12 +320,16 @@ class G1Sim:
         what a wrist force sensor on the hand would measure, less the hand's own weight and inertia,
         and what a joint-torque estimator can see at most.
 
+        Args:
+            records: this instant's contacts (at least every one touching a hand or a held object).
+            held: :meth:`holding`'s answer when the caller has it (else computed from ``records``).
+
         Returns:
             shape (2, 3), row = Arm.
         """
         m = self.model
         records = self.contact_records() if records is None else records
-        held = self.holding(records)
+        held = self.holding(records) if held is None else held
         out = np.zeros((2, 3))
         for arm in Arm:
             mine = {"left_hand" if arm == Arm.LEFT else "right_hand"}
