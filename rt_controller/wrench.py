@@ -196,14 +196,19 @@ class WrenchEstimator:
             [N] shape (2, 3).
         """
         J = jac[:, :3, :]  # (2, 3, 7)
-        A_inv = np.linalg.inv(J @ J.transpose(0, 2, 1) + self._damp)
-        G = A_inv @ J  # (2, 3, 7): F = G (τ − f)
-        rr = tau_ext.reshape(2, 7)
-        F = np.einsum("aij,aj->ai", G, rr)
-        b = np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,)).reshape(2, 7)
+        Jt = J.transpose(0, 2, 1)
+        G = np.linalg.solve(J @ Jt + self._damp, J)  # (2, 3, 7): F = G (τ − f)
+        rr = tau_ext.reshape(2, 7, 1)
+        b = np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,)).reshape(2, 7, 1)
         if not np.any(b > 0.0):
-            return F
+            return (G @ rr)[..., 0]
+        # f given F is clip(τ − Jᵀ G (τ − f)) = clip(c + P f) with P = Jᵀ G, c = τ − P τ.
+        P = Jt @ G  # (2, 7, 7)
+        c = rr - P @ rr
+        f = np.zeros_like(rr)
         for _ in range(self.band_iterations):
-            f = np.clip(rr - np.einsum("aij,ai->aj", J, F), -b, b)
-            F = np.einsum("aij,aj->ai", G, rr - f)
-        return F
+            f_new = np.minimum(np.maximum(c + P @ f, -b), b)
+            if np.array_equal(f_new, f):
+                break
+            f = f_new
+        return (G @ (rr - f))[..., 0]
