@@ -108,6 +108,8 @@ class ControllerConfig:
             :mod:`rt_controller.rotational`).
         rot_scale: [N m per virtual N m] physical moment of one virtual unit of the rotational model.
         rot_max_angle: [rad] bound on the hand's rotation away from its reference orientation.
+        rot_deadband_nm: [N m] radial dead band on the moment that drives the rotational model (0.6: a
+            wrist joint's static friction reads as a moment of that size).
         force_deadband_n: [N] radial dead band on the force that drives the model (static friction
             of 0.6 N m per joint and the tau_est noise make a few N of the estimate unknowable).
         force_max_default_n: [N] force limit of an arm whose gain set carries none (``F_max_N`` 0).
@@ -161,6 +163,7 @@ class ControllerConfig:
     rot_inertia: float = 0.05
     rot_scale: float = 1.0
     rot_max_angle: float = 0.35
+    rot_deadband_nm: float = 0.6
     force_max_default_n: float = 40.0
     force_backoff_speed: float = 0.05
     force_hold_s: float = 1.0
@@ -208,7 +211,7 @@ class ControllerConfig:
             raise ConfigError(f"wrench_tau_s: must be >= dt_nominal ({self.dt_nominal:g} s), got {self.wrench_tau_s!r}")
         for name in ("kd_shoulder_elbow", "kd_wrist", "joint_limit_margin", "ik_rot_weight", "gripper_effort_max",
                      "gripper_effort_bound", "force_deadband_n", "force_ref_weight", "wrench_friction_nm", "wrench_band_nm",
-                     "wrench_band_stick"):
+                     "wrench_band_stick", "rot_deadband_nm"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name}: must be a finite number >= 0, got {value!r}")

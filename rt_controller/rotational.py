@@ -7,12 +7,13 @@ same model as the translation, on the orientation deviation φ (a rotation vecto
     R_cmd = Exp(φ) R_ref,      M_rot φ̈ + D_rot φ̇ + K_rot φ = −m / s_rot        (per axis)
 
 with m the moment the environment applies on the hand and what it holds (estimated from the
-joint residual, :func:`moment_estimate`), s_rot = ``rot_scale`` [N m per virtual N m] and M_rot =
-``rot_inertia`` [virtual kg m²]. It is the translational model's law on the other three degrees of
-freedom: in paper mode its input is the reference's angular acceleration, which is zero (the
-orientation reference is constant), so φ stays 0 and the hand keeps R_ref exactly as today; in
-force mode a moment turns the hand with it (it yields with stiffness s_rot K_rot [N m/rad]) and
-springs back when the moment goes. The exact zero-order-hold update of
+joint residual, :func:`moment_estimate`; tared at the task start and with a radial dead band of
+``rot_deadband_nm``: a wrist joint's static friction, 0.6 N m, reads as a moment of that size),
+s_rot = ``rot_scale`` [N m per virtual N m] and M_rot = ``rot_inertia`` [virtual kg m²]. It is the
+translational model's law on the other three degrees of freedom: in paper mode its input is the
+reference's angular acceleration, which is zero (the orientation reference is constant), so φ
+stays 0 and the hand keeps R_ref exactly as today; in force mode a moment turns the hand with it
+(it yields with stiffness s_rot K_rot [N m/rad]) and springs back when the moment goes. The exact zero-order-hold update of
 :mod:`rt_controller.impedance` is reused (stable for every K, D, M > 0 at any dt), so the same
 Kronander–Billard reasoning and the same passivity argument hold per axis: storage
 ½ s_rot (M_rot φ̇² + K_rot φ²), V̇ = −s_rot D_rot φ̇² − φ̇ · m. φ is clamped to ``max_angle`` [rad]
@@ -30,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rt_controller.force_feedback import deadband
 from rt_controller.impedance import ImpedanceState, discretise, impedance_step
 
 if TYPE_CHECKING:
@@ -130,12 +132,12 @@ class RotationalImpedance:
 
     Args:
         cfg: the controller configuration (``rot_inertia``, ``rot_scale``, ``rot_max_angle``,
-            ``wrench_damping``, ``dt_nominal``).
+            ``rot_deadband_nm``, ``wrench_damping``, ``dt_nominal``).
     """
 
     def __init__(self, cfg: ControllerConfig) -> None:
         self.inertia, self.scale, self.max_angle = cfg.rot_inertia, cfg.rot_scale, cfg.rot_max_angle
-        self.damping, self.dt = cfg.wrench_damping, cfg.dt_nominal
+        self.damping, self.dt, self.deadband = cfg.wrench_damping, cfg.dt_nominal, cfg.rot_deadband_nm
         self.gains: list[tuple[np.ndarray, np.ndarray] | None] = [None, None]
         self.state = [RotState.zero(), RotState.zero()]
         self.tare = np.zeros((2, 3))
@@ -180,6 +182,6 @@ class RotationalImpedance:
         for arm, g in enumerate(self.gains):
             if g is None:
                 continue
-            m = self.moment[arm] - self.tare[arm] if drive else np.zeros(3)
+            m = deadband((self.moment[arm] - self.tare[arm])[None], self.deadband)[0] if drive else np.zeros(3)
             self.state[arm] = rot_step(self.state[arm], m, g[0], g[1], inertia=self.inertia, scale=self.scale,
                                        dt=self.dt, max_angle=self.max_angle)

@@ -120,12 +120,13 @@ def test_controller_turns_the_hand_with_a_moment_only_with_rotational_gains() ->
     assert ctrl.rot.active and ctrl.rot.gains[Arm.LEFT] is None
     model = ArmModel()
     _, _, jac = model.jacobians(np.full(14, 0.2))
-    m = np.array([0.0, 0.0, 0.3])
+    m = np.array([0.0, 0.0, 1.0])  # [N m], above the 0.6 N m dead band
     tau = np.zeros(14)
     tau[7:] = jac[Arm.RIGHT, 3:, :].T @ m
     for _ in range(200):
         ctrl.rot.advance(jac, tau, np.zeros((2, 3)), drive=True)
     phi = ctrl.rot.state[Arm.RIGHT].phi
-    assert phi[2] < -0.1 and np.allclose(ctrl.rot.state[Arm.LEFT].phi, 0.0)
+    np.testing.assert_allclose(phi, [0.0, 0.0, -(1.0 - 0.6) / 2.0], atol=0.02)  # -(|m| - band) / (s K_rot)
+    assert np.allclose(ctrl.rot.state[Arm.LEFT].phi, 0.0)
     R = ctrl.rot.command(np.tile(np.eye(3), (2, 1, 1)))
     np.testing.assert_array_equal(R[Arm.LEFT], np.eye(3))
