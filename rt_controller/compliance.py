@@ -68,12 +68,12 @@ class Compliance:
         self.e, self.de = x_new - x_cmd, v_new - v_cmd
 
     def advance(self, a_ref: np.ndarray, F_drive: np.ndarray | None, K: np.ndarray, D: np.ndarray) -> None:
-        """Advance to the next tick: exact ZOH of ẍ_ref − F / (s M) held over the tick (``a_ref`` alone
+        """Advance to the next tick: exact ZOH of w ẍ_ref − F / (s M) held over the tick (``a_ref`` alone
         in ``impedance_mode = "paper"``, where ``F_drive`` may be ``None``)."""
         if self.force_driven:
             if F_drive is None:  # pragma: no cover - the controller passes it in force mode
                 raise ValueError("force mode needs the driving force")
-            a_in = model_input(a_ref, F_drive, self.M, self.cfg.force_scale)
+            a_in = model_input(a_ref, F_drive, self.M, self.cfg.force_scale, self.cfg.force_ref_weight)
         else:
             a_in = a_ref
         p00, p01, p10, p11, g0, g1 = self._coefficients(K, D)

@@ -83,6 +83,7 @@ from rt_controller.impedance import virtual_force
 from rt_controller.input_stage import InputStage, OutOfDistribution, StateVerdict
 from rt_controller.joint_targets import JointTargets, clip_gripper
 from rt_controller.model import ArmModel
+from rt_controller.rotational import RotationalImpedance
 from rt_controller.safety import first_non_finite
 from rt_controller.task_runner import RunMode, TaskRunner, start_refusal
 from rt_controller.telemetry import ArmTelemetry, EventLog, StatusFields, arm_statuses, build_command, build_status
@@ -137,6 +138,7 @@ class Controller:
         self.force = ForceMonitor(cfg, self.model)  # F_ext per hand, tare, force limit
         self.compliance = Compliance(cfg)  # impedance model error e_c, compliant target x_cmd
         self.joints = JointTargets(cfg, self.model)  # IK, limits, slew, last safe command
+        self.rot = RotationalImpedance(cfg)  # optional K_rot / D_rot: the hand orientation's compliance
 
     # ----------------------------------------------------------------------------- read-outs
     @property
@@ -267,9 +269,12 @@ class Controller:
         mode = _MODE.MODE_RUNNING if self.runner.task is not None else _MODE.MODE_IDLE
         status = self._status(tick, mode, "", arms, stability.ok)
         command = self._command(tick, q_des, dq_des, tau_ff, joint_command_t.MODE_TRACK)
-        # 8. Advance the impedance model to the next tick (exact ZOH of ẍ_ref − F / (s M) held over the tick).
+        # 8. Advance the impedance models to the next tick (exact ZOH of the input held over the tick: paper:
+        #    ẍ_ref; force: w ẍ_ref − F / (s M)); then the rotational one (moment from the joint residual).
         F_drive = self.force.drive() if self.compliance.force_driven else None
         self.compliance.advance(ref.a, F_drive, self.gains.K, self.gains.D)
+        self.rot.advance(jac, self.force.tau_ext, self.force.F_ext,
+                         drive=self.compliance.force_driven and self.runner.task is not None)
         return TickOutput(command, status)
 
     def _input_fault(self, tick: int, verdict: StateVerdict) -> tuple[int, str] | None:
@@ -310,6 +315,7 @@ class Controller:
         self.runner.seed(pos, rot)
         self.compliance.reset()
         self.force.reset()
+        self.rot.reset()
 
     # ------------------------------------------------------------------------------ commands
     def _consume_commands(self, tick: int, inputs: TickInputs) -> None:
@@ -353,14 +359,16 @@ class Controller:
 
     def _hand_target(self, ref: RefSample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The compliant hand pose target: position x_cmd = x_ref − e_c + force back-off (in the
-        workspace box) and orientation R_cmd (the latched reference), with the box's clip mask."""
+        workspace box) and orientation R_cmd (the latched reference, turned by the rotational impedance where the task has
+        K_rot / D_rot), with the box's clip mask."""
         x_cmd, clipped = self.compliance.target(ref.x, ref.v, self.force.offset)
-        return x_cmd, self.runner.R_ref, clipped
+        return x_cmd, self.rot.command(self.runner.R_ref), clipped
 
     def _start_task(self, tick: int, traj: TaskTrajectory) -> None:
         old = self._advance_reference(tick)
         self.gains.apply_pending()  # a task start is a boundary
         self.force.start_task(self.gains.active)
+        self.rot.start(self.gains.active.arms if self.gains.active is not None else {})  # rotational gains + moment tare
         pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
         self.runner.start(tick, traj, hand_start=pos, gripper_start=self.joints.gripper_cmd.copy(),
                           active=self.gains.active)

@@ -37,10 +37,12 @@ class ForceMonitor:
         self.cfg = cfg
         self.dt = cfg.dt_nominal
         self.wrench = WrenchEstimator(model, dt=self.dt, tau_s=cfg.wrench_tau_s, damping=cfg.wrench_damping,
-                                      friction_nm=cfg.wrench_friction_nm)
+                                      friction_nm=cfg.wrench_friction_nm, friction_v_s=cfg.wrench_friction_v_s,
+                                      band_nm=cfg.wrench_band_nm, band_stick=cfg.wrench_band_stick)
         self._observer: ObserverState | None = None  # None: latch on the next state
         self._F: np.ndarray | None = None  # [N] (2, 3) tared force of this tick (None: no task)
         self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
+        self.tau_ext: np.ndarray | None = None  # [N m] friction-corrected joint residual of the last estimate
         self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
         self.F_max = np.full(2, cfg.force_max_default_n)  # [N] limit per arm of the running task
         self.offset = np.zeros((2, 3))  # [m] back-off of x_cmd along F while over the limit
@@ -83,7 +85,7 @@ class ForceMonitor:
             self.F_ext = np.zeros((2, 3))
         else:
             self._observer, est = self.wrench.update(self._observer, q, dq, tau, jac)
-            self.F_ext = est.F_ext
+            self.F_ext, self.tau_ext = est.F_ext, est.tau_ext
         if not task_running:
             self.limited, self.limited_ticks = self._false2, self._zero_ticks
             self._F = None

@@ -73,6 +73,9 @@ class G1Sim:
         egg = self._object_bodies.get("egg")
         self._egg_body: int | None = egg
         self._egg_geoms = set(np.flatnonzero(m.geom_bodyid == egg).tolist()) if egg is not None else set()
+        geom_entity = [self._entity_of_body[int(b)] for b in m.geom_bodyid]
+        self._hand_geoms = {g for g, e in enumerate(geom_entity) if e in ("left_hand", "right_hand")}
+        self._object_geoms = {name: {g for g, e in enumerate(geom_entity) if e == name} for name in self._object_bodies}
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -141,6 +144,7 @@ class G1Sim:
         # tau_est noise: one generator per episode, seeded by the scene seed (same episode, same noise).
         self._tau_rng = np.random.default_rng([int(self.variation.seed), 0x7A0E])
         self._tau_sum, self._tau_count = np.zeros(NUM_ARM_JOINTS), 0  # motor torque since the last read_state
+        self._hand_force_mean: np.ndarray | None = None  # [N] (2, 3) over the last advance(); None before one
 
     # ---------------------------------------------------------- RobotSide API
     def write_command(self, command: JointCommand) -> JointCommand:
@@ -180,9 +184,17 @@ class G1Sim:
             self._check_egg()
 
     def advance(self) -> None:
-        """One control period (CONTROL_PERIOD_S of physics), then the held-object release rule."""
+        """One control period (CONTROL_PERIOD_S of physics), then the held-object release rule.
+
+        Also averages the hands' net external force over the period's physics steps (the ground truth
+        :meth:`ground_truth` reports: what a 50 Hz measurement of the period can see)."""
+        f_sum = np.zeros((2, 3))
+        held = self.holding()  # what each hand holds, once per period (the sum below needs only its contacts)
+        geoms = self._hand_geoms | {g for name in held.values() for g in self._object_geoms[name]}
         for _ in range(self.n_substeps):
             self.physics_step()
+            f_sum += self.hand_external_forces(self.contact_records(geoms), held=held)
+        self._hand_force_mean = f_sum / self.n_substeps
         for arm, eq in list(self._welds.items()):
             obj = self.variation.held_by(arm)
             assert obj is not None
@@ -294,7 +306,8 @@ class G1Sim:
         return SceneDescription(var.template.name, var.seed, tuple(objects), var.task, var.description, var.target,
                                 self.egg_broken)
 
-    def hand_external_forces(self, records: list[ContactRecord] | None = None) -> np.ndarray:
+    def hand_external_forces(self, records: list[ContactRecord] | None = None, *,
+                             held: dict[Arm, str] | None = None) -> np.ndarray:
         """[N] Net external force the environment applies on each hand *and what it holds*, world frame.
 
         Per arm: the sum of every contact force on the hand's bodies and on the object it holds
@@ -304,12 +317,16 @@ class G1Sim:
         what a wrist force sensor on the hand would measure, less the hand's own weight and inertia,
         and what a joint-torque estimator can see at most.
 
+        Args:
+            records: this instant's contacts (at least every one touching a hand or a held object).
+            held: :meth:`holding`'s answer when the caller has it (else computed from ``records``).
+
         Returns:
             shape (2, 3), row = Arm.
         """
         m = self.model
         records = self.contact_records() if records is None else records
-        held = self.holding(records)
+        held = self.holding(records) if held is None else held
         out = np.zeros((2, 3))
         for arm in Arm:
             mine = {"left_hand" if arm == Arm.LEFT else "right_hand"}
@@ -333,7 +350,7 @@ class G1Sim:
         msg.state_seq = 0
         msg.scene = self.variation.scene
         msg.seed = self.variation.seed
-        external = self.hand_external_forces(records)
+        external = self.hand_external_forces(records) if self._hand_force_mean is None else self._hand_force_mean
         msg.hand_external_force = external.ravel().tolist()
         msg.hand_contact_force = np.linalg.norm(external, axis=1).tolist()
         msg.contacts = []
