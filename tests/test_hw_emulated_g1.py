@@ -77,10 +77,19 @@ class Procs:
             ready.close()
         return proc
 
-    def bridge(self, *extra: str) -> subprocess.Popen[bytes]:
-        return self._start("bridge", ["-m", "hw_bridge", "--network-interface", "lo", "--domain-id", str(self.domain),
+    def bridge(self, *extra: str, wait_ready: bool = True) -> subprocess.Popen[bytes]:
+        """Start the hw bridge; by default return once it announced itself (start-up done, about to enter
+        its loop), so a loaded machine's slow imports do not eat into a test's own time limits."""
+        ready = ReadyPipe() if wait_ready else None
+        proc = self._start("bridge", ["-m", "hw_bridge", "--network-interface", "lo", "--domain-id", str(self.domain),
                                       "--record", str(self.tmp / "bridge.jsonl"), "--summary", str(self.tmp / "bridge.json"),
-                                      *self.can_args(), *extra])
+                                      *self.can_args(), *extra], ready=ready)
+        if ready is not None:
+            try:
+                assert ready.wait(90.0) is not None, (self.tmp / "bridge.log").read_text(errors="replace")
+            finally:
+                ready.close()
+        return proc
 
     def wait_log(self, name: str, text: str, timeout: float = 30.0) -> None:
         end = time.monotonic() + timeout
@@ -253,7 +262,7 @@ def test_refuses_to_start_next_to_another_writer_or_robot_side(procs: Procs) -> 
     other = DdsLink(procs.domain, "lo")
     other_writer = other.arm_sdk_writer()  # exists, never writes: discovery alone must be enough
     lc = open_lcm()
-    bridge = procs.bridge()
+    bridge = procs.bridge(wait_ready=False)  # it must refuse to start: it never announces itself
     from lcm_types import robot_state_t
 
     fake = robot_state_t()
@@ -313,7 +322,7 @@ def test_dex1_dry_run_prints_what_it_would_send_and_sends_nothing(dex1_procs: Pr
 def test_dex1_without_the_dex1_topics_refuses_to_start(dex1_procs: Procs) -> None:
     procs = dex1_procs
     emu = procs.emulator(gripper="none")  # a G1 without Dex1-1 grippers (or the service not running)
-    bridge = procs.bridge("--dex1-startup-timeout-s", "1")
+    bridge = procs.bridge("--dex1-startup-timeout-s", "1", wait_ready=False)
     assert bridge.wait(timeout=60) == 5
     procs.stop(emu)
     log = (procs.tmp / "bridge.log").read_text()
