@@ -178,9 +178,18 @@ class BridgeCore:
         """Advance one period; see the module docstring for the recipe and the stale-command policy."""
         self._tick += max(1, inputs.elapsed_ticks) if self._tick >= 0 else 1
         t = self._tick
-        c = self.config
         events: list[BridgeEvent] = []
-        # 1. inputs
+        lowstate_stale = self._take_inputs(inputs, t, events)          # 1. inputs
+        self._safety_triggers(inputs, lowstate_stale, t, events)       # 2. safety triggers
+        self._bring_up_requests(inputs, lowstate_stale, events)
+        target = self._choose_target(t, events)                         # 3. target by state and the stale-command policy
+        command = self._sanitised(target, events)                       # 4. sanitise against what was last sent
+        weight, command = self._weighted(command, events)               # 5. weight
+        return TickOutput(command=command, weight=weight, state=self._state_message(lowstate_stale, t), events=tuple(events),
+                          waist=self._waist if command is not None else None)
+
+    def _take_inputs(self, inputs: TickInputs, t: int, events: list[BridgeEvent]) -> bool:
+        """Latch the new arm and gripper readings and the new command; True when rt/lowstate is stale."""
         if inputs.reading is not None:
             self._reading, self._reading_tick = inputs.reading, t
         for i, g in enumerate(inputs.grippers):
@@ -188,67 +197,77 @@ class BridgeCore:
                 self._gripper_state[i], self._gripper_tick[i] = g, t
         if inputs.command is not None:
             self._take_command(inputs.command, t, events)
-        lowstate_stale = self._reading is None or t - self._reading_tick > c.lowstate_timeout_ticks
-        # 2. safety triggers
+        return self._reading is None or t - self._reading_tick > self.config.lowstate_timeout_ticks
+
+    def _safety_triggers(self, inputs: TickInputs, lowstate_stale: bool, t: int, events: list[BridgeEvent]) -> None:
+        """While the arm carries weight: a stale state, a reported fault or an emergency input starts the emergency ramp."""
+        if self.ramp.state not in (BringUpState.RAMP_UP, BringUpState.ACTIVE, BringUpState.RAMP_DOWN):
+            return
+        c = self.config
+        reason = ""
+        if lowstate_stale:
+            reason = f"rt/lowstate stale: no new sample for {t - self._reading_tick} ticks (> {c.lowstate_timeout_ticks})"
+        elif self._reading is not None and self._reading.fault_reason:
+            reason = self._reading.fault_reason
+        elif inputs.emergency:
+            reason = inputs.emergency
+        if reason:
+            self.ramp.emergency(reason)
+            self.counters["emergency"] += 1
+            events.append(BridgeEvent.error(f"EMERGENCY ramp ({c.emergency_ramp_s:g} s): {reason}"))
+
+    def _bring_up_requests(self, inputs: TickInputs, lowstate_stale: bool, events: list[BridgeEvent]) -> None:
+        """Stop and activate requests; an activation waits for a fresh, fault-free reading."""
+        c = self.config
         if inputs.activate:
             self._activate_pending = True
-        if self.ramp.state in (BringUpState.RAMP_UP, BringUpState.ACTIVE, BringUpState.RAMP_DOWN):
-            reason = ""
-            if lowstate_stale:
-                reason = f"rt/lowstate stale: no new sample for {t - self._reading_tick} ticks (> {c.lowstate_timeout_ticks})"
-            elif self._reading is not None and self._reading.fault_reason:
-                reason = self._reading.fault_reason
-            elif inputs.emergency:
-                reason = inputs.emergency
-            if reason:
-                self.ramp.emergency(reason)
-                self.counters["emergency"] += 1
-                events.append(BridgeEvent.error(f"EMERGENCY ramp ({c.emergency_ramp_s:g} s): {reason}"))
         if inputs.stop and self.ramp.state in (BringUpState.RAMP_UP, BringUpState.ACTIVE):
             self.ramp.stop()
             events.append(BridgeEvent.info(f"stop requested: ramping down ({c.ramp_down_s:g} s)"))
         if inputs.stop:
             self._activate_pending = False
-        if self._activate_pending and not lowstate_stale and self._reading is not None and not self._reading.fault_reason:
-            if self.ramp.activate():
-                self._seed = JointCommand.hold(self._reading.q, c.array("hold_kp"), c.array("hold_kd"),
-                                             self._gripper_seed(), np.full(2, 0.5 * self.gripper_limits.effort_max))
-                self._q_prev = self._reading.q.copy()
-                if c.waist_hold and self._waist is None:  # latched once: the waist never moves
-                    self._waist = WaistHold(q=self._reading.waist_q.copy(), kp=c.waist_kp, kd=c.waist_kd)
-                self._fresh = _Freshness(seq=self._fresh.seq)
-                events.append(BridgeEvent.info(f"activated: targets seeded from measured q, weight ramp up ({c.ramp_up_s:g} s)"))
-            elif self.ramp.latched_reason:
-                events.append(BridgeEvent.error(f"activation refused: latched after emergency "
-                                                f"({self.ramp.latched_reason}); restart the bridge"))
-            self._activate_pending = False
-        # 3. target by state and the stale-command policy
-        target = self._choose_target(t, events)
-        # 4. sanitise against what was last sent
-        command = None
-        if target is not None and self._q_prev is not None:
-            result = sanitise(target, self._q_prev, self.limits, self.gripper_limits, c)
-            if result.command is None:  # only the bridge's own targets get here; they are finite
-                events.append(BridgeEvent.error(f"internal target refused: {result.refused_reason}"))
-            else:
-                command = result.command
-                for name in result.clamped:
-                    self.counters[f"clamp_{name}"] += 1
-        # 5. weight
+        if not (self._activate_pending and not lowstate_stale and self._reading is not None and not self._reading.fault_reason):
+            return
+        if self.ramp.activate():
+            self._seed = JointCommand.hold(self._reading.q, c.array("hold_kp"), c.array("hold_kd"),
+                                         self._gripper_seed(), np.full(2, 0.5 * self.gripper_limits.effort_max))
+            self._q_prev = self._reading.q.copy()
+            if c.waist_hold and self._waist is None:  # latched once: the waist never moves
+                self._waist = WaistHold(q=self._reading.waist_q.copy(), kp=c.waist_kp, kd=c.waist_kd)
+            self._fresh = _Freshness(seq=self._fresh.seq)
+            events.append(BridgeEvent.info(f"activated: targets seeded from measured q, weight ramp up ({c.ramp_up_s:g} s)"))
+        elif self.ramp.latched_reason:
+            events.append(BridgeEvent.error(f"activation refused: latched after emergency "
+                                            f"({self.ramp.latched_reason}); restart the bridge"))
+        self._activate_pending = False
+
+    def _sanitised(self, target: JointCommand | None, events: list[BridgeEvent]) -> JointCommand | None:
+        """The target clamped against what was last sent (None when there is none or it is refused)."""
+        if target is None or self._q_prev is None:
+            return None
+        result = sanitise(target, self._q_prev, self.limits, self.gripper_limits, self.config)
+        if result.command is None:  # only the bridge's own targets get here; they are finite
+            events.append(BridgeEvent.error(f"internal target refused: {result.refused_reason}"))
+            return None
+        for name in result.clamped:
+            self.counters[f"clamp_{name}"] += 1
+        return result.command
+
+    def _weighted(self, command: JointCommand | None,
+                  events: list[BridgeEvent]) -> tuple[float | None, JointCommand | None]:
+        """Step the weight ramp; (weight, command) to send, or (None, None) when nothing goes out this tick."""
         before = self.ramp.state
         weight = self.ramp.step()
         if self.ramp.state is not before:
             events.append(BridgeEvent.info(f"state {before.value} -> {self.ramp.state.value}"))
         if weight is None or command is None:
-            weight, command = None, None
-        else:
-            self._q_prev = np.array(command.q_des)
-            self._last_sent = command
-            if command.seq >= 0:
-                self._applied_seq = command.seq
-            self.counters["sent"] += 1
-        return TickOutput(command=command, weight=weight, state=self._state_message(lowstate_stale, t), events=tuple(events),
-                          waist=self._waist if command is not None else None)
+            return None, None
+        self._q_prev = np.array(command.q_des)
+        self._last_sent = command
+        if command.seq >= 0:
+            self._applied_seq = command.seq
+        self.counters["sent"] += 1
+        return weight, command
 
     def _take_command(self, cmd: JointCommand, t: int, events: list[BridgeEvent]) -> None:
         f = self._fresh

@@ -102,6 +102,10 @@ class BridgeConfig:
     _arrays: dict[str, np.ndarray] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        self._check_scalars()
+        self._check_joint_arrays()
+
+    def _check_scalars(self) -> None:
         for name in ("period_s", "ramp_up_s", "ramp_down_s", "emergency_ramp_s", "lowstate_timeout_s",
                      "command_hold_s", "command_release_s", "max_joint_speed", "startup_window_s"):
             value = getattr(self, name)
@@ -121,6 +125,8 @@ class BridgeConfig:
             raise ConfigError(f"BridgeConfig.tau_ff_fraction: must be in [0, 1], got {self.tau_ff_fraction!r}")
         if self.command_release_s <= self.command_hold_s:
             raise ConfigError("BridgeConfig.command_release_s must exceed command_hold_s")
+
+    def _check_joint_arrays(self) -> None:
         for name in ("kp_min", "kp_max", "kd_min", "kd_max", "hold_kp", "hold_kd"):
             arr = np.asarray(getattr(self, name), dtype=float)
             if arr.shape != (NUM_ARM_JOINTS,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):

@@ -227,6 +227,12 @@ def _operate(lc: Any, task: HilTask, seed: int, timeout_s: float, emu: subproces
 
 def _verdict(task: HilTask, seen: dict[str, Any], bridge: dict[str, Any], emu: dict[str, Any], *, rc_bridge: int,
              gripper: str) -> list[str]:
+    """Every failed check of one rehearsal: the controller's side, the bridge's, the emulated robot's."""
+    return [*_controller_fails(task, seen, emu), *_bridge_fails(bridge, rc_bridge, gripper), *_emulator_fails(emu, gripper)]
+
+
+def _controller_fails(task: HilTask, seen: dict[str, Any], emu: dict[str, Any]) -> list[str]:
+    """The task ran and ended, tracked within the bounds, lifted what it must, and raised no fault."""
     from sim_bridge.scenes import LIFT_HEIGHT_M
 
     name = task.task_id
@@ -251,6 +257,12 @@ def _verdict(task: HilTask, seen: dict[str, Any], bridge: dict[str, Any], emu: d
         fails.append(f"controller faults: {seen['fault_count']} (last: {seen['last_fault']})")
     if seen["gripper_faults"]:
         fails.append(f"gripper faults in G1_STATE: {seen['gripper_faults']}")
+    return fails
+
+
+def _bridge_fails(bridge: dict[str, Any], rc_bridge: int, gripper: str) -> list[str]:
+    """No safety limit hit, a clean release, no bad message, and the gripper backend asked for."""
+    fails = []
     counters = bridge.get("counters", {})
     hits = {k: v for k, v in counters.items() if k != "sent" and v}
     if hits:
@@ -262,6 +274,12 @@ def _verdict(task: HilTask, seen: dict[str, Any], bridge: dict[str, Any], emu: d
         fails.append(f"bridge: {bridge.get('lowstate_crc_bad')} bad lowstate CRCs, {bridge.get('contract_errors')} bad messages")
     if bridge.get("gripper") != gripper:
         fails.append(f"bridge used gripper backend {bridge.get('gripper')!r}, expected {gripper!r}")
+    return fails
+
+
+def _emulator_fails(emu: dict[str, Any], gripper: str) -> list[str]:
+    """The emulated robot saw Dex1 commands (if asked), good CRCs, untouched legs and waist, real time, joints in range."""
+    fails = []
     if gripper == "dex1" and not emu.get("dex1_cmds"):
         fails.append("no Dex1 command reached the emulated Dex1 service")
     if emu.get("crc_bad") or emu.get("legs_touched") or emu.get("waist_changed"):
@@ -336,6 +354,12 @@ def _rehearse(task: HilTask, out: Path, gripper: str, seed: int, timeout_s: floa
                 proc.kill()
     bridge_sum = json.loads((out / "hw_bridge.json").read_text()) if (out / "hw_bridge.json").exists() else {}
     emu_sum = json.loads((out / "emulated_g1.json").read_text()) if (out / "emulated_g1.json").exists() else {}
+    _print_figures(task, seen, bridge_sum, emu_sum)
+    return _verdict(task, seen, bridge_sum, emu_sum, rc_bridge=rc_bridge, gripper=gripper)
+
+
+def _print_figures(task: HilTask, seen: dict[str, Any], bridge_sum: dict[str, Any], emu_sum: dict[str, Any]) -> None:
+    """One rehearsal's tracking error, bridge summary and emulator summary, one line each."""
     e = np.abs(np.array(seen["e"], dtype=float).reshape(-1, 3)) if seen["e"] else np.zeros((0, 3))
     if len(e):
         print(f"hil-sim: task {task.task_id}: {len(e)} ticks, segments {seen['segments']}; right hand |e| mean "
@@ -347,7 +371,6 @@ def _rehearse(task: HilTask, out: Path, gripper: str, seed: int, timeout_s: floa
     if task.scene:
         emu_keys += ("target", "marked_target_lift_m", "max_target_lift_m")
     print(f"hil-sim: task {task.task_id}: emulated G1 {json.dumps({k: emu_sum.get(k) for k in emu_keys})}")
-    return _verdict(task, seen, bridge_sum, emu_sum, rc_bridge=rc_bridge, gripper=gripper)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -24,20 +25,21 @@ _INT_RANGES = {"int8_t": (-128, 127), "int16_t": (-(2**15), 2**15 - 1), "int32_t
                "int64_t": (-(2**63), 2**63 - 1)}
 
 
+_SCALARS: dict[str, Callable[[np.random.Generator], Any]] = {
+    "byte": lambda rng: int(rng.integers(0, 255, endpoint=True)),
+    "double": lambda rng: float(rng.normal(scale=10.0)),
+    "float": lambda rng: float(np.float32(rng.normal(scale=10.0))),
+    "boolean": lambda rng: bool(rng.integers(0, 1, endpoint=True)),
+    "string": lambda rng: "".join(rng.choice(list("abcXYZ_09 äß"), size=int(rng.integers(0, 12)))),
+}
+
+
 def _scalar(typename: str, rng: np.random.Generator) -> Any:
     if typename in _INT_RANGES:
         lo, hi = _INT_RANGES[typename]
         return int(rng.integers(lo, hi, endpoint=True))
-    if typename == "byte":
-        return int(rng.integers(0, 255, endpoint=True))
-    if typename == "double":
-        return float(rng.normal(scale=10.0))
-    if typename == "float":
-        return float(np.float32(rng.normal(scale=10.0)))
-    if typename == "boolean":
-        return bool(rng.integers(0, 1, endpoint=True))
-    if typename == "string":
-        return "".join(rng.choice(list("abcXYZ_09 äß"), size=int(rng.integers(0, 12))))
+    if typename in _SCALARS:
+        return _SCALARS[typename](rng)
     nested = getattr(_generated, typename.rsplit(".", 1)[-1])
     return sample(nested, rng)
 

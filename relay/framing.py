@@ -94,7 +94,7 @@ def sign_frame(key: RelayKey, *, direction: Direction, sender: int, counter: int
     return body + hmac.new(key.key, body, hashlib.sha256).digest()
 
 
-def parse_and_verify(data: bytes, keys: dict[bytes, RelayKey]) -> Frame | Drop:
+def parse_and_verify(data: bytes, keys: dict[bytes, RelayKey]) -> Frame | Drop:  # noqa: PLR0911  a parser: one early return per drop reason
     """Check layout, key id and MAC of ``data``; return the frame or why it is dropped.
 
     Freshness (counter and time) is the replay window's job (:mod:`relay.window`), done only

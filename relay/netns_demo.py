@@ -103,77 +103,112 @@ def run_demo(*, port: int = 7667, lan_port: int = 7668, keep: bool = False) -> D
     tag = str(os.getpid())[-6:]
     ns_r, ns_g = f"hvlm-r{tag}", f"hvlm-g{tag}"
     ve_r, ve_g = f"hvr{tag}", f"hvg{tag}"
-    local = f"udpm://239.255.76.67:{port}?ttl=0"
-    lan = f"udpm://239.255.77.1:{lan_port}?ttl=1"
-    py = sys.executable
+    net = _Net(ns_r=ns_r, ns_g=ns_g, local=f"udpm://239.255.76.67:{port}?ttl=0", lan=f"udpm://239.255.77.1:{lan_port}?ttl=1",
+               port=port, lan_port=lan_port)
     procs: list[subprocess.Popen[bytes]] = []
     tmp = Path(tempfile.mkdtemp(prefix="hvlm-relay-demo-"))
     try:
-        _ip("netns", "add", ns_r)
-        _ip("netns", "add", ns_g)
-        _ip("link", "add", ve_r, "type", "veth", "peer", "name", ve_g)
-        _ip("link", "set", ve_r, "netns", ns_r)
-        _ip("link", "set", ve_g, "netns", ns_g)
-        for ns, dev, addr in ((ns_r, ve_r, ROBOT_IP), (ns_g, ve_g, GROUND_IP)):
-            _ip("-n", ns, "link", "set", "lo", "up")
-            _ip("-n", ns, "link", "set", "lo", "multicast", "on")
-            _ip("-n", ns, "addr", "add", f"{addr}/24", "dev", dev)
-            _ip("-n", ns, "link", "set", dev, "up")
-            _ip("-n", ns, "link", "set", dev, "multicast", "on")
-            _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", "lo")  # the host-only bus
-            _ip("-n", ns, "route", "add", LAN_GROUP_NET, "dev", dev)  # the LAN bus (longest prefix wins)
-        key = tmp / "relay.key"
-        generate_key_file(key)
-        logs = {"robot": tmp / "relay-robot.txt", "ground": tmp / "relay-ground.txt"}
-        for end, ns in (("robot", ns_r), ("ground", ns_g)):
-            procs.append(_spawn(ns, py, "-m", "relay", "run", "--end", end, "--local", local, "--lan", lan, "--key", str(key),
-                                "--status-every", "1", out=logs[end]))
-        deadline = time.monotonic() + 30
-        while not all("ready:" in p.read_text(errors="replace") for p in logs.values()) and time.monotonic() < deadline:
-            time.sleep(0.1)
+        _make_namespaces(ns_r, ns_g, ve_r, ve_g)
+        logs = _start_relays(procs, net, tmp)
         res.log.append(f"namespaces {ns_r} ({ROBOT_IP}) and {ns_g} ({GROUND_IP}), veth {ve_r}<->{ve_g}; "
-                       f"host-only bus {local}, LAN bus {lan}")
-        def send(url: str, channel: str, count: int = 1) -> list[str]:
-            return ["-m", "relay.probe", "send", "--url", url, "--channel", channel, "--count", str(count)]
-
-        got = _listen_while(ns_r, local, "TASK_COMMAND", [(ns_g, send(local, "TASK_COMMAND"))], seconds=2.0, tmp=tmp)
-        res.checks["task command ground -> robot through the relay"] = "RX TASK_COMMAND" in got
-        got = _listen_while(ns_g, local, "CONTROLLER_STATUS", [(ns_r, send(local, "CONTROLLER_STATUS"))], seconds=2.0, tmp=tmp)
-        res.checks["controller status robot -> ground through the relay"] = "RX CONTROLLER_STATUS" in got
-        got = _listen_while(ns_g, local, "G1_STATE", [(ns_r, send(local, "G1_STATE", 5))], seconds=2.0, tmp=tmp)
-        res.checks["robot's own bus (G1_STATE, ttl=0) not heard on the ground"] = "DONE 0" in got
-        got = _listen_while(ns_r, local, "TASK_COMMAND", [(ns_g, send(lan, "TASK_COMMAND", 3))], seconds=2.0, tmp=tmp)
-        time.sleep(1.5)  # one status period
-        robot_log = logs["robot"].read_text(errors="replace")
-        res.checks["unsigned task command on the LAN dropped and counted"] = "DONE 0" in got and "unsigned=3" in robot_log
-        got = _listen_while(ns_r, local, "TASK_COMMAND", [
-            (ns_g, ["-m", "relay.probe", "raw", "--host", ROBOT_IP, "--port", str(port), "--channel", "TASK_COMMAND"]),
-            (ns_g, ["-m", "relay.probe", "raw", "--host", "239.255.76.67", "--port", str(port), "--via", GROUND_IP,
-                    "--channel", "TASK_COMMAND"])], seconds=2.0, tmp=tmp)
-        res.checks["raw LCM datagrams from the LAN (unicast to the port, multicast to the group) not heard"] = "DONE 0" in got
-        # control: the same hand-made datagram multicast to the LAN bus's group is heard there
-        got = _listen_while(ns_r, lan, "TASK_COMMAND", [
-            (ns_g, ["-m", "relay.probe", "raw", "--host", "239.255.77.1", "--port", str(lan_port), "--via", GROUND_IP,
-                    "--channel", "TASK_COMMAND"])], seconds=2.0, tmp=tmp)
-        res.checks["control: the same raw datagram to the LAN bus's group is heard on the LAN bus"] = "RX TASK_COMMAND" in got
+                       f"host-only bus {net.local}, LAN bus {net.lan}")
+        _run_checks(res, net, logs["robot"], tmp)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(2)
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        for end, attr in (("robot", "robot_status"), ("ground", "ground_status")):
-            f = tmp / f"relay-{end}.txt"
-            lines = [x for x in f.read_text(errors="replace").splitlines() if " dropped " in x] if f.exists() else []
-            setattr(res, attr, lines[-1] if lines else "")
-        if not keep:
-            for ns in (ns_r, ns_g):
-                subprocess.run(["ip", "netns", "del", ns], capture_output=True, check=False)
-            shutil.rmtree(tmp, ignore_errors=True)
+        _tear_down(procs, res, tmp, (ns_r, ns_g), keep)
     return res
+
+
+def _make_namespaces(ns_r: str, ns_g: str, ve_r: str, ve_g: str) -> None:
+    """Two namespaces joined by a veth pair; in each, the host-only bus on lo and the LAN bus on the veth."""
+    _ip("netns", "add", ns_r)
+    _ip("netns", "add", ns_g)
+    _ip("link", "add", ve_r, "type", "veth", "peer", "name", ve_g)
+    _ip("link", "set", ve_r, "netns", ns_r)
+    _ip("link", "set", ve_g, "netns", ns_g)
+    for ns, dev, addr in ((ns_r, ve_r, ROBOT_IP), (ns_g, ve_g, GROUND_IP)):
+        _ip("-n", ns, "link", "set", "lo", "up")
+        _ip("-n", ns, "link", "set", "lo", "multicast", "on")
+        _ip("-n", ns, "addr", "add", f"{addr}/24", "dev", dev)
+        _ip("-n", ns, "link", "set", dev, "up")
+        _ip("-n", ns, "link", "set", dev, "multicast", "on")
+        _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", "lo")  # the host-only bus
+        _ip("-n", ns, "route", "add", LAN_GROUP_NET, "dev", dev)  # the LAN bus (longest prefix wins)
+
+
+@dataclass(frozen=True)
+class _Net:
+    """The two namespaces and the two buses' URLs and ports."""
+
+    ns_r: str
+    ns_g: str
+    local: str
+    lan: str
+    port: int
+    lan_port: int
+
+
+def _start_relays(procs: list[subprocess.Popen[bytes]], net: _Net, tmp: Path) -> dict[str, Path]:
+    """One relay end per namespace (appended to ``procs``), waited for until ready; their log files."""
+    key = tmp / "relay.key"
+    generate_key_file(key)
+    logs = {"robot": tmp / "relay-robot.txt", "ground": tmp / "relay-ground.txt"}
+    for end, ns in (("robot", net.ns_r), ("ground", net.ns_g)):
+        procs.append(_spawn(ns, sys.executable, "-m", "relay", "run", "--end", end, "--local", net.local, "--lan", net.lan,
+                            "--key", str(key), "--status-every", "1", out=logs[end]))
+    deadline = time.monotonic() + 30
+    while not all("ready:" in p.read_text(errors="replace") for p in logs.values()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return logs
+
+
+def _send(url: str, channel: str, count: int = 1) -> list[str]:
+    return ["-m", "relay.probe", "send", "--url", url, "--channel", channel, "--count", str(count)]
+
+
+def _run_checks(res: DemoResult, net: _Net, robot_log: Path, tmp: Path) -> None:
+    """The demo's checks, each a listener in one namespace while probes run in the other; into ``res.checks``."""
+    ns_r, ns_g, local, lan, port, lan_port = net.ns_r, net.ns_g, net.local, net.lan, net.port, net.lan_port
+    got = _listen_while(ns_r, local, "TASK_COMMAND", [(ns_g, _send(local, "TASK_COMMAND"))], seconds=2.0, tmp=tmp)
+    res.checks["task command ground -> robot through the relay"] = "RX TASK_COMMAND" in got
+    got = _listen_while(ns_g, local, "CONTROLLER_STATUS", [(ns_r, _send(local, "CONTROLLER_STATUS"))], seconds=2.0, tmp=tmp)
+    res.checks["controller status robot -> ground through the relay"] = "RX CONTROLLER_STATUS" in got
+    got = _listen_while(ns_g, local, "G1_STATE", [(ns_r, _send(local, "G1_STATE", 5))], seconds=2.0, tmp=tmp)
+    res.checks["robot's own bus (G1_STATE, ttl=0) not heard on the ground"] = "DONE 0" in got
+    got = _listen_while(ns_r, local, "TASK_COMMAND", [(ns_g, _send(lan, "TASK_COMMAND", 3))], seconds=2.0, tmp=tmp)
+    time.sleep(1.5)  # one status period
+    robot_text = robot_log.read_text(errors="replace")
+    res.checks["unsigned task command on the LAN dropped and counted"] = "DONE 0" in got and "unsigned=3" in robot_text
+    got = _listen_while(ns_r, local, "TASK_COMMAND", [
+        (ns_g, ["-m", "relay.probe", "raw", "--host", ROBOT_IP, "--port", str(port), "--channel", "TASK_COMMAND"]),
+        (ns_g, ["-m", "relay.probe", "raw", "--host", "239.255.76.67", "--port", str(port), "--via", GROUND_IP,
+                "--channel", "TASK_COMMAND"])], seconds=2.0, tmp=tmp)
+    res.checks["raw LCM datagrams from the LAN (unicast to the port, multicast to the group) not heard"] = "DONE 0" in got
+    # control: the same hand-made datagram multicast to the LAN bus's group is heard there
+    got = _listen_while(ns_r, lan, "TASK_COMMAND", [
+        (ns_g, ["-m", "relay.probe", "raw", "--host", "239.255.77.1", "--port", str(lan_port), "--via", GROUND_IP,
+                "--channel", "TASK_COMMAND"])], seconds=2.0, tmp=tmp)
+    res.checks["control: the same raw datagram to the LAN bus's group is heard on the LAN bus"] = "RX TASK_COMMAND" in got
+
+
+def _tear_down(procs: list[subprocess.Popen[bytes]], res: DemoResult, tmp: Path, namespaces: tuple[str, str],
+               keep: bool) -> None:
+    """Stop the relays, keep each end's last drop counters in ``res``, delete namespaces and logs unless ``keep``."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(2)
+    for p in procs:
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    for end, attr in (("robot", "robot_status"), ("ground", "ground_status")):
+        f = tmp / f"relay-{end}.txt"
+        lines = [x for x in f.read_text(errors="replace").splitlines() if " dropped " in x] if f.exists() else []
+        setattr(res, attr, lines[-1] if lines else "")
+    if not keep:
+        for ns in namespaces:
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, check=False)
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -78,7 +78,7 @@ class RelayConfig:
         return Direction.TO_ROBOT if self.end == "robot" else Direction.TO_GROUND
 
 
-def check_inbound(lan_channel: str, data: bytes, *, keys: dict[bytes, RelayKey], window: ReplayWindow,
+def check_inbound(lan_channel: str, data: bytes, *, keys: dict[bytes, RelayKey], window: ReplayWindow,  # noqa: PLR0911  one return per drop reason, in check order
                   inbound: Direction, allowed: frozenset[str], own_sender: int, now_us: int) -> Frame | Drop | None:
     """Decide about one LAN message (pure apart from the window's state).
 

@@ -62,38 +62,44 @@ def load_cases(path: str | Path, known_tasks: set[str] | None = None, known_grip
         lines = read_bounded_text(path).splitlines()
     except BoundedInputError as exc:
         raise DatabaseError(file, None, None, exc.reason) from None
-    cases = []
-    for n, line in enumerate(lines, start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        where = f"line {n}"
-        try:
-            raw = loads_bounded(line, source=f"{file} {where}")
-        except BoundedInputError as exc:
-            raise DatabaseError(file, where, exc.field, exc.reason) from None
-        if not isinstance(raw, dict):
-            raise DatabaseError(file, where, None, "expected a JSON object")
-        for key in sorted({"text", "task_id"} - raw.keys()):
-            raise DatabaseError(file, where, key, "missing field")
-        for key in sorted(raw.keys() - {"text", "task_id", "gripper"}):
-            raise DatabaseError(file, where, key, "unknown field")
-        text, task_id, gripper = raw["text"], raw["task_id"], raw.get("gripper")
-        if not isinstance(text, str) or not text.strip():
-            raise DatabaseError(file, where, "text", "expected a non-empty string")
-        if task_id is not None and (not isinstance(task_id, str) or (known_tasks and task_id not in known_tasks)):
-            raise DatabaseError(file, where, "task_id", f"{task_id!r} is not a task of the impedance database")
-        if gripper is not None:
-            if not isinstance(gripper, dict) or not gripper or task_id is None:
-                raise DatabaseError(file, where, "gripper", "expected an object {arm: id or null} on an in-distribution case")
-            for arm, gid in gripper.items():
-                if arm not in ARM_NAMES:
-                    raise DatabaseError(file, where, f"gripper.{arm}", f"unknown arm; known: {sorted(ARM_NAMES)}")
-                if gid is not None and (not isinstance(gid, str) or (known_grippers and gid not in known_grippers)):
-                    raise DatabaseError(file, where, f"gripper.{arm}", f"{gid!r} is not an entry of the gripper database")
-        cases.append(Case(text=text, task_id=task_id, gripper=gripper, line=n))
+    cases = [_parse_case(line, n, file, known_tasks, known_grippers) for n, line in enumerate(lines, start=1)
+             if line.strip() and not line.lstrip().startswith("#")]
     if not cases:
         raise DatabaseError(file, None, None, "no cases")
     return cases
+
+
+def _parse_case(line: str, n: int, file: str, known_tasks: set[str] | None, known_grippers: set[str] | None) -> Case:
+    """One non-blank, non-comment line of a case file as a :class:`Case` (raises :class:`DatabaseError`)."""
+    where = f"line {n}"
+    try:
+        raw = loads_bounded(line, source=f"{file} {where}")
+    except BoundedInputError as exc:
+        raise DatabaseError(file, where, exc.field, exc.reason) from None
+    if not isinstance(raw, dict):
+        raise DatabaseError(file, where, None, "expected a JSON object")
+    for key in sorted({"text", "task_id"} - raw.keys()):
+        raise DatabaseError(file, where, key, "missing field")
+    for key in sorted(raw.keys() - {"text", "task_id", "gripper"}):
+        raise DatabaseError(file, where, key, "unknown field")
+    text, task_id, gripper = raw["text"], raw["task_id"], raw.get("gripper")
+    if not isinstance(text, str) or not text.strip():
+        raise DatabaseError(file, where, "text", "expected a non-empty string")
+    if task_id is not None and (not isinstance(task_id, str) or (known_tasks and task_id not in known_tasks)):
+        raise DatabaseError(file, where, "task_id", f"{task_id!r} is not a task of the impedance database")
+    if gripper is not None:
+        _check_case_gripper(gripper, task_id, file, where, known_grippers)
+    return Case(text=text, task_id=task_id, gripper=gripper, line=n)
+
+
+def _check_case_gripper(gripper: object, task_id: str | None, file: str, where: str, known_grippers: set[str] | None) -> None:
+    if not isinstance(gripper, dict) or not gripper or task_id is None:
+        raise DatabaseError(file, where, "gripper", "expected an object {arm: id or null} on an in-distribution case")
+    for arm, gid in gripper.items():
+        if arm not in ARM_NAMES:
+            raise DatabaseError(file, where, f"gripper.{arm}", f"unknown arm; known: {sorted(ARM_NAMES)}")
+        if gid is not None and (not isinstance(gid, str) or (known_grippers and gid not in known_grippers)):
+            raise DatabaseError(file, where, f"gripper.{arm}", f"{gid!r} is not an entry of the gripper database")
 
 
 def _got_grippers(result: RetrievalResult) -> dict[str, str | None]:

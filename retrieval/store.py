@@ -90,24 +90,31 @@ def _try_load(folder: Path, key: str, expect: dict[str, tuple[int, int]]) -> dic
             return None
         out = {}
         for attr, name in _FILES.items():
-            path = folder / name
-            if _sha256_file(path) != meta["sha256"][name]:
-                log.warning("index file %s does not match its recorded hash: rebuilding", path)
-                return None
-            owners = np.asarray(meta["row_entry"][name], dtype=np.int64)
-            index = faiss.read_index(str(path))
-            if index.ntotal != owners.shape[0]:
-                log.warning("index file %s has %d rows, meta says %d: rebuilding", path, index.ntotal, owners.shape[0])
-                return None
-            entry_index = EntryIndex(faiss_index=index, row_entry=owners, n_entries=int(owners.max()) + 1)
-            if (entry_index.n_entries, entry_index.dim) != expect[attr]:
-                log.warning("index file %s does not fit the databases/model: rebuilding", path)
+            entry_index = _load_one(folder / name, meta["sha256"][name], meta["row_entry"][name], expect[attr])
+            if entry_index is None:
                 return None
             out[attr] = entry_index
         return out
     except (OSError, RuntimeError, ValueError, KeyError, TypeError, AttributeError) as exc:
         log.warning("index at %s unreadable (%r): rebuilding", folder, exc)
         return None
+
+
+def _load_one(path: Path, sha256: str, row_entry: list[int], expect: tuple[int, int]) -> EntryIndex | None:
+    """One stored index file if its hash, row count and shape fit, else ``None`` (with the reason logged)."""
+    if _sha256_file(path) != sha256:
+        log.warning("index file %s does not match its recorded hash: rebuilding", path)
+        return None
+    owners = np.asarray(row_entry, dtype=np.int64)
+    index = faiss.read_index(str(path))
+    if index.ntotal != owners.shape[0]:
+        log.warning("index file %s has %d rows, meta says %d: rebuilding", path, index.ntotal, owners.shape[0])
+        return None
+    entry_index = EntryIndex(faiss_index=index, row_entry=owners, n_entries=int(owners.max()) + 1)
+    if (entry_index.n_entries, entry_index.dim) != expect:
+        log.warning("index file %s does not fit the databases/model: rebuilding", path)
+        return None
+    return entry_index
 
 
 def load_or_build(

@@ -176,6 +176,12 @@ class ControllerConfig:
     _alpha: float = field(init=False, repr=False, compare=False, default=0.0)
 
     def __post_init__(self) -> None:
+        self._normalise_vectors()
+        self._check_scalars()
+        self._derive_alpha()
+
+    def _normalise_vectors(self) -> None:
+        """mass / default gains / gain bounds / workspace box to checked float tuples."""
         for name in ("mass", "default_K", "default_D"):
             object.__setattr__(self, name, _vec3(name, getattr(self, name)))
         for name in ("k_bounds", "d_bounds"):
@@ -195,6 +201,9 @@ class ControllerConfig:
         for arm in (0, 1):
             if any(lo >= hi for lo, hi in zip(self.workspace_lo[arm], self.workspace_hi[arm], strict=True)):
                 raise ConfigError(f"workspace arm {arm}: every lo must be < hi")
+
+    def _check_scalars(self) -> None:
+        """Every scalar field in its range."""
         positive = (
             "dt_nominal", "d_rate_max", "pending_max_age_s", "stale_timeout_s", "kp_shoulder_elbow",
             "kp_wrist", "slew_rate_max", "ik_damping", "ik_fail_residual", "trajectory_time_scale",
@@ -223,6 +232,9 @@ class ControllerConfig:
             raise ConfigError(f"k_rise_fraction: must be in (0, 1], got {self.k_rise_fraction!r}")
         if not (isinstance(self.ik_iterations, int) and self.ik_iterations >= 1):
             raise ConfigError(f"ik_iterations: must be an int >= 1, got {self.ik_iterations!r}")
+
+    def _derive_alpha(self) -> None:
+        """Defaults inside the bounds, and the Kronander-Billard alpha (explicit or derived) admissible."""
         lo_k, hi_k = self.k_bounds
         lo_d, hi_d = self.d_bounds
         if not all(lo_k <= k <= hi_k for k in self.default_K) or not all(lo_d <= d <= hi_d for d in self.default_D):

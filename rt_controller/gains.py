@@ -182,8 +182,6 @@ def validate_gain_content(msg: Any, cfg: ControllerConfig) -> GainSet:
         raise GainSetError(f"{where}: {len(arms)} arm entries, expected 1 or 2")
     if msg.trajectory and msg.trajectory not in TRAJECTORIES:
         raise GainSetError(f"{where}: unknown trajectory {msg.trajectory!r}; known {sorted(TRAJECTORIES)}")
-    lo_k, hi_k = cfg.k_bounds
-    lo_d, hi_d = cfg.d_bounds
     out: dict[Arm, ArmGains] = {}
     for entry in arms:
         try:
@@ -192,40 +190,44 @@ def validate_gain_content(msg: Any, cfg: ControllerConfig) -> GainSet:
             raise GainSetError(f"{where}: unknown arm {entry.arm}") from None
         if arm in out:
             raise GainSetError(f"{where}: arm {arm.name} appears twice")
-        K = _vec3(f"{where} {arm.name} K", entry.K)
-        D = _vec3(f"{where} {arm.name} D", entry.D)
-        for name, vec, bounds in (("K", K, (lo_k, hi_k)), ("D", D, (lo_d, hi_d))):
-            for i, v in enumerate(vec):
-                why = gain_violation(float(v), bounds)  # the database validator's own check
-                if why is not None:
-                    raise GainSetError(f"{where}: {arm.name} {name}[{i}] = {why}")
-        g_open, g_close = float(entry.gripper_open_rad), float(entry.gripper_close_rad)
-        for name, v in (("gripper_open_rad", g_open), ("gripper_close_rad", g_close)):
-            if not (math.isfinite(v) and 0.0 <= v <= GRIPPER_Q_MAX):
-                raise GainSetError(f"{where}: {arm.name} {name} = {v!r} outside [0, {GRIPPER_Q_MAX}]")
-        g_effort = float(entry.gripper_effort_max_nm)
-        if not (math.isfinite(g_effort) and 0.0 <= g_effort <= cfg.gripper_effort_bound):
-            raise GainSetError(
-                f"{where}: {arm.name} gripper_effort_max_nm = {g_effort!r} outside [0, {cfg.gripper_effort_bound:g}]"
-            )
-        f_max = float(entry.F_max_N)
-        if not (math.isfinite(f_max) and f_max >= 0.0):
-            raise GainSetError(f"{where}: {arm.name} F_max_N = {f_max!r} must be finite and >= 0")
-        below = bool(getattr(entry, "gripper_below_floor", False))
-        if (below or interpolated) and str(entry.gripper_id):
-            raise GainSetError(f"{where}: {arm.name} has gripper_id {entry.gripper_id!r} but "
-                               f"{'gripper_below_floor' if below else 'interpolated'} (no gripper entry allowed)")
-        if interpolated:
-            for name, vec, (lo, hi) in (("K", K, _range(msg.k_range)), ("D", D, _range(msg.d_range))):
-                for i, v in enumerate(vec):
-                    if not lo <= v <= hi:
-                        raise GainSetError(f"{where}: interpolated {arm.name} {name}[{i}] = {v:g} outside its "
-                                           f"database range [{lo:g}, {hi:g}]")
-        k_rot, d_rot = _rotational_gains(f"{where}: {arm.name}", entry)
-        out[arm] = ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated, f_max,
-                            k_rot, d_rot)
+        out[arm] = _arm_gains(where, arm, entry, msg=msg, cfg=cfg, interpolated=interpolated)
     return GainSet(seq=seq, utime=int(msg.utime), task_id=str(msg.task_id), trajectory=str(msg.trajectory), arms=out,
                    interpolated=interpolated, sources=sources)
+
+
+def _arm_gains(where: str, arm: Arm, entry: Any, *, msg: Any, cfg: ControllerConfig, interpolated: bool) -> ArmGains:
+    """One arm entry's gains, every rule checked (``where`` names the set: "gain set 7")."""
+    K = _vec3(f"{where} {arm.name} K", entry.K)
+    D = _vec3(f"{where} {arm.name} D", entry.D)
+    for name, vec, bounds in (("K", K, cfg.k_bounds), ("D", D, cfg.d_bounds)):
+        for i, v in enumerate(vec):
+            why = gain_violation(float(v), bounds)  # the database validator's own check
+            if why is not None:
+                raise GainSetError(f"{where}: {arm.name} {name}[{i}] = {why}")
+    g_open, g_close = float(entry.gripper_open_rad), float(entry.gripper_close_rad)
+    for name, v in (("gripper_open_rad", g_open), ("gripper_close_rad", g_close)):
+        if not (math.isfinite(v) and 0.0 <= v <= GRIPPER_Q_MAX):
+            raise GainSetError(f"{where}: {arm.name} {name} = {v!r} outside [0, {GRIPPER_Q_MAX}]")
+    g_effort = float(entry.gripper_effort_max_nm)
+    if not (math.isfinite(g_effort) and 0.0 <= g_effort <= cfg.gripper_effort_bound):
+        raise GainSetError(
+            f"{where}: {arm.name} gripper_effort_max_nm = {g_effort!r} outside [0, {cfg.gripper_effort_bound:g}]"
+        )
+    f_max = float(entry.F_max_N)
+    if not (math.isfinite(f_max) and f_max >= 0.0):
+        raise GainSetError(f"{where}: {arm.name} F_max_N = {f_max!r} must be finite and >= 0")
+    below = bool(getattr(entry, "gripper_below_floor", False))
+    if (below or interpolated) and str(entry.gripper_id):
+        raise GainSetError(f"{where}: {arm.name} has gripper_id {entry.gripper_id!r} but "
+                           f"{'gripper_below_floor' if below else 'interpolated'} (no gripper entry allowed)")
+    if interpolated:
+        for name, vec, (lo, hi) in (("K", K, _range(msg.k_range)), ("D", D, _range(msg.d_range))):
+            for i, v in enumerate(vec):
+                if not lo <= v <= hi:
+                    raise GainSetError(f"{where}: interpolated {arm.name} {name}[{i}] = {v:g} outside its "
+                                       f"database range [{lo:g}, {hi:g}]")
+    k_rot, d_rot = _rotational_gains(f"{where}: {arm.name}", entry)
+    return ArmGains(K, D, str(entry.gripper_id), g_open, g_close, g_effort, below or interpolated, f_max, k_rot, d_rot)
 
 
 def _rotational_gains(where: str, entry: Any) -> tuple[np.ndarray | None, np.ndarray | None]:

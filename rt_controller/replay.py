@@ -17,11 +17,10 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import lcm
 
-from lcm_types import channels
+from lcm_types import channels, controller_status_t
 from lcm_types.codec import decode, encode
 from rt_controller.config import ControllerConfig, load_config
 from rt_controller.controller import Controller, TickInputs
@@ -59,8 +58,19 @@ def replay_log(path: str | Path, controller: Controller | None = None) -> Replay
         ControllerError: the log lacks the statuses or messages a tick says it consumed.
     """
     controller = controller or Controller(ControllerConfig())
+    inputs, statuses, recorded = _read_run(path)
+    replayed = _rerun(path, controller, inputs, statuses)
+    n = min(len(recorded), len(replayed))
+    mismatch = next((i for i in range(n) if recorded[i] != replayed[i]), -1)
+    if mismatch < 0 and len(recorded) != len(replayed):
+        mismatch = n
+    return ReplayResult(len(statuses), recorded, replayed, mismatch)
+
+
+def _read_run(path: str | Path) -> tuple[dict[str, list[bytes]], list[controller_status_t], list[bytes]]:
+    """The recorded run from its start marker on: input messages per channel, its statuses, its commands."""
     inputs: dict[str, list[bytes]] = {channels.ROBOT_STATE: [], channels.GAIN_SET: [], channels.TASK_COMMAND: []}
-    statuses: list[Any] = []
+    statuses: list[controller_status_t] = []
     recorded: list[bytes] = []
     run_id: int | None = None
     for event in lcm.EventLog(str(path), "r"):
@@ -84,11 +94,17 @@ def replay_log(path: str | Path, controller: Controller | None = None) -> Replay
     # A log may end between a tick's command and its status: compare the ticks it has a status for.
     last_tick = statuses[-1].tick
     recorded = [data for data in recorded if decode(channels.JOINT_COMMAND, data).seq <= last_tick]
+    return inputs, statuses, recorded
+
+
+def _rerun(path: str | Path, controller: Controller, inputs: dict[str, list[bytes]],
+           statuses: list[controller_status_t]) -> list[bytes]:
+    """Step ``controller`` once per status with the messages that tick consumed; the commands it sends, encoded."""
     used = {name: 0 for name in inputs}
     replayed: list[bytes] = []
     for st in statuses:
         counts: dict[str, int] = {channels.ROBOT_STATE: st.state_msgs_rx, channels.GAIN_SET: st.gain_msgs_rx,
-                  channels.TASK_COMMAND: st.task_msgs_rx}
+                                  channels.TASK_COMMAND: st.task_msgs_rx}
         batch = {}
         for name, upto in counts.items():
             if upto > len(inputs[name]):
@@ -100,11 +116,7 @@ def replay_log(path: str | Path, controller: Controller | None = None) -> Replay
                                                   batch[channels.TASK_COMMAND]))
         if out.command is not None:
             replayed.append(encode(channels.JOINT_COMMAND, out.command))
-    n = min(len(recorded), len(replayed))
-    mismatch = next((i for i in range(n) if recorded[i] != replayed[i]), -1)
-    if mismatch < 0 and len(recorded) != len(replayed):
-        mismatch = n
-    return ReplayResult(len(statuses), recorded, replayed, mismatch)
+    return replayed
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -75,6 +75,11 @@ def start_refusal(msg: task_command_t, *, task: TaskTrajectory | None, holding: 
         return "controller is holding or has no robot state"
     if ood_latched:
         return "the last gain set was out of distribution / default (scene not recognised)"
+    return _gain_set_refusal(msg, candidate, allow_default)
+
+
+def _gain_set_refusal(msg: task_command_t, candidate: GainSet | None, allow_default: bool) -> str | None:
+    """Why the START's gain set (the one named, else the candidate or the defaults) may not run it."""
     want = int(msg.gain_set_seq)
     if want >= 0:
         if candidate is None or candidate.seq != want:
