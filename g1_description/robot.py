@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Final
 
-from lcm_types.joints import NUM_ARM_JOINTS, NUM_GRIPPERS
+from lcm_types.joints import JOINTS_PER_ARM, NUM_ARM_JOINTS, NUM_GRIPPERS
 
 __all__ = [
     "CONTROL_PERIOD_S",
@@ -21,6 +21,10 @@ __all__ = [
     "NUM_GRIPPERS",
     "ONBOARD_HOLD_KD",
     "ONBOARD_HOLD_KP",
+    "SERVO_KD_SHOULDER_ELBOW",
+    "SERVO_KD_WRIST",
+    "SERVO_KP_SHOULDER_ELBOW",
+    "SERVO_KP_WRIST",
     "WAIST_HOLD_KD",
     "WAIST_HOLD_KP",
     "per_arm",
@@ -28,7 +32,6 @@ __all__ = [
 
 CONTROL_RATE_HZ: Final = 50.0  # [Hz] one robot state and one joint command per period
 CONTROL_PERIOD_S: Final = 0.02  # [s] 1 / CONTROL_RATE_HZ (written out: exactly the literal every node used)
-JOINTS_PER_ARM: Final = 7  # shoulder pitch, roll, yaw, elbow, wrist roll, pitch, yaw
 
 
 def per_arm(*one_arm: float) -> tuple[float, ...]:
@@ -42,11 +45,16 @@ def per_arm(*one_arm: float) -> tuple[float, ...]:
     return tuple(float(v) for v in one_arm) * 2
 
 
-# [N m/rad], [N m s/rad] Gains of a bridge's start-pose / activation hold (before the first
-# controller command): shoulder and elbow 80 / 3, wrists 40 / 1.5 per side, as a G1 teleoperation
-# stack uses. The sim bridge and the hardware bridge both hold with these.
-DEFAULT_HOLD_KP: Final = per_arm(80.0, 80.0, 80.0, 80.0, 40.0, 40.0, 40.0)
-DEFAULT_HOLD_KD: Final = per_arm(3.0, 3.0, 3.0, 3.0, 1.5, 1.5, 1.5)
+# [N m/rad], [N m s/rad] The default joint servo gains: shoulder and elbow 80 / 3, wrists 40 / 1.5
+# per side, as a G1 teleoperation stack uses. The controller's joint commands default to them
+# (rt_controller.config kp_shoulder_elbow, ...), and a bridge's start-pose / activation hold (before
+# the first controller command) uses them per joint: the sim bridge and the hardware bridge both.
+SERVO_KP_SHOULDER_ELBOW: Final = 80.0
+SERVO_KD_SHOULDER_ELBOW: Final = 3.0
+SERVO_KP_WRIST: Final = 40.0
+SERVO_KD_WRIST: Final = 1.5
+DEFAULT_HOLD_KP: Final = per_arm(*(SERVO_KP_SHOULDER_ELBOW,) * 4, *(SERVO_KP_WRIST,) * 3)
+DEFAULT_HOLD_KD: Final = per_arm(*(SERVO_KD_SHOULDER_ELBOW,) * 4, *(SERVO_KD_WRIST,) * 3)
 
 # [N m/rad], [N m s/rad] The robot's own (firmware) hold the emulated G1 applies while arm_sdk's
 # weight is below 1: shoulder and elbow 60 / 2, wrists 30 / 1.

@@ -36,7 +36,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from g1_description.joint_command import JointCommand
-from g1_description.robot import CONTROL_PERIOD_S
+from g1_description.robot import CONTROL_PERIOD_S, CONTROL_RATE_HZ
 from g1_description.robot_bridge import RobotBridge
 from hw_bridge.bridge_core import BridgeCore, TickInputs, TickOutput
 from hw_bridge.command_mapping import arm_sdk_lowcmd
@@ -95,7 +95,7 @@ class BridgeOptions:
     max_ticks: int = 0
     record_path: Path | None = None
     summary_path: Path | None = None
-    log_every_ticks: int = 50
+    log_every_ticks: int = int(CONTROL_RATE_HZ)  # once a second
     realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False))
 
 

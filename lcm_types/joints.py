@@ -39,10 +39,12 @@ class ArmJoint(IntEnum):
     @classmethod
     def of_arm(cls, arm: Arm) -> list[ArmJoint]:
         """The 7 joints of one arm, shoulder to wrist."""
-        return [j for j in cls if j // 7 == int(arm)]
+        return [j for j in cls if j // JOINTS_PER_ARM == int(arm)]
 
 
-NUM_ARM_JOINTS: Final = 14
+# The contract's counts (every 14-element array of the .lcm files); g1_description re-exports them.
+JOINTS_PER_ARM: Final = 7  # shoulder pitch, roll, yaw, elbow, wrist roll, pitch, yaw
+NUM_ARM_JOINTS: Final = 2 * JOINTS_PER_ARM
 NUM_GRIPPERS: Final = 2
 ARM_JOINT_NAMES: Final[tuple[str, ...]] = tuple(j.name for j in ArmJoint)
 # Unitree unitree_hg LowCmd_/LowState_ motor index of ArmJoint 0 (left shoulder pitch);

@@ -14,7 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from g1_description.gripper import GRIPPER_EFFORT_MAX
-from g1_description.robot import CONTROL_PERIOD_S
+from g1_description.robot import (
+    CONTROL_PERIOD_S,
+    SERVO_KD_SHOULDER_ELBOW,
+    SERVO_KD_WRIST,
+    SERVO_KP_SHOULDER_ELBOW,
+    SERVO_KP_WRIST,
+)
 from lcm_types.bounded_json import BoundedInputError, JsonLimits, load_json_file, load_toml_file
 from lcm_types.gain_bounds import D_BOUNDS, HOLD_D, HOLD_K, K_BOUNDS
 from rt_controller.errors import ConfigError
@@ -136,10 +142,10 @@ class ControllerConfig:
     k_rise_fraction: float = 0.9
     pending_max_age_s: float = 30.0
     stale_timeout_s: float = 0.1
-    kp_shoulder_elbow: float = 80.0
-    kd_shoulder_elbow: float = 3.0
-    kp_wrist: float = 40.0
-    kd_wrist: float = 1.5
+    kp_shoulder_elbow: float = SERVO_KP_SHOULDER_ELBOW
+    kd_shoulder_elbow: float = SERVO_KD_SHOULDER_ELBOW
+    kp_wrist: float = SERVO_KP_WRIST
+    kd_wrist: float = SERVO_KD_WRIST
     joint_limit_margin: float = 0.05
     slew_rate_max: float = 1.5
     workspace_lo: tuple[Vec3, Vec3] = ((-0.10, -0.20, 0.55), (-0.10, -0.65, 0.55))

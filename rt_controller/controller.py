@@ -70,7 +70,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from g1_description.robot import NUM_ARM_JOINTS
+from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
 from lcm_types import arm_status_t, controller_status_t, joint_command_t, robot_state_t
 from lcm_types.joints import Arm
 from lcm_types.text_limits import clip_text
@@ -263,7 +263,7 @@ class Controller:
         dq_des = (q_des - q_last) / self.cfg.dt_nominal
         self.joints.q_cmd, self.joints.gripper_cmd = q_des, gripper
         # 7. Telemetry on the measured pose: e = x_ref - x, de = v_ref - v (the paper's definition).
-        v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], dq_meas.reshape(2, 7))
+        v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], dq_meas.reshape(2, JOINTS_PER_ARM))
         arms = self._arm_statuses(ref, x_cmd=x_cmd, x=x_meas, v=v_meas, margin=stability.margin,
                                   clipped=_any(clipped, axis=1), residual=ik.pos_residual)
         mode = _MODE.MODE_RUNNING if self.runner.task is not None else _MODE.MODE_IDLE

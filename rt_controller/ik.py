@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.linalg import _umath_linalg
 
+from g1_description.robot import JOINTS_PER_ARM
 from rt_controller.model import ArmModel
 
 __all__ = ["DlsIk", "IkResult"]
@@ -89,9 +90,9 @@ class DlsIk:
         self.posture_gain = posture_gain
         self._eye6 = np.eye(6)
         self._w_col = self.w[:, None]
-        self._lo2, self._hi2 = self.lower.reshape(2, 7), self.upper.reshape(2, 7)
+        self._lo2, self._hi2 = self.lower.reshape(2, JOINTS_PER_ARM), self.upper.reshape(2, JOINTS_PER_ARM)
         # Per-solve starting values, shared (never written: every update makes a new array).
-        self._inf2, self._ones2, self._zeros27 = np.full(2, np.inf), np.ones(2), np.zeros((2, 7))
+        self._inf2, self._ones2, self._zeros27 = np.full(2, np.inf), np.ones(2), np.zeros((2, JOINTS_PER_ARM))
         self._no2, self._zeros26, self._eye3x2 = np.zeros(2, dtype=bool), np.zeros((2, 6)), np.tile(np.eye(3), (2, 1, 1))
         for a in (self._inf2, self._ones2, self._zeros27, self._no2, self._zeros26, self._eye3x2):
             a.flags.writeable = False
@@ -103,7 +104,7 @@ class DlsIk:
         if not blocked.any():
             return dq
         free = ~blocked
-        out = np.zeros(7)
+        out = np.zeros(JOINTS_PER_ARM)
         if not free.any():
             return out
         Jf = Jw[:, free]
@@ -134,8 +135,8 @@ class DlsIk:
             The clamped joint targets and residuals.
         """
         lo, hi = self._lo2, self._hi2
-        q = np.minimum(np.maximum(np.asarray(q_seed, dtype=np.float64).reshape(2, 7), lo), hi)
-        rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=np.float64).reshape(2, 7)
+        q = np.minimum(np.maximum(np.asarray(q_seed, dtype=np.float64).reshape(2, JOINTS_PER_ARM), lo), hi)
+        rest = q.copy() if q_rest is None else np.asarray(q_rest, dtype=np.float64).reshape(2, JOINTS_PER_ARM)
         q_best = q
         ew_best, rot_best = self._zeros26, self._eye3x2  # the best iterate's weighted errors and orientations
         cost_best = self._inf2

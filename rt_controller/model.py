@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 import g1_description
-from g1_description.robot import NUM_ARM_JOINTS
+from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from rt_controller.errors import ModelError
 
@@ -75,7 +75,8 @@ class ArmModel:
         self.q_lower = self.model.lowerPositionLimit[self._perm].copy()
         self.q_upper = self.model.upperPositionLimit[self._perm].copy()
         self.tcp_frame: dict[Arm, int] = {arm: self._tcp_frame(arm) for arm in Arm}
-        self.arm_slice: dict[Arm, slice] = {arm: slice(7 * int(arm), 7 * int(arm) + 7) for arm in Arm}
+        self.arm_slice: dict[Arm, slice] = {arm: slice(JOINTS_PER_ARM * int(arm), JOINTS_PER_ARM * (int(arm) + 1))
+                                             for arm in Arm}
         self._tcp_left, self._tcp_right = self.tcp_frame[Arm.LEFT], self.tcp_frame[Arm.RIGHT]
         self._cols_left: np.ndarray | slice = self._perm[self.arm_slice[Arm.LEFT]]
         self._cols_right: np.ndarray | slice = self._perm[self.arm_slice[Arm.RIGHT]]
@@ -87,7 +88,7 @@ class ArmModel:
         self._grav_key: bytes | None = None
         self._grav = self._zero
         if self._identity:  # the arms' columns as slices: a view instead of a gather
-            self._cols_left, self._cols_right = slice(0, 7), slice(7, 14)
+            self._cols_left, self._cols_right = slice(0, JOINTS_PER_ARM), slice(JOINTS_PER_ARM, NUM_ARM_JOINTS)
 
     def _tcp_frame(self, arm: Arm) -> int:
         site = g1_description.TCP_SITE[arm]

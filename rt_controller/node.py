@@ -206,7 +206,7 @@ class ControllerNode:
         out.status.overrun_count = self.stats.overruns
         out.status.run_id = self.run_id
         self.lc.publish(channels.CONTROLLER_STATUS, encode(channels.CONTROLLER_STATUS, out.status))
-        if out.status.fault_reason and tick % 50 == 0:
+        if out.status.fault_reason and tick % int(CONTROL_RATE_HZ) == 0:  # once a second
             log.warning("tick %d holding: %s", tick, out.status.fault_reason)
         self.stats.ticks += 1
         return out

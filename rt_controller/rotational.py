@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from g1_description.robot import JOINTS_PER_ARM
 from rt_controller.force_feedback import deadband
 from rt_controller.impedance import ImpedanceState, discretise, impedance_step
 
@@ -176,7 +177,7 @@ class RotationalImpedance:
             drive: the moment drives the model (force mode, a task running); else the input is 0.
         """
         if tau_ext is not None and self.active:
-            r = tau_ext.reshape(2, 7)
+            r = tau_ext.reshape(2, JOINTS_PER_ARM)
             self.moment = np.array([moment_estimate(jac[a, :3, :], jac[a, 3:, :], r[a], F_ext[a], self.damping)
                                     for a in (0, 1)])
         for arm, g in enumerate(self.gains):

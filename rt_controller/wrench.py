@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from g1_description.robot import NUM_ARM_JOINTS
+from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
 from rt_controller.errors import ConfigError
 from rt_controller.model import ArmModel
 
@@ -198,8 +198,8 @@ class WrenchEstimator:
         J = jac[:, :3, :]  # (2, 3, 7)
         Jt = J.transpose(0, 2, 1)
         G = np.linalg.solve(J @ Jt + self._damp, J)  # (2, 3, 7): F = G (τ − f)
-        rr = tau_ext.reshape(2, 7, 1)
-        b = np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,)).reshape(2, 7, 1)
+        rr = tau_ext.reshape(2, JOINTS_PER_ARM, 1)
+        b = np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,)).reshape(2, JOINTS_PER_ARM, 1)
         if not np.any(b > 0.0):
             return (G @ rr)[..., 0]
         # f given F is clip(τ − Jᵀ G (τ − f)) = clip(c + P f) with P = Jᵀ G, c = τ − P τ.

@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from g1_description import TCP_SITE, WRIST_BODY, robot_mjcf_path
-from g1_description.robot import NUM_ARM_JOINTS
+from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
 from lcm_types.joints import ARM_JOINT_NAMES, Arm
 from lcm_types.tasks import TaskId
 from sim_bridge.errors import SimBridgeError
@@ -344,7 +344,7 @@ def _keep_tcp_positions(arm_q: np.ndarray) -> np.ndarray:
             err = nominal[arm] - d.site_xpos[site]
             worst = max(worst, float(np.abs(err).max()))
             mujoco.mj_jacSite(m, d, jp, None, site)
-            cols = slice(7 * arm, 7 * arm + 7)
+            cols = slice(JOINTS_PER_ARM * arm, JOINTS_PER_ARM * arm + JOINTS_PER_ARM)
             q[cols] += np.linalg.pinv(jp[:, dadr[cols]]) @ err
         if worst < 1e-5:
             break
