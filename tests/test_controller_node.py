@@ -20,7 +20,8 @@ import pytest
 from lcm_types import channels, controller_status_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
-from rt_controller.replay import replay_log
+from rt_controller.errors import ControllerError
+from rt_controller.replay import ReplayResult, replay_log
 from rt_controller.testing import arm_gains, gain_set, task_command
 
 pytestmark = [pytest.mark.lcm_bus, pytest.mark.slow]
@@ -64,16 +65,39 @@ class Bus:
 
 @pytest.fixture
 def logger(tmp_path: Path):
-    path = tmp_path / "run.lcmlog"
-    # lcm-logger is a Python wrapper around a binary child: run it in its own process group so
-    # that signals reach both (and nothing outlives the test).
-    proc = subprocess.Popen([str(VENV_BIN / "lcm-logger"), "-q", "-f", f"--lcm-url={os.environ['LCM_DEFAULT_URL']}",
-                             str(path)], start_new_session=True)
-    time.sleep(0.3)
-    yield path, proc
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    """A factory: ``logger()`` starts lcm-logger on a new file and returns (path, process)."""
+    started: list[subprocess.Popen] = []
+
+    def start() -> tuple[Path, subprocess.Popen]:
+        path = tmp_path / f"run{len(started)}.lcmlog"
+        # lcm-logger is a Python wrapper around a binary child: run it in its own process group so
+        # that signals reach both (and nothing outlives the test).
+        proc = subprocess.Popen([str(VENV_BIN / "lcm-logger"), "-q", "-f",
+                                 f"--lcm-url={os.environ['LCM_DEFAULT_URL']}", str(path)], start_new_session=True)
+        started.append(proc)
+        time.sleep(0.3)
+        return path, proc
+
+    yield start
+    for proc in started:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def _replay_logged(logger, scenario) -> ReplayResult:
+    """Run ``scenario(log_proc)`` under a fresh lcm-logger and replay its log. lcm-logger reads UDP and
+    can miss a message under load (the replay then says which tick's input is not in the log): that
+    is the logger's loss, not the controller's, so the scenario runs once more with a new log."""
+    for attempt in range(2):
+        log_path, log_proc = logger()
+        scenario(log_proc)
+        try:
+            return replay_log(log_path)
+        except ControllerError as exc:
+            if "the log has" not in str(exc) or attempt == 1:
+                raise
+    raise AssertionError("unreachable")
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> str:
@@ -93,7 +117,12 @@ def _finish_log(proc: subprocess.Popen) -> None:
 
 
 def test_lockstep_node_survives_bad_inputs_and_its_log_replays_bit_identically(logger) -> None:
-    log_path, log_proc = logger
+    result = _replay_logged(logger, _lockstep_with_bad_inputs)
+    assert len(result.recorded) > 300
+    assert result.identical, f"first mismatch at command {result.first_mismatch}"
+
+
+def _lockstep_with_bad_inputs(log_proc: subprocess.Popen) -> None:
     bus = Bus()
     # The robot starts first: states it sends before the controller is up are in the log but were
     # never seen by the controller; the start marker makes the replay skip them.
@@ -130,13 +159,14 @@ def test_lockstep_node_survives_bad_inputs_and_its_log_replays_bit_identically(l
     statuses = bus.statuses
     assert statuses[-1].rejected_count >= len(bad)
     assert st.mode == MODE.MODE_RUNNING
-    result = replay_log(log_path)
-    assert len(result.recorded) > 300
-    assert result.identical, f"first mismatch at command {result.first_mismatch}"
 
 
 def test_realtime_node_holds_on_stale_state_and_resumes(logger) -> None:
-    log_path, log_proc = logger
+    result = _replay_logged(logger, _realtime_stale_and_resume)
+    assert result.identical, f"first mismatch at command {result.first_mismatch}"
+
+
+def _realtime_stale_and_resume(log_proc: subprocess.Popen) -> None:
     bus = Bus()
     robot = _spawn("-m", "rt_controller.fake_robot", "--rate", "50")  # streams before the node is up
     node = _spawn("-m", "rt_controller", "--rate", "50", "--ticks", "300")
@@ -165,8 +195,6 @@ def test_realtime_node_holds_on_stale_state_and_resumes(logger) -> None:
     _finish_log(log_proc)
     ticks = [s.tick for s in bus.statuses]
     assert ticks == sorted(set(ticks))  # one status per tick, in order
-    result = replay_log(log_path)
-    assert result.identical, f"first mismatch at command {result.first_mismatch}"
 
 
 def test_cli_rejects_a_bad_config_with_a_reason(tmp_path: Path) -> None:
