@@ -298,7 +298,10 @@ def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> N
     procs.stop(emu)
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
     assert bsum["gripper"] == "dex1" and min(bsum["gripper_samples"]) > 100 and bsum["exit"] == "released"
-    assert esum["dex1_cmds"] == 2 * bsum["counters"]["sent"] and esum["gripper_frames"] == 0
+    # One rt/dex1/left|right/cmd sample each per arm command sent. The emulated Dex1 service keeps the last 16
+    # per topic (KeepLast 16): an emulator stalled > 0.3 s under load sees fewer (614 of 642 once, load 10), never more.
+    assert 0.9 * 2 * bsum["counters"]["sent"] <= esum["dex1_cmds"] <= 2 * bsum["counters"]["sent"]
+    assert esum["gripper_frames"] == 0
     # The contract's 0.8 rad reached the pincer through rt/dex1/*/cmd, and came back in G1_STATE.
     assert np.allclose(esum["final_gripper_q"], 0.8, atol=0.03)
     assert state_seen and np.allclose(state_seen[-1].gripper_q, 0.8, atol=0.03)  # type: ignore[attr-defined]
