@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from numpy.linalg import _umath_linalg
 
 from g1_description.robot import JOINTS_PER_ARM
+from rt_controller.linalg import solve as _solve
 from rt_controller.model import ArmModel
 
 __all__ = ["DlsIk", "IkResult"]
@@ -33,14 +33,6 @@ _MAX_STEP = 0.2  # [rad] per iteration: keeps each linearisation local
 # The ufunc reductions behind ndarray.sum / .any / .max (the same computation, without the method
 # wrappers' per-call cost; axis=None where the whole array is reduced).
 _sum, _any, _max = np.add.reduce, np.logical_or.reduce, np.maximum.reduce
-
-
-def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``np.linalg.solve(A, B)`` for float64 (stacked) square A and matrix B: the same LAPACK call
-    (bit-identical results) without the wrapper's per-call checks and error-state set-up (~10 us a
-    tick). A here is J Jᵀ + λ² I with λ² > 0, positive definite; were it ever singular the result
-    would be NaN (not an exception), which the solve's finiteness check turns into a hold."""
-    return _umath_linalg.solve(A, B, signature="dd->d")  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ import pinocchio as pin
 
 from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
 from rt_controller.errors import ConfigError
+from rt_controller.linalg import solve as _solve
 from rt_controller.model import ArmModel
 
 __all__ = ["ObserverState", "WrenchEstimate", "WrenchEstimator", "dls_force"]
@@ -197,18 +198,22 @@ class WrenchEstimator:
         """
         J = jac[:, :3, :]  # (2, 3, 7)
         Jt = J.transpose(0, 2, 1)
-        G = np.linalg.solve(J @ Jt + self._damp, J)  # (2, 3, 7): F = G (τ − f)
+        G = _solve(J @ Jt + self._damp, J)  # (2, 3, 7): F = G (τ − f)
         rr = tau_ext.reshape(2, JOINTS_PER_ARM, 1)
         b = np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,)).reshape(2, JOINTS_PER_ARM, 1)
         if not np.any(b > 0.0):
             return (G @ rr)[..., 0]
-        # f given F is clip(τ − Jᵀ G (τ − f)) = clip(c + P f) with P = Jᵀ G, c = τ − P τ.
+        # f given F is clip(τ − Jᵀ G (τ − f)) = clip(c + P f) with P = Jᵀ G, c = τ − P τ. A fixed number of
+        # iterations, in place (an iterate that repeats exactly would repeat ever after, so no early-exit
+        # test is needed for the same result; the test cost as much as the iteration).
         P = Jt @ G  # (2, 7, 7)
         c = rr - P @ rr
+        nb = -b
         f = np.zeros_like(rr)
+        t = np.empty_like(rr)
         for _ in range(self.band_iterations):
-            f_new = np.minimum(np.maximum(c + P @ f, -b), b)
-            if np.array_equal(f_new, f):
-                break
-            f = f_new
+            np.matmul(P, f, out=t)
+            np.add(c, t, out=t)
+            np.maximum(t, nb, out=t)
+            np.minimum(t, b, out=f)
         return (G @ (rr - f))[..., 0]
