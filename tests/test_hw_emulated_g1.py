@@ -132,6 +132,14 @@ def _ramp_checks(weights: np.ndarray) -> None:
     assert weights[-1] == 0.0
 
 
+def _handle_until(lc: object, cond: object, timeout_s: float) -> None:
+    """Handle LCM messages until ``cond()`` holds or ``timeout_s`` passed (one handle_timeout call
+    dispatches at most one message, of any channel: a single call was a race under load)."""
+    end = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < end:  # type: ignore[operator]
+        lc.handle_timeout(50)  # type: ignore[attr-defined]
+
+
 def _publish_commands(lc: object, n: int, build: object) -> None:
     """Publish ``n`` commands at 50 Hz, ``build(i, state)`` making each from the newest G1_STATE."""
     latest: list[object] = [None]
@@ -184,7 +192,7 @@ def test_ramps_limits_nan_crc_and_grippers_on_the_emulated_g1(procs: Procs) -> N
     _publish_commands(lc, 210, build)  # ~100 during the ramp up (seed held), ~110 while ACTIVE
     state_seen: list[object] = []
     lc.subscribe(channels.ROBOT_STATE, lambda ch, data: state_seen.append(decode(ch, data)))
-    lc.handle_timeout(200)
+    _handle_until(lc, lambda: len(state_seen) >= 3, 5.0)  # the bridge's states after the commands (a few)
     assert procs.stop(bridge) == 0
     procs.stop(emu)
     rec = procs.records()
@@ -293,7 +301,7 @@ def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> N
     _publish_commands(lc, 210, lambda i, _s: _command(i, HOME_Q, gripper=0.8))
     state_seen: list[object] = []
     lc.subscribe(channels.ROBOT_STATE, lambda ch, data: state_seen.append(decode(ch, data)))
-    lc.handle_timeout(200)
+    _handle_until(lc, lambda: len(state_seen) >= 3, 5.0)  # the bridge's states after the commands (a few)
     assert procs.stop(bridge) == 0
     procs.stop(emu)
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
