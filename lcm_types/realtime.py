@@ -45,7 +45,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["BRIDGE_PRIORITY", "GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_arguments",
+__all__ = ["BRIDGE_PRIORITY", "EMULATOR_PRIORITY", "GcBetweenTicks", "RealtimeConfig", "RealtimeReport", "add_realtime_arguments",
            "apply_realtime", "config_from_args", "handle_until", "process_threads"]
 
 log = logging.getLogger("realtime")
@@ -215,6 +215,10 @@ def handle_until(lc: Any, deadline: float) -> bool:
 
 
 BRIDGE_PRIORITY = 60  # the robot side is the loop's clock: above the controller (50), which it triggers
+# The emulated G1 stands in for the robot's own computer, which on a robot is not the one the stack runs on:
+# on one machine it runs real time (a stalled emulator reads as a stale robot) but below the controller, so
+# its catch-up bursts (simulated time never skips) never take a core from the stack it is testing.
+EMULATOR_PRIORITY = 40
 
 
 def add_realtime_arguments(parser: Any, priority: int = RealtimeConfig.priority) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from hw_bridge.__main__ import _options
 from hw_bridge.gripper_bus import GripperCanConfig
-from lcm_types.realtime import add_realtime_arguments, config_from_args
+from lcm_types.realtime import EMULATOR_PRIORITY, add_realtime_arguments, config_from_args
 
 __all__ = ["main"]
 
@@ -36,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stale-after-active-s", type=float, help="stop rt/lowstate this long after the bridge is ACTIVE")
     p.add_argument("--fault-after-active-s", type=float, help="report a motor fault this long after ACTIVE")
     p.add_argument("--log-level", default="INFO")
-    add_realtime_arguments(p)  # the robot's own low-level loop is real-time: so is its emulation, where permitted
+    # The robot's own low-level loop is real time: so is its emulation, where permitted (below the controller).
+    add_realtime_arguments(p, priority=EMULATOR_PRIORITY)
     args = p.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from hw_bridge.emulated_g1.node import EmulatorOptions, run_emulator
