@@ -32,9 +32,10 @@ from typing import Any
 
 from lcm_types.realtime import handle_until
 
-__all__ = ["DeadlineLoop", "LoopStats"]
+__all__ = ["DRAIN_MAX", "DeadlineLoop", "LoopStats"]
 
 _KEEP = 2000  # lateness samples kept
+DRAIN_MAX = 64  # messages a late wait still handles (already received; a flood cannot hold the loop)
 
 
 @dataclass
@@ -140,6 +141,11 @@ class DeadlineLoop:
                 return True
             now = self.clock()
             if now >= until:
+                # A late period (e.g. in an overrun streak) still takes in what already arrived, bounded:
+                # without it a node that never waits never reads its inputs (the hw bridge then saw its
+                # controller as stale although every command had arrived).
+                if lc is not None and self._drain(lc, done):
+                    return True
                 self._note_lateness(now - until)
                 return False
             if now < spin:  # block until the spin window (or a message)
@@ -149,6 +155,16 @@ class DeadlineLoop:
                     handle_until(lc, spin)
             elif lc is not None:  # spin: poll the bus without blocking
                 handle_until(lc, now)
+
+    def _drain(self, lc: Any, done: Callable[[], bool] | None) -> bool:
+        """Handle the messages already received, at most ``DRAIN_MAX`` (a flood cannot hold the loop);
+        True when ``done`` became true."""
+        for _ in range(DRAIN_MAX):
+            if not handle_until(lc, 0.0):  # a deadline in the past: poll without blocking
+                return False
+            if done is not None and done():
+                return True
+        return False
 
     def _note_lateness(self, late_s: float) -> None:
         self.stats.lateness_s.append(late_s)

@@ -74,3 +74,39 @@ def test_bad_arguments_are_refused() -> None:
         DeadlineLoop(0.0)
     with pytest.raises(ValueError, match="spin"):
         DeadlineLoop(0.02, spin_s=0.02)
+
+
+def test_a_late_wait_still_takes_in_what_already_arrived() -> None:
+    # An overrun streak never waits: the messages that arrived meanwhile (a bridge's commands) must
+    # still be handled, or the node sees its peer as stale. Bounded: a flood cannot hold the loop.
+    import time
+
+    from lcm_types.bus import open_lcm
+    from lcm_types.deadline_loop import DRAIN_MAX
+
+    lc = open_lcm()
+    got: list[bytes] = []
+    sub = lc.subscribe("DEADLINE_LOOP_TEST", lambda _c, d: got.append(d))
+    sub.set_queue_capacity(1000)  # LCM's default (30 per subscription) would drop the flood before the loop sees it
+    clock = _Clock()
+    loop = DeadlineLoop(0.02, clock=clock)
+    loop.start()
+    for i in range(3):
+        lc.publish("DEADLINE_LOOP_TEST", bytes([i]))
+    time.sleep(0.2)  # received by the kernel, not yet handled
+    clock.t = loop.deadline + 0.05  # late: no time left to wait
+    assert loop.wait(lc=lc) is False
+    assert got == [b"\x00", b"\x01", b"\x02"]
+    # done() ends the drain as soon as it holds (a state-triggered tick acts on the first state).
+    got.clear()
+    for i in range(3):
+        lc.publish("DEADLINE_LOOP_TEST", bytes([i]))
+    time.sleep(0.2)
+    assert loop.wait(lc=lc, done=lambda: len(got) >= 1) is True and len(got) == 1
+    # A flood: at most DRAIN_MAX per late wait.
+    got.clear()
+    for _ in range(DRAIN_MAX + 40):
+        lc.publish("DEADLINE_LOOP_TEST", b"x")
+    time.sleep(0.3)
+    loop.wait(lc=lc)
+    assert len(got) == DRAIN_MAX  # the two left from before and the first of the flood, up to the bound
