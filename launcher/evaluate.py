@@ -115,6 +115,7 @@ def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, lo
                     "K_z": m["K_z"], "D_z": m["D_z"], "mean_abs_e_z_m": m["mean_abs_e_z_m"],
                     "max_abs_e_z_m": m["max_abs_e_z_m"], "max_abs_F_virt_z": m["max_abs_F_virt_z"],
                     "max_contact_force_N": m["max_contact_force_N"], "f_virt_contact_corr": m["f_virt_contact_corr"],
+                    "f_virt_meas_contact_corr": m.get("f_virt_meas_contact_corr", float("nan")),
                     "f_ext_contact_corr": m["f_ext_contact_corr"], "f_ext_rms_error_N": m["f_ext_rms_error_N"],
                     "contact_ticks": m["contact_ticks"], "force_limited_ticks": m.get("force_limited_ticks", 0),
                     "success": bool(res["success"]), "success_reason": res["success_reason"], "ticks": m["ticks"],
@@ -271,6 +272,7 @@ def _force_stats(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "median_f_ext_contact_corr": _median([r.get("f_ext_contact_corr") for r in contact]),
             "median_f_ext_rms_error_N": _median([r.get("f_ext_rms_error_N") for r in contact]),
             "median_f_virt_contact_corr": _median([r.get("f_virt_contact_corr") for r in contact]),
+            "median_f_virt_meas_contact_corr": _median([r.get("f_virt_meas_contact_corr") for r in contact]),
             "max_contact_force_N": max((r.get("max_contact_force_N", 0.0) for r in rows), default=0.0)}
 
 
@@ -279,7 +281,9 @@ def _force_summary(rows: list[dict[str, Any]], meta: dict[str, Any]) -> list[str
     return [f"Controller impedance mode **{meta.get('impedance_mode', '?')}**. Over the {s['contact_rows']} rows with "
             f"contact (true external force > 1 N on >= {CONTACT_ROW_MIN_TICKS} ticks): median corr(|F_ext|, contact) "
             f"{s['median_f_ext_contact_corr']:.2f}, median F_ext rms error {s['median_f_ext_rms_error_N']:.1f} N, "
-            f"median corr(|F_virt|, contact) {s['median_f_virt_contact_corr']:.2f}; largest peak contact force "
+            f"median corr(|F_virt|, contact) {s['median_f_virt_contact_corr']:.2f} (F_virt = K e_c + D ė_c, the "
+            f"impedance model's spring-damper force; K e + D ė on the measured error instead: "
+            f"{s['median_f_virt_meas_contact_corr']:.2f}); largest peak contact force "
             f"{s['max_contact_force_N']:.1f} N. Contact force = |net external force on the hand and what it holds| "
             "(every contact from another entity + the held object's weight; the grip's squeeze cancels), averaged "
             "over each 20 ms control period (the 10 physics steps the state's tau_est also averages)."]
@@ -382,8 +386,9 @@ def write_report(out: Path, rows: list[dict[str, Any]], retrieval: dict[str, Any
         f"**{retrieval['backend']}**{' (ORACLE: ground truth, not a VLM)' if retrieval['is_oracle'] else ''}.", "",
         "## Table 1 reproduced (sim)", "",
         "| task | seed | arm | K_z | D_z | mean abs e_z [cm] | max abs e_z [cm] | max abs F_virt,z | peak contact [N] "
-        "| corr(F_virt, contact) | corr(F_ext, contact) | F_ext rms err [N] | success | paper mean / max e_z [cm], max F |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| corr(F_virt, contact) | corr(K e + D ė measured, contact) | corr(F_ext, contact) | F_ext rms err [N] | success "
+        "| paper mean / max e_z [cm], max F |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         paper = PAPER_TABLE1.get((r["task"], r["arm"]))
@@ -392,7 +397,8 @@ def write_report(out: Path, rows: list[dict[str, Any]], retrieval: dict[str, Any
                      f"{_fmt(r.get('D_z'), digits=1)} | "
                      f"{_fmt(r.get('mean_abs_e_z_m'), 100, 2)} | {_fmt(r.get('max_abs_e_z_m'), 100, 2)} | "
                      f"{_fmt(r.get('max_abs_F_virt_z'))} | {_fmt(r.get('max_contact_force_N'), digits=1)} | "
-                     f"{_fmt(r.get('f_virt_contact_corr'), digits=2)} | {_fmt(r.get('f_ext_contact_corr'), digits=2)} | "
+                     f"{_fmt(r.get('f_virt_contact_corr'), digits=2)} | {_fmt(r.get('f_virt_meas_contact_corr'), digits=2)} | "
+                     f"{_fmt(r.get('f_ext_contact_corr'), digits=2)} | "
                      f"{_fmt(r.get('f_ext_rms_error_N'), digits=1)} | {'yes' if r['success'] else '**no**'} | {ptxt} |")
     within = [r for r in rows if r.get("max_abs_e_z_m") is not None and r["max_abs_e_z_m"] <= PAPER_MAX_E_Z_M]
     lines += ["", f"{len(within)}/{len(rows)} rows within the paper's band (max |e_z| ≤ 3.5 cm); "

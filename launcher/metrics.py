@@ -31,8 +31,11 @@ class ArmMetrics:
             holds| (``sim_ground_truth_t.hand_external_force``: every contact force from another
             entity plus the held object's weight; the grip's internal squeeze cancels), averaged over
             the control period that ended at the state (:meth:`sim_bridge.sim.G1Sim.advance`) (sim only).
-        f_virt_contact_corr: Pearson correlation of |F_virt| and that force's magnitude over
-            the task (nan when either is constant).
+        f_virt_contact_corr: Pearson correlation of |F_virt| (``arm_status_t.F_virt``: the impedance
+            model's spring-damper force K e_c + D ė_c) and that force's magnitude over the task (nan
+            when either is constant).
+        f_virt_meas_contact_corr: the same for K e + D ė on the **measured** tracking error (the
+            published e, ė: F_virt's definition before it became the model's), for comparison.
         f_ext_contact_corr: Pearson correlation of |F_ext| (the controller's estimate) and the same
             ground truth magnitude over the task (nan when either is constant).
         f_ext_rms_error_N: [N] RMS of |F_ext − F_true| (vector error) over the contact ticks (true
@@ -55,6 +58,7 @@ class ArmMetrics:
     f_ext_rms_error_N: float = float("nan")
     contact_ticks: int = 0
     force_limited_ticks: int = 0
+    f_virt_meas_contact_corr: float = float("nan")
 
 
 def pearson(a: np.ndarray, b: np.ndarray) -> float:
@@ -69,6 +73,7 @@ class EpisodeRecorder:
     """Samples of one arm's telemetry while a task runs (appended once per controller tick)."""
 
     e: list[list[float]] = field(default_factory=list)  # [m]
+    de: list[list[float]] = field(default_factory=list)  # [m/s]
     F_virt: list[list[float]] = field(default_factory=list)  # [virtual N]
     K: list[list[float]] = field(default_factory=list)
     D: list[list[float]] = field(default_factory=list)
@@ -87,6 +92,7 @@ class EpisodeRecorder:
         (its force figures are left out)."""
         s = arm_status
         self.e.append(list(s.e))  # type: ignore[attr-defined]
+        self.de.append(list(getattr(s, "de", (0.0, 0.0, 0.0))))
         self.F_virt.append(list(s.F_virt))  # type: ignore[attr-defined]
         self.K.append(list(s.K))  # type: ignore[attr-defined]
         self.D.append(list(s.D))  # type: ignore[attr-defined]
@@ -110,6 +116,9 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
     known = np.asarray(rec.gt_known, dtype=bool) if len(rec.gt_known) == len(rec.e) else np.ones(len(rec.e), bool)
     contact = np.asarray(rec.contact_force)[known]
     f_ext, f_true, f_known = np.asarray(rec.F_ext)[known], np.asarray(rec.F_true)[known], f[known]
+    # K e + D ė on the measured error (per tick's gains), for the comparison column.
+    de = np.asarray(rec.de) if len(rec.de) == len(rec.e) else np.zeros_like(e)
+    f_meas = (np.asarray(rec.K) * e + np.asarray(rec.D) * de)[known]
     in_contact = contact > CONTACT_THRESHOLD_N
     err = np.linalg.norm(f_ext[in_contact] - f_true[in_contact], axis=1)
     return ArmMetrics(
@@ -125,6 +134,7 @@ def arm_metrics(rec: EpisodeRecorder) -> ArmMetrics:
         f_ext_rms_error_N=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
         contact_ticks=int(in_contact.sum()),
         force_limited_ticks=int(sum(rec.force_limited)),
+        f_virt_meas_contact_corr=pearson(np.linalg.norm(f_meas, axis=1), contact),
     )
 
 

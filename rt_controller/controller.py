@@ -262,7 +262,8 @@ class Controller:
             return self._hold(tick, _MODE.MODE_HOLD_FAULT, f"non-finite computed value: {bad}")
         dq_des = (q_des - q_last) / self.cfg.dt_nominal
         self.joints.q_cmd, self.joints.gripper_cmd = q_des, gripper
-        # 7. Telemetry on the measured pose: e = x_ref - x, de = v_ref - v (the paper's definition).
+        # 7. Telemetry: e = x_ref - x, de = v_ref - v on the measured pose (the paper's definition);
+        #    F_virt = K e_c + D ė_c of the impedance model's state (its virtual spring-damper force).
         v_meas = np.einsum("aij,aj->ai", jac[:, :3, :], dq_meas.reshape(2, 7))
         arms = self._arm_statuses(ref, x_cmd=x_cmd, x=x_meas, v=v_meas, margin=stability.margin,
                                   clipped=_any(clipped, axis=1), residual=ik.pos_residual)
@@ -410,9 +411,11 @@ class Controller:
     def _arm_statuses(self, ref: RefSample, *, x_cmd: np.ndarray, x: np.ndarray, v: np.ndarray,
                       margin: np.ndarray, clipped: np.ndarray, residual: np.ndarray) -> list[arm_status_t]:
         e, de = ref.x - x, ref.v - v
-        g, f = self.gains, self.force
+        g, f, c = self.gains, self.force, self.compliance
+        # F_virt: the model's spring-damper force K e_c + D ė_c (e_c = x_ref − x_cmd, the model state
+        # this tick), in both modes; e / de stay the measured tracking error.
         return arm_statuses(ArmTelemetry(
-            x_ref=ref.x, x_cmd=x_cmd, x=x, e=e, de=de, F_virt=virtual_force(g.K, g.D, e, de), K=g.K, D=g.D,
+            x_ref=ref.x, x_cmd=x_cmd, x=x, e=e, de=de, F_virt=virtual_force(g.K, g.D, c.e, c.de), K=g.K, D=g.D,
             margin=margin, gripper=self.joints.gripper_cmd, clipped=clipped, residual=residual, F_ext=f.F_ext,
             F_max=f.F_max, force_limited=f.limited))
 

@@ -14,9 +14,10 @@ i.e. exactly the paper's homogeneous equation in the frame of the reference, dri
 reference acceleration (zero whenever the reference holds still or moves at constant velocity).
 ``x_cmd = x_ref − e_c`` is what goes to IK: a minimum-jerk reference is followed with a lag whose
 size scales with M ẍ_ref / K, which is what the paper's Table 1 shows (|e_z| 1–3.5 cm, F_virt ≈
-0.1–0.3 at K 2–6) and why the retrieved gains visibly change the motion. The *reported* e, ė and
-F (arm_status_t) use the **measured** hand position x = FK(q_measured), as the paper defines e;
-``x_ref − x_cmd`` (the model's own error) is also published, as ``x_ref``/``x_cmd``.
+0.1–0.3 at K 2–6) and why the retrieved gains visibly change the motion. The *reported* e and ė
+(arm_status_t) use the **measured** hand position x = FK(q_measured), as the paper defines e;
+the published F_virt = K e_c + D ė_c is the model's spring-damper force on its own state
+(:func:`virtual_force` of e_c, ė_c; ``x_ref − x_cmd`` is published too).
 
 At seeding e_c = ė_c = 0 and x_ref = x_cmd = measured pose, so the first command equals the
 measured configuration (no jump). Gains change only through :mod:`rt_controller.gain_schedule`;
@@ -138,5 +139,7 @@ def impedance_step(state: ImpedanceState, a_ref: np.ndarray, disc: ZohDiscretisa
 
 
 def virtual_force(K: np.ndarray, D: np.ndarray, e: np.ndarray, de: np.ndarray) -> np.ndarray:
-    """The paper's virtual force F = K e + D ė [virtual N], elementwise (any shape, e.g. (2, 3) for both arms)."""
+    """The virtual spring-damper force F = K e + D ė [virtual N], elementwise (any shape, e.g. (2, 3) for both arms).
+
+    The controller publishes it on the model state (e_c, ė_c) as ``arm_status_t.F_virt``."""
     return K * e + D * de

@@ -79,14 +79,16 @@ def main(argv: list[str] | None = None) -> int:
                 results.append(m)
                 print(f"{m['task']:<17} {m['seed']} {m['arm']} {'ok  ' if m['success'] else 'FAIL'} "
                       f"corr(F_ext) {m['f_ext_contact_corr']:5.2f}  rms {m['f_ext_rms_error_N']:4.1f} N  "
-                      f"corr(F_virt) {m['f_virt_contact_corr']:5.2f}  peak {m['max_contact_force_N']:5.1f} N  "
+                      f"corr(F_virt) {m['f_virt_contact_corr']:5.2f} (meas. {m['f_virt_meas_contact_corr']:5.2f})  "
+                      f"peak {m['max_contact_force_N']:5.1f} N  "
                       f"max|e_z| {m['max_abs_e_z_m'] * 100:4.2f} cm  contact ticks {m['contact_ticks']:3d}  "
                       f"| {m['reason'][:60]}", flush=True)
     contact = [m for m in results if m["contact_ticks"] >= ROW_MIN_CONTACT_TICKS]
     print(f"{sum(m['success'] for m in results)}/{len(results)} rows succeeded; over the {len(contact)} rows with contact: "
           f"median corr(F_ext) {_median([m['f_ext_contact_corr'] for m in contact]):.2f}, median rms "
           f"{_median([m['f_ext_rms_error_N'] for m in contact]):.1f} N, median corr(F_virt) "
-          f"{_median([m['f_virt_contact_corr'] for m in contact]):.2f}; peak "
+          f"{_median([m['f_virt_contact_corr'] for m in contact]):.2f} (K e + D ė measured: "
+          f"{_median([m['f_virt_meas_contact_corr'] for m in contact]):.2f}); peak "
           f"{max((m['max_contact_force_N'] for m in results), default=0.0):.1f} N")
     return 0
 

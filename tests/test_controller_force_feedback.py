@@ -116,6 +116,27 @@ def test_force_mode_yields_to_a_push_and_paper_mode_does_not(model: ArmModel) ->
     assert all(o.status.stability_ok for o in outs)
 
 
+def test_f_virt_is_the_model_spring_damper_force_in_both_modes(model: ArmModel) -> None:
+    """F_virt = K e_c + D ė_c of the impedance model (e_c = x_ref − x_cmd), not of the measured error."""
+    push = np.array([0.0, 0.0, 15.0])
+    _, outs = _x_cmd_after(model, "force", push, ticks=400)
+    a = outs[-1].status.arms[Arm.RIGHT]
+    K, e_c = np.asarray(a.K), np.asarray(a.x_ref) - np.asarray(a.x_cmd)
+    # Settled on the push (ω 1.7 rad/s, ζ 0.58: 8 s is many time constants): ė_c ≈ 0, and the
+    # spring balances the driving force, K e_c = −(|F| − dead band) / force_scale.
+    np.testing.assert_allclose(a.F_virt, K * e_c, atol=2e-3)
+    assert a.F_virt[2] == pytest.approx(-(15.0 - 3.0) / 100.0, abs=0.02)
+    # Between ticks: F_virt − K e_c = D ė_c, ė_c the model's rate (checked against its finite difference).
+    prev, cur = outs[-30].status.arms[Arm.RIGHT], outs[-29].status.arms[Arm.RIGHT]
+    de_fd = ((np.asarray(cur.x_ref) - np.asarray(cur.x_cmd)) - (np.asarray(prev.x_ref) - np.asarray(prev.x_cmd))) / 0.02
+    np.testing.assert_allclose(np.asarray(cur.F_virt) - K * (np.asarray(cur.x_ref) - np.asarray(cur.x_cmd)),
+                               np.asarray(cur.D) * de_fd, atol=2e-3)
+    # Paper mode: the model is not driven by the force, and neither is F_virt (bit for bit).
+    _, plain = _x_cmd_after(model, "paper", np.zeros(3))
+    _, pushed = _x_cmd_after(model, "paper", push)
+    assert [o.status.arms[Arm.RIGHT].F_virt for o in plain] == [o.status.arms[Arm.RIGHT].F_virt for o in pushed]
+
+
 # ------------------------------------------------------------------------------- force limit
 def test_force_limit_backs_off_reports_and_holds_when_persistent(model: ArmModel) -> None:
     push = np.array([0.0, 0.0, 25.0])
