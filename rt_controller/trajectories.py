@@ -101,6 +101,20 @@ def _seg(name: str, duration: float, *, right: tuple[float, float, float] | None
 
 
 _R = (Arm.RIGHT,)
+# [m] y offset of the grasp lane (align .. hold of GRASP_LIFT) from the hand's start: the TCP passes
+# at y = -0.174 + 0.030 = -0.144 m, 0.4 cm on the fixed jaw's side (-y) of the grasp slot's nominal
+# y (-0.14 m, sim_bridge.scenes._GRASP_XY, ±1.5 cm). The open jaws are asymmetric: the fixed jaw's
+# inner face lies 2.4 cm (at the TCP) to 3.0 cm (at its tip) on the -y side of the TCP, the open
+# moving jaw 6-7.5 cm on the +y side. An object toward -y meets the fixed jaw's tip on its flank
+# during the approach and is pushed forward out of the V of the jaws (lane 0.035: the 6 cm cup at
+# 1.3 cm toward -y, grasp_rigid seeds 4 and 7, failed); a narrow egg toward +y slips out of the
+# closing jaws instead (lane 0.025: grasp_fragile seeds 3, 4, 6, 7, the egg 1.6-2.3 cm toward +y of
+# the lane, failed). Measured in force mode with scripts/force_rows.py, seeds 0-9: at 0.030
+# grasp_fragile 0-9 and grasp_rigid 0-5, 8, 9 lift; grasp_rigid 7 (cup 0.8 cm toward -y of the lane)
+# does not, and seed 6's bottle spawns intersecting the right wrist. One open-loop lane cannot cover
+# the slot's ±1.5 cm for both a 6 cm cup and the egg: the lasting fix is a lane on the perceived
+# object position.
+_GRASP_LANE_Y: Final = 0.030
 # Offsets fit the sim scenes (sim_bridge.scenes): the hands start ~16 cm above the table at
 # (0.42, ±0.17, 0.88) m (the scenes' posture jitter keeps that point), pointing forward and 0.3 rad
 # down; the task objects sit at x ≈ 0.28–0.36 m, y ≈ ±0.15 m (±1.5 cm), i.e. ~0.1 m behind and
@@ -169,12 +183,12 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         TaskTrajectory(TrajectoryName.GRASP_LIFT, _R, (
             _seg("clear", 1.2, right=(0.0, -0.035, 0.03), grip_right="close"),
             _seg("pregrasp", 3.0, right=(-0.21, -0.035, 0.03)),
-            _seg("align", 1.5, right=(-0.21, 0.035, 0.03), grip_right="open"),
-            _seg("descend", 3.0, right=(-0.21, 0.035, -0.098)),
-            _seg("approach", 3.0, right=(-0.13, 0.035, -0.128)),
-            _seg("grasp", 1.5, right=(-0.13, 0.035, -0.128), grip_right="close"),
-            _seg("lift", 3.0, right=(-0.13, 0.035, -0.028)),
-            _seg("hold", 1.0, right=(-0.13, 0.035, -0.028)),
+            _seg("align", 1.5, right=(-0.21, _GRASP_LANE_Y, 0.03), grip_right="open"),
+            _seg("descend", 3.0, right=(-0.21, _GRASP_LANE_Y, -0.098)),
+            _seg("approach", 3.0, right=(-0.13, _GRASP_LANE_Y, -0.128)),
+            _seg("grasp", 1.5, right=(-0.13, _GRASP_LANE_Y, -0.128), grip_right="close"),
+            _seg("lift", 3.0, right=(-0.13, _GRASP_LANE_Y, -0.028)),
+            _seg("hold", 1.0, right=(-0.13, _GRASP_LANE_Y, -0.028)),
         )),
         # (6) place the held ball on the plate and withdraw.
         TaskTrajectory(TrajectoryName.PLACE_SINGLE, _R, (

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import pytest
 
+from rt_controller.config import ControllerConfig
 from sim_bridge.objects import EGG_BREAK_FORCE_N
 from sim_bridge.scenes import scene_names
 from tests.helpers.sim_episode import run_task_episode
@@ -35,3 +36,15 @@ def test_task_succeeds_in_the_sim_with_the_database_gains(scene: str) -> None:
     for arm, force in rec.peak_hand_force_n.items():
         assert force <= MAX_HAND_FORCE_N, f"{arm} hand: peak contact force {force:.1f} N"
     assert rec.egg_peak_force_n < EGG_BREAK_FORCE_N
+
+
+@pytest.mark.parametrize("mode", ["force", "paper"])
+def test_grasp_lifts_a_cup_placed_toward_the_fixed_jaw(mode: str) -> None:
+    """grasp_rigid seed 4 puts the cup 1.3 cm toward the fixed jaw's side (-y) of the slot's nominal
+    y: on the old lane (0.035) the fixed jaw's tip struck its flank and, in force mode, pushed it out
+    of the jaws (rt_controller.trajectories._GRASP_LANE_Y)."""
+    rec = run_task_episode("grasp_rigid", 4, cfg=ControllerConfig(impedance_mode=mode))
+    cup_y = next(o.position[1] for o in rec.ticks[0].gt.objects if o.name == "cup")
+    assert cup_y < -0.15  # the case this test is about
+    assert rec.outcome.success, rec.outcome.reason
+    assert max(rec.peak_hand_force_n.values()) <= MAX_HAND_FORCE_N
