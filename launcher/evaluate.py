@@ -428,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="perception backend: simcnn[:WEIGHTS] | oracle | molmo[:DIR] | local:DIR")
     parser.add_argument("--no-recordings", action="store_true", help="no Rerun recording of each task's seed-0 episode")
     parser.add_argument("--impedance-mode", choices=("force", "paper"), default=None,
-                        help="controller impedance mode for Table 1 (default: the controller's default)")
+                        help="controller impedance mode for Table 1 (default: the controller's default, force)")
     parser.add_argument("--k-sweep-seeds", type=int, default=3, help="seeds of the apply_pressure K_z sweep (0: none)")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")

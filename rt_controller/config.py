@@ -92,11 +92,11 @@ class ControllerConfig:
         accept_interpolated: accept an ``interpolated`` gain set (gains blended by retrieval for an
             unseen task) when it is within its own bounds (``k_range`` / ``d_range``) and the
             configured ones; off (the default): it is rejected like an out-of-distribution set.
-        impedance_mode: ``"force"``: the estimated external force drives the model,
-            M ë + D ė + K e = M ẍ_ref − F_ext / force_scale (the hand yields to contact, K and D set how
-            hard it presses); ``"paper"`` (default until force mode meets the evaluation's figures, see
-            the README): the paper's model as published, driven by the reference only (F_ext is still
-            estimated, published and limited). See :mod:`rt_controller.force_feedback`.
+        impedance_mode: ``"force"`` (the default: it meets the evaluation's figures, see the README):
+            the estimated external force drives the model, M ë + D ė + K e = w M ẍ_ref − F_ext /
+            force_scale (the hand yields to contact, K and D set how hard it presses); ``"paper"``: the
+            paper's model as published, driven by the reference only (F_ext is still estimated,
+            published and limited). See :mod:`rt_controller.force_feedback`.
         force_scale: [N per virtual N] physical force of one virtual-model force unit: the model's
             K, D, M act as force_scale × K [N/m], × D [N s/m], × M [kg] on the hand (100: the paper's
             F_virt 0.1-0.33 at 1-3.5 cm reads as 10-33 N, and a 100 kg virtual mass keeps the
@@ -156,7 +156,7 @@ class ControllerConfig:
     trajectory_time_scale: float = 1.0
     allow_default_gains_start: bool = False
     accept_interpolated: bool = False
-    impedance_mode: str = "paper"
+    impedance_mode: str = "force"
     force_scale: float = 100.0
     force_deadband_n: float = 3.0
     force_ref_weight: float = 0.0
