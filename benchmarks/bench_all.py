@@ -236,27 +236,23 @@ def _loop_figures(result: dict[str, Any], timings: dict[str, float], log: Any, s
               "G1_STATE / G1_COMMAND / CONTROLLER_STATUS packet on a socket of the bench process; jitter = "
               "|G1_COMMAND inter-departure - 20 ms|; latency = first command with state_seq == seq minus departure "
               "of that state (the controller is state-triggered: receive -> tick -> send); {rt}")
-    log(f"real-time loop over LCM ({seconds:g} s window, real-time scheduling on)", "realtime_loop")
-    t0 = time.monotonic()
-    rt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=True)
-    result["loop_period_jitter_us_p99"] = rt["command_jitter_us"]["p99"]
-    result["state_to_command_latency_us_p50"] = rt["state_to_command_latency_us"]["p50"]
-    result["state_to_command_latency_us_p99"] = rt["state_to_command_latency_us"]["p99"]
-    rt["method"] = method.format(rt="controller and sim bridge with their default real-time scheduling (SCHED_FIFO "
-                                    "50 / 60 + mlockall + frozen gc + 0.5 ms busy-poll before each deadline where "
-                                    f"permitted; permitted here: {_fifo_permitted()}), controller cache warm-up on")
-    result["realtime_loop"] = rt
-    timings["realtime_loop"] = time.monotonic() - t0
-    log(f"real-time loop over LCM ({seconds:g} s window, --no-rt)", "realtime_loop_no_rt")
-    t0 = time.monotonic()
-    nrt = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=False)
-    result["loop_period_jitter_us_p99_no_rt"] = nrt["command_jitter_us"]["p99"]
-    result["state_to_command_latency_us_p50_no_rt"] = nrt["state_to_command_latency_us"]["p50"]
-    result["state_to_command_latency_us_p99_no_rt"] = nrt["state_to_command_latency_us"]["p99"]
-    nrt["method"] = method.format(rt="controller and sim bridge with --no-rt (SCHED_OTHER, no busy-poll), "
-                                     "controller cache warm-up on")
-    result["realtime_loop_no_rt"] = nrt
-    timings["realtime_loop_no_rt"] = time.monotonic() - t0
+    runs = ((True, "", "real-time scheduling on",
+             "controller and sim bridge with their default real-time scheduling (SCHED_FIFO 50 / 60 + mlockall + "
+             "frozen gc + 0.5 ms busy-poll before each deadline where permitted; permitted here: "
+             f"{_fifo_permitted()}), controller cache warm-up on"),
+            (False, "_no_rt", "--no-rt",
+             "controller and sim bridge with --no-rt (SCHED_OTHER, no busy-poll), controller cache warm-up on"))
+    for rt_on, suffix, label, how in runs:
+        part = "realtime_loop" + suffix
+        log(f"real-time loop over LCM ({seconds:g} s window, {label})", part)
+        t0 = time.monotonic()
+        run = realtime_loop(seconds, robot="sim", warmup_s=0.5 if quick else 2.0, rt=rt_on)
+        result["loop_period_jitter_us_p99" + suffix] = run["command_jitter_us"]["p99"]
+        result["state_to_command_latency_us_p50" + suffix] = run["state_to_command_latency_us"]["p50"]
+        result["state_to_command_latency_us_p99" + suffix] = run["state_to_command_latency_us"]["p99"]
+        run["method"] = method.format(rt=how)
+        result[part] = run
+        timings[part] = time.monotonic() - t0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,8 +18,10 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 from lcm_types import channels, robot_state_t, task_command_t
+from lcm_types.channels import Channel
 from lcm_types.codec import decode
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
@@ -28,6 +30,8 @@ from rt_controller.gains import GainSet, GainSetError, validate_gain_content
 from rt_controller.input_gate import STATE_SEQ_WINDOW, GateVerdict, SeqGate
 from rt_controller.safety import first_non_finite
 from rt_controller.telemetry import EventLog
+
+_T = TypeVar("_T")
 
 __all__ = ["InputStage", "OutOfDistribution", "StateVerdict", "TaskRequest"]
 
@@ -177,6 +181,14 @@ class InputStage:
             self.state, self.state_tick, bad, resync = msg, tick, None, False
         return bad
 
+    def _decode(self, tick: int, channel: Channel[_T], data: bytes, what: str) -> _T | None:
+        """The decoded message, or ``None`` after rejecting it with the contract's reason."""
+        try:
+            return decode(channel, data)
+        except ContractError as exc:
+            self.log.reject(tick, f"{what} rejected: {exc}")
+            return None
+
     # --------------------------------------------------------------------------- gain sets
     def gain_sets(self, tick: int, payloads: Sequence[bytes]) -> list[GainSet | OutOfDistribution]:
         """The accepted gain sets (validated) and out-of-distribution reports, in arrival order."""
@@ -184,10 +196,8 @@ class InputStage:
         log, gate = self.log, self.gain_gate
         for data in payloads:
             log.gain_rx += 1
-            try:
-                msg = decode(channels.GAIN_SET, data)
-            except ContractError as exc:
-                log.reject(tick, f"gain set rejected: {exc}")
+            msg = self._decode(tick, channels.GAIN_SET, data, "gain set")
+            if msg is None:
                 continue
             verdict = gate.check(msg.seq, msg.utime)  # freshness before content
             if not verdict.ok:
@@ -217,10 +227,8 @@ class InputStage:
         log, gate = self.log, self.task_gate
         for data in payloads:
             log.task_rx += 1
-            try:
-                msg = decode(channels.TASK_COMMAND, data)
-            except ContractError as exc:
-                log.reject(tick, f"task command rejected: {exc}")
+            msg = self._decode(tick, channels.TASK_COMMAND, data, "task command")
+            if msg is None:
                 continue
             verdict = gate.check(msg.seq, msg.utime)  # freshness before content
             if msg.command == task_command_t.COMMAND_STOP:
