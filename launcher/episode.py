@@ -15,7 +15,6 @@ import argparse
 import json
 import signal
 import sys
-import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -31,6 +30,7 @@ from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.joints import Arm
 from lcm_types.ready import announce_ready
+from lcm_types.stop_flag import StopFlag
 
 __all__ = ["EpisodeResult", "run_episode"]
 
@@ -109,7 +109,7 @@ class _Listener:
         return [(st, self._gt_by_state.get(st.state_seq)) for st in self._statuses]
 
 
-_STOP = threading.Event()
+_STOP = StopFlag()  # set by the signal handlers: no lock
 
 
 def _handle(lc: Any, timeout_ms: int) -> None:

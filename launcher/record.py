@@ -17,7 +17,6 @@ import contextlib
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from launcher.recorder import RECORDED_CHANNELS, RunRecorder, open_recording
 from lcm_types import channels
 from lcm_types.bus import open_lcm
 from lcm_types.ready import announce_ready
+from lcm_types.stop_flag import StopFlag, StopRequest
 
 __all__ = ["READY_LINE", "record", "start_recorder", "stop_recorder"]
 
@@ -35,7 +35,7 @@ _QUEUE_CAPACITY: dict[str, int] = {channels.CAMERA_IMAGE: 20}
 _DEFAULT_QUEUE_CAPACITY = 5000
 
 
-def record(out: Path, stop: threading.Event, *, url: str | None = None, duration_s: float | None = None) -> RunRecorder:
+def record(out: Path, stop: StopRequest, *, url: str | None = None, duration_s: float | None = None) -> RunRecorder:
     """Record the bus into ``out`` until ``stop`` is set (or ``duration_s`` passed)."""
     lc = open_lcm(url)
     recorder = RunRecorder(open_recording(out, name=out.stem))
@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=None, help="[s] stop after this long (default: until signalled)")
     parser.add_argument("--url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
     args = parser.parse_args(argv)
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handlers: no lock
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     t0, cpu0 = time.monotonic(), time.process_time()

@@ -16,6 +16,7 @@ from typing import IO, TextIO
 
 from launcher.spec import ProcessSpec, StackSpec
 from lcm_types.ready import ReadyPipe, is_ready_message
+from lcm_types.stop_flag import StopFlag
 
 __all__ = ["ProcessOutcome", "Supervisor", "run_stack"]
 
@@ -60,7 +61,7 @@ class Supervisor:
         self._procs: dict[str, subprocess.Popen[bytes]] = {}
         self._readers: list[threading.Thread] = []
         self._stopped_by_us: set[str] = set()
-        self._stop_requested = threading.Event()
+        self._stop_requested = StopFlag()  # set by the signal handler: no lock
         self._width = max(len(p.name) for p in stack.processes)
         self.start_failure: tuple[str, int] | None = None
         self._specs = {p.name: p for p in stack.processes}

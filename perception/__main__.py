@@ -17,11 +17,11 @@ import json
 import logging
 import signal
 import sys
-import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from lcm_types.ready import announce_ready
+from lcm_types.stop_flag import StopFlag
 from perception.errors import BackendUnavailableError, PerceptionError
 from perception.tree import DEFAULT_TREE
 
@@ -143,7 +143,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     except LcmBusError as exc:
         print(f"perception serve: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
+    stop = StopFlag()  # set by the signal handlers: no lock
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = PerceptionNode(lc, tree, backend, once=args.once, min_interval_s=args.min_interval)

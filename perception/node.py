@@ -27,6 +27,7 @@ from typing import Any
 from lcm_types import camera_image_t, channels
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.stop_flag import StopFlag, StopRequest
 from lcm_types.text_limits import RateLimitedLog
 from perception.backends.base import Backend, Observation
 from perception.camera_frame import frame_to_image
@@ -172,13 +173,13 @@ class PerceptionNode:
             self.done.set()
 
     # -- loop --------------------------------------------------------------------------------
-    def run(self, stop: threading.Event | None = None, timeout_ms: int = 100) -> NodeStats:
+    def run(self, stop: StopRequest | None = None, timeout_ms: int = 100) -> NodeStats:
         """Handle LCM messages until ``stop`` is set or (with ``once``) a label is published.
 
         Returns:
             The counters.
         """
-        stop = stop or threading.Event()
+        stop = stop or StopFlag()
         try:
             while not stop.is_set() and not self.done.is_set():
                 try:

@@ -21,7 +21,6 @@ import logging
 import secrets
 import select
 import signal
-import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -30,6 +29,7 @@ import lcm
 
 from lcm_types.bus import open_lcm
 from lcm_types.ready import announce_ready
+from lcm_types.stop_flag import StopFlag
 from relay.errors import RelayError
 from relay.faults import FaultModel, LinkEmulator
 from relay.framing import Direction, Drop, Frame, parse_and_verify, sign_frame
@@ -120,7 +120,7 @@ class RelayNode:
         self.sent: Counter[str] = Counter()  # per outbound channel
         self.forwarded: Counter[str] = Counter()  # per inbound channel
         self.dropped: Counter[str] = Counter({d.value: 0 for d in Drop})
-        self.stop_event = threading.Event()
+        self.stop_event = StopFlag()  # set by the signal handlers: no lock
         for ch in sorted(config.policy.allowed(config.outbound)):
             self.local.subscribe(ch, self._on_local)
         self.lan.subscribe(".*", self._on_lan)

@@ -32,6 +32,7 @@ from lcm_types import channels, gain_set_t
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
 from lcm_types.ready import announce_ready
+from lcm_types.stop_flag import StopFlag, StopRequest
 from lcm_types.text_limits import RateLimitedLog
 from retrieval.gain_set import to_gain_set
 from retrieval.result import RetrievalReason
@@ -116,7 +117,7 @@ class GainSetPublisher:
         return msg
 
 
-def run_forever(publisher: GainSetPublisher, lc: Any, stop: threading.Event | None = None) -> None:
+def run_forever(publisher: GainSetPublisher, lc: Any, stop: StopRequest | None = None) -> None:
     """Subscribe TASK_LABEL on ``lc`` and handle messages until SIGINT/SIGTERM or ``stop`` is set.
 
     Args:
@@ -125,7 +126,7 @@ def run_forever(publisher: GainSetPublisher, lc: Any, stop: threading.Event | No
         stop: optional event that ends the loop (tests); signals are installed only when it is
             ``None`` and this is the main thread.
     """
-    stop = stop or threading.Event()
+    stop = stop or StopFlag()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import signal
-import threading
 import time
 
 import numpy as np
@@ -21,6 +20,7 @@ from g1_description.robot import CONTROL_PERIOD_S, CONTROL_RATE_HZ, NUM_ARM_JOIN
 from lcm_types import channels, joint_command_t, robot_state_t
 from lcm_types.codec import decode, encode
 from lcm_types.errors import ContractError
+from lcm_types.stop_flag import StopFlag
 
 __all__ = ["READY_Q", "FakeRobot", "main"]
 
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             got.append(decode(channels.JOINT_COMMAND, data))
 
     lc.subscribe(channels.JOINT_COMMAND, on_command)
-    stop = threading.Event()  # Ctrl-C / SIGTERM: leave the loop, exit 0 (no traceback)
+    stop = StopFlag()  # Ctrl-C / SIGTERM: leave the loop, exit 0 (no traceback)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
 

@@ -53,6 +53,7 @@ from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, handle_until
+from lcm_types.stop_flag import StopFlag
 from rt_controller.controller import Controller, TickInputs, TickOutput
 
 __all__ = ["CacheWarmer", "ControllerNode", "NodeStats"]
@@ -160,7 +161,7 @@ class ControllerNode:
         self._trigger_seq = -1  # seq of the newest state that triggered a tick (or the controller accepted)
         self._last_tick_t = -math.inf  # time.monotonic() of the last tick
         self.stats_ignored_triggers = 0
-        self.stop_event = threading.Event()
+        self.stop_event = StopFlag()  # set by the signal handlers: no lock
         self.run_id = secrets.randbits(62)
         lc.subscribe(channels.ROBOT_STATE, self._on_state)
         lc.subscribe(channels.GAIN_SET, lambda _c, data: self._gains.append(bytes(data)))

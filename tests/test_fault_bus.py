@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import IO
 
 import pytest
 
@@ -220,17 +221,18 @@ NODES = {
 
 
 class _Stderr:
-    """Reads a process's stderr in a thread; ``first`` is set at its first line (it has started)."""
+    """Reads a process's stderr (or ``stream``) in a thread; ``first`` is set at its first line (it has started)."""
 
-    def __init__(self, proc: subprocess.Popen) -> None:
+    def __init__(self, proc: subprocess.Popen, stream: IO[str] | None = None) -> None:
         self.lines: list[str] = []
         self.first = threading.Event()
-        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        stream = stream if stream is not None else proc.stderr
+        assert stream is not None
+        self._t = threading.Thread(target=self._read, args=(stream,), daemon=True)
         self._t.start()
 
-    def _read(self, proc: subprocess.Popen) -> None:
-        assert proc.stderr is not None
-        for line in proc.stderr:
+    def _read(self, stream: IO[str]) -> None:
+        for line in stream:
             self.lines.append(line)
             self.first.set()
 
@@ -248,9 +250,12 @@ def test_every_process_exits_cleanly_on_ctrl_c(name: str) -> None:
         if peer is not None:
             _Stderr(peer).first.wait(60)
             time.sleep(2.0)
-        proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True, start_new_session=True)
-        err = _Stderr(proc)
+        # stdout and stderr as one stream (the launcher logs on stdout); faulthandler on, so that a
+        # process that does not stop is asked for every thread's stack (SIGABRT) before it is killed.
+        proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                                env={**os.environ, "PYTHONFAULTHANDLER": "1"})
+        err = _Stderr(proc, proc.stdout)
         err.first.wait(30)  # started (a node that logs nothing at start: 30 s is past its imports)
         time.sleep(6.0 if name == "hw_bridge" else 3.0)  # hw_bridge: past its start-up checks
         assert proc.poll() is None, err.text()
@@ -258,8 +263,11 @@ def test_every_process_exits_cleanly_on_ctrl_c(name: str) -> None:
         try:
             proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            raise
+            os.kill(proc.pid, signal.SIGABRT)  # faulthandler: every thread's traceback into the stream
+            time.sleep(2.0)
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            pytest.fail(f"{name} did not exit within 30 s of SIGINT:\n{err.text()[-4000:]}")
     finally:
         if peer is not None:
             _end(peer)
