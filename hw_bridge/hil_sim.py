@@ -68,6 +68,7 @@ GRASP_SEED = 3  # grasp_rigid variation 3: a cup alone on the table (seed 0 is a
 # rehearse real time (a stall of > 100 ms would already show as a stale rt/lowstate emergency; a
 # lag that builds up slowly would not). Reported always; a failure only past this bound.
 MAX_REALTIME_LAG_S = 1.0
+_LAG_FAIL = "emulated G1 fell"  # how that failure starts: the one a task is rerun for (once)
 
 
 @dataclass(frozen=True)
@@ -287,8 +288,8 @@ def _emulator_fails(emu: dict[str, Any], gripper: str) -> list[str]:
                      f"{emu.get('waist_changed')} waist target changes")
     lag = emu.get("task_max_realtime_lag_s")
     if lag is None or lag > MAX_REALTIME_LAG_S:
-        fails.append(f"emulated G1 fell {lag} s behind real time while the task ran (> {MAX_REALTIME_LAG_S} s): "
-                     "the machine was too loaded for a real-time rehearsal; rerun")
+        fails.append(f"{_LAG_FAIL} {lag} s behind real time while the task ran (> {MAX_REALTIME_LAG_S} s): "
+                     "the machine was too loaded for a real-time rehearsal")
     if emu.get("max_joint_limit_violation_rad", 0.0) > 0.0:
         fails.append(f"emulated G1: a joint went {emu['max_joint_limit_violation_rad']:.4f} rad past its range")
     return fails
@@ -392,6 +393,10 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for name in args.tasks:
         fails = _rehearse(TASKS[name], out / name, args.gripper, args.grasp_seed, args.task_timeout_s)
+        if fails and all(f.startswith(_LAG_FAIL) for f in fails):
+            # Nothing failed but the rehearsal's real time (the machine's load, not the stack): once more.
+            print(f"hil-sim: task {name}: not a real-time rehearsal ({fails[0]}); rerunning it once", flush=True)
+            fails = _rehearse(TASKS[name], out / f"{name}_rerun", args.gripper, args.grasp_seed, args.task_timeout_s)
         for f in fails:
             print(f"hil-sim: task {name}: FAIL: {f}")
         print(f"hil-sim: task {name}: {'PASS' if not fails else f'FAILED ({len(fails)} checks)'}", flush=True)
