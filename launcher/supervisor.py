@@ -25,16 +25,29 @@ _PR_SET_PDEATHSIG = 1
 
 # libc is loaded here, in the parent, so that the child runs no dlopen (nor any lock another
 # thread could hold at fork) between fork and exec: only the prctl system call.
-try:
-    _LIBC: ctypes.CDLL | None = ctypes.CDLL("libc.so.6", use_errno=True)
-except OSError:  # pragma: no cover - not glibc
-    _LIBC = None
+def _load_libc() -> ctypes.CDLL | None:
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    except OSError:  # pragma: no cover - not glibc
+        return None
+    libc.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
+    libc.signal.restype = ctypes.c_void_p
+    return libc
+
+
+_LIBC = _load_libc()
+_SIG_DFL = 0
+# The stop protocol's signals. An ignored disposition survives exec: a launcher started as a shell's
+# background job (`make demo &`, nohup) would otherwise start children that ignore its SIGINT.
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Ask the kernel to SIGKILL this child if the launcher dies (even by SIGKILL)."""
+    """Ask the kernel to SIGKILL this child if the launcher dies (even by SIGKILL); the stop signals at default."""
     if _LIBC is not None:
         _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        for sig in _STOP_SIGNALS:
+            _LIBC.signal(sig, _SIG_DFL)
 
 
 @dataclass

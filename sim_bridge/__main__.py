@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -14,6 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from g1_description.robot_bridge import RobotBridge
 from lcm_types.errors import LcmBusError
 from lcm_types.realtime import BRIDGE_PRIORITY, add_realtime_arguments, config_from_args
+from lcm_types.stop_flag import StopFlag
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.scenes import SCENES, ood_scene_names, scene_names, template
 
@@ -61,7 +63,13 @@ def main(argv: list[str] | None = None) -> int:
         cfg = BridgeConfig(scene=args.scene, seed=args.seed, lockstep=args.lockstep, camera_hz=args.camera_hz,
                            camera_width=args.width, camera_height=args.height, duration_s=args.duration,
                            viewer=args.viewer, lcm_url=args.lcm_url, realtime=config_from_args(args))
-        node = SimBridgeNode(cfg)
+        # Own handlers, not Python's KeyboardInterrupt, installed before the model is built: they also work
+        # when SIGINT was inherited as ignored (a shell's background job: `make demo &`), a Ctrl-C during
+        # start-up ends the run before its first period, and the loop ends between two periods.
+        stop = StopFlag()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        node = SimBridgeNode(cfg, stop=stop)
         logging.getLogger("sim_bridge").info("scene %s seed %d, %s", args.scene, args.seed,
                                              "lockstep" if args.lockstep else "real time")
         bridge: RobotBridge = node  # the robot-side interface both bridges implement

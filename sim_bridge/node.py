@@ -66,6 +66,7 @@ from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
 from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime
+from lcm_types.stop_flag import StopFlag
 from sim_bridge.camera import HeadCamera
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.sim import G1Sim
@@ -117,8 +118,10 @@ class _Counters:
 class SimBridgeNode:
     """Runs a :class:`G1Sim` behind the LCM contract."""
 
-    def __init__(self, config: BridgeConfig, lc: lcm.LCM | None = None) -> None:
+    def __init__(self, config: BridgeConfig, lc: lcm.LCM | None = None, stop: StopFlag | None = None) -> None:
         self.config = config
+        # Set by Ctrl-C / SIGTERM (python -m sim_bridge installs the handlers) or by its owner: ends the run.
+        self.stop = stop if stop is not None else StopFlag()
         self.sim = G1Sim(config.scene, config.seed)
         self.lc = lc or open_lcm(config.lcm_url)
         self.counters = _Counters()
@@ -223,7 +226,7 @@ class SimBridgeNode:
     def _done(self) -> bool:
         d = self.config.duration_s
         running = self._viewer is None or self._viewer.is_running()
-        return not running or (d > 0 and self.sim.data.time >= d - 1e-9)
+        return self.stop.is_set() or not running or (d > 0 and self.sim.data.time >= d - 1e-9)
 
     # -- the robot-side interface (g1_description.robot_bridge.RobotBridge): read -> update -> write ----------
     def read(self) -> None:
@@ -274,7 +277,12 @@ class SimBridgeNode:
         self.publish_state()
         last_send = time.monotonic()
         while not self._done():
-            self.lc.handle_timeout(50)
+            try:
+                self.lc.handle_timeout(50)
+            except OSError:  # a signal interrupted the receive (EINTR): the stop it set ends the loop
+                if self.stop.is_set():
+                    break
+                raise
             while self._pending and not self._done():
                 self.read()
                 self.update()

@@ -13,6 +13,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -274,3 +275,47 @@ def test_every_process_exits_cleanly_on_ctrl_c(name: str) -> None:
     text = err.text()
     assert proc.returncode == 0, text[-2000:]
     assert "Traceback" not in text, text[-2000:]
+
+
+def _sigint_ignored(*args: str) -> list[str]:
+    """``python ARGS`` started as a shell starts a background job (`cmd &`): SIGINT ignored, inherited by exec."""
+    return ["sh", "-c", 'trap "" INT; exec "$0" "$@"', sys.executable, *args]
+
+
+@pytest.mark.fault_class("ctrl_c")
+@pytest.mark.parametrize("mode", ["--no-rt", "--lockstep"])
+def test_sim_bridge_stops_on_sigint_inherited_as_ignored(mode: str) -> None:
+    """A background job inherits SIGINT ignored: the sim bridge's own handlers still stop it cleanly."""
+    proc = subprocess.Popen(_sigint_ignored("-m", "sim_bridge", mode, "--camera-hz", "0"), cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    err = _Stderr(proc)
+    try:
+        assert err.first.wait(60), "sim_bridge logged nothing in 60 s"
+        time.sleep(3.0)
+        assert proc.poll() is None, err.text()
+        os.kill(proc.pid, signal.SIGINT)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = err.text()
+    assert proc.returncode == 0 and "Traceback" not in text, text[-2000:]
+    assert "sim_bridge: states " in text, text[-2000:]  # the closing counters: it ended its run, not killed
+
+
+@pytest.mark.fault_class("ctrl_c")
+def test_launcher_children_get_the_stop_signal_even_when_it_is_ignored_here() -> None:
+    """A stack run in a process that ignores SIGINT (a background job, a test runner started with `&`) still
+    stops its children with SIGINT: the launcher resets the stop signals to default before exec."""
+    code = textwrap.dedent("""
+        import sys
+        from launcher import ProcessSpec, StackSpec, run_stack
+        stack = StackSpec(processes=(ProcessSpec(name="steady", argv=("sleep", "60")),
+                                     ProcessSpec(name="crash", argv=("sh", "-c", "sleep 0.3; exit 7"))), grace_s=3.0)
+        sys.exit(run_stack(stack, install_signal_handlers=False))
+    """)
+    done = subprocess.run(_sigint_ignored("-c", code), cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          check=False)
+    assert done.returncode == 7, done.stdout + done.stderr
+    assert "steady: exit -2 (stopped by launcher)" in done.stdout, done.stdout  # SIGINT, not the SIGTERM escalation
