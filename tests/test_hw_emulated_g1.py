@@ -141,7 +141,7 @@ def _handle_until(lc: object, cond: object, timeout_s: float) -> None:
 
 
 def _publish_commands(lc: object, n: int, build: object) -> None:
-    """Publish ``n`` commands at 50 Hz, ``build(i, state)`` making each from the newest G1_STATE."""
+    """Publish ``n`` commands at about 50 Hz, ``build(i, state)`` making each from the newest G1_STATE."""
     latest: list[object] = [None]
 
     def on_state(channel: str, data: bytes) -> None:
@@ -156,7 +156,12 @@ def _publish_commands(lc: object, n: int, build: object) -> None:
     for i in range(n):
         msg = build(i, latest[0])  # type: ignore[operator]
         lc.publish(channels.JOINT_COMMAND, encode(channels.JOINT_COMMAND, msg))  # type: ignore[attr-defined]
-        while (remaining := t0 + (i + 1) * 0.02 - time.monotonic()) > 0:
+        # About 50 Hz (each command at least 20 ms after the one before, so a little less), never a burst:
+        # a publisher that was starved (a loaded machine) does not catch up with several commands in one
+        # bridge period, where the bridge uses only the newest (a command the test singles out, e.g. the
+        # NaN one, would never be looked at).
+        next_at = max(t0 + (i + 1) * 0.02, time.monotonic() + 0.02)
+        while (remaining := next_at - time.monotonic()) > 0:
             lc.handle_timeout(max(1, int(remaining * 1000)))  # type: ignore[attr-defined]
     lc.unsubscribe(sub)  # type: ignore[attr-defined]
 

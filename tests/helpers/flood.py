@@ -4,7 +4,8 @@
 
 Each message is random bytes (``--fingerprint TYPE``: prefixed with that type's fingerprint, so it
 passes a fingerprint check and fails decoding). Paced on absolute deadlines, in bursts of one
-millisecond; prints how many it sent.
+millisecond (at most two when the flood itself was starved: it skips, it does not catch up); prints how
+many it sent.
 """
 
 from __future__ import annotations
@@ -36,8 +37,16 @@ def main(argv: list[str] | None = None) -> int:
     lc = open_lcm(os.environ.get("LCM_DEFAULT_URL"))
     t0 = time.monotonic()
     sent, k = 0, 0
+    skipped = 0  # [messages per channel] not sent because the flood itself was starved (see below)
     while (now := time.monotonic()) - t0 < args.seconds:
-        due = int((now - t0) * args.rate)
+        due = int((now - t0) * args.rate) - skipped
+        # Never more than 2 ms of messages at once: a flood starved by a loaded machine does not catch up
+        # in one burst of 10x its rate (that is a different attack: a burst beyond the receiver's socket
+        # buffer, which no receiver survives and only the trust boundary keeps off the robot's bus).
+        backlog = due - sent // len(args.channels)
+        if backlog > 2e-3 * args.rate:
+            skipped += backlog - int(2e-3 * args.rate)
+            due = int((now - t0) * args.rate) - skipped
         while sent < due * len(args.channels):
             for ch in args.channels:
                 lc.publish(ch, pool[k % 64])
