@@ -24,7 +24,7 @@ _PR_SET_PDEATHSIG = 1
 
 
 # libc is loaded here, in the parent, so that the child runs no dlopen (nor any lock another
-# thread could hold at fork) between fork and exec: only the prctl system call.
+# thread could hold at fork) between fork and exec: only the prctl and signal system calls.
 def _load_libc() -> ctypes.CDLL | None:
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
