@@ -36,7 +36,7 @@ def _load_libc() -> ctypes.CDLL | None:
 
 
 _LIBC = _load_libc()
-_SIG_DFL = 0
+_SIG_DFL = int(signal.SIG_DFL)
 # The stop protocol's signals. An ignored disposition survives exec: a launcher started as a shell's
 # background job (`make demo &`, nohup) would otherwise start children that ignore its SIGINT.
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)

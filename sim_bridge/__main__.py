@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import os
 import signal
@@ -73,8 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger("sim_bridge").info("scene %s seed %d, %s", args.scene, args.seed,
                                              "lockstep" if args.lockstep else "real time")
         bridge: RobotBridge = node  # the robot-side interface both bridges implement
-        with contextlib.suppress(KeyboardInterrupt):
-            bridge.run()
+        bridge.run()  # ends when `stop` is set (no KeyboardInterrupt: the handlers above take SIGINT)
         c = node.counters
         logging.getLogger("sim_bridge").info(
             "states %d commands %d rejected %d rejected_seq %d clamped %d overruns %d frames %d command_stream_switches %d%s",

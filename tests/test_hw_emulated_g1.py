@@ -152,7 +152,6 @@ def _publish_commands(lc: object, n: int, build: object) -> None:
     while latest[0] is None and time.monotonic() < end:
         lc.handle_timeout(50)  # type: ignore[attr-defined]
     assert latest[0] is not None, "the bridge never published G1_STATE"
-    t0 = time.monotonic()
     for i in range(n):
         msg = build(i, latest[0])  # type: ignore[operator]
         lc.publish(channels.JOINT_COMMAND, encode(channels.JOINT_COMMAND, msg))  # type: ignore[attr-defined]
@@ -160,7 +159,7 @@ def _publish_commands(lc: object, n: int, build: object) -> None:
         # a publisher that was starved (a loaded machine) does not catch up with several commands in one
         # bridge period, where the bridge uses only the newest (a command the test singles out, e.g. the
         # NaN one, would never be looked at).
-        next_at = max(t0 + (i + 1) * 0.02, time.monotonic() + 0.02)
+        next_at = time.monotonic() + 0.02
         while (remaining := next_at - time.monotonic()) > 0:
             lc.handle_timeout(max(1, int(remaining * 1000)))  # type: ignore[attr-defined]
     lc.unsubscribe(sub)  # type: ignore[attr-defined]
