@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 from hw_bridge.can_frames import GripperFrameLayout
-from hw_bridge.config import BridgeConfig
+from hw_bridge.config import ARM_SDK_MATCH_WAIT_S, BridgeConfig
 from hw_bridge.dex1_link import Dex1Config
 from hw_bridge.dex1_mapping import DEX1_Q_OPEN, DEX1_STEP_MAX, DEX1_STROKE_M, Dex1Mapping
-from hw_bridge.errors import HwBridgeError, NoGripperStateError, NoLowStateError, SingleWriterError
+from hw_bridge.errors import HwBridgeError, NoArmSdkReaderError, NoGripperStateError, NoLowStateError, SingleWriterError
 from hw_bridge.gripper_backend import GRIPPER_BACKENDS
 from hw_bridge.gripper_bus import GripperCanConfig
 from lcm_types.realtime import BRIDGE_PRIORITY, add_realtime_arguments, config_from_args
@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--command-release-s", type=float, default=BridgeConfig.command_release_s)
     p.add_argument("--limit-margin", type=float, default=BridgeConfig.limit_margin, help="[rad] kept inside the joint range")
     p.add_argument("--startup-window-s", type=float, default=BridgeConfig.startup_window_s)
+    p.add_argument("--arm-sdk-match-wait-s", type=float, default=ARM_SDK_MATCH_WAIT_S,
+                   help="[s] wait this long for the robot's rt/arm_sdk reader before the first sample; refuse (exit 6) "
+                        "when none matched")
     p.add_argument("--max-ticks", type=int, default=0, help="ramp down and exit after this many ticks (0: run until stopped)")
     p.add_argument("--gripper", choices=GRIPPER_BACKENDS, default=None,
                    help="gripper backend: dex1 = a stock G1's Dex1-1 grippers over DDS (rt/dex1/left|right/cmd + state); "
@@ -100,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     Returns:
         0 stopped and released normally; 1 released after an emergency; 2 refused by the
         single-writer check; 3 no ``rt/lowstate``; 4 a bad setting or the DDS/CAN set-up failed;
-        5 no gripper state (``--gripper dex1``: no ``rt/dex1/*/state``).
+        5 no gripper state (``--gripper dex1``: no ``rt/dex1/*/state``); 6 no ``rt/arm_sdk`` reader
+        matched the bridge's writer (nothing on the robot takes arm commands).
     """
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -130,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         from hw_bridge.node import BridgeOptions, run_bridge
 
         return run_bridge(BridgeOptions(network_interface=args.network_interface, domain_id=args.domain_id, config=config,
-                                        grippers=grippers, max_ticks=args.max_ticks, record_path=args.record,
+                                        grippers=grippers, max_ticks=args.max_ticks,
+                                        arm_sdk_match_wait_s=args.arm_sdk_match_wait_s, record_path=args.record,
                                         summary_path=args.summary, realtime=config_from_args(args)))
     except SingleWriterError as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
@@ -141,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     except NoGripperStateError as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 5
+    except NoArmSdkReaderError as exc:
+        logging.getLogger("hw_bridge").error("%s", exc)
+        return 6
     except (HwBridgeError, ValueError) as exc:
         logging.getLogger("hw_bridge").error("%s", exc)
         return 4

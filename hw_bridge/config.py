@@ -24,9 +24,10 @@ from g1_description.robot import (
 )
 from hw_bridge.errors import ConfigError
 
-__all__ = ["BridgeConfig"]
+__all__ = ["ARM_SDK_MATCH_WAIT_S", "BridgeConfig"]
 
 # Bounds a controller command may use; more is clamped (one source: the checks both bridges share).
+ARM_SDK_MATCH_WAIT_S = 5.0  # [s] the robot's rt/arm_sdk reader must match the bridge's writer within this
 _KP_MAX = DEFAULT_KP_MAX  # [N m/rad]
 _KD_MAX = DEFAULT_KD_MAX  # [N m s/rad]
 

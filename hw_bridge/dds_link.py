@@ -77,6 +77,15 @@ class DdsLink:
 
         return DataWriter(self.participant, self.topic(ARM_SDK_TOPIC, LowCmd_))
 
+    @staticmethod
+    def matched_readers(writer: Any) -> int:
+        """How many readers DDS discovery has matched with ``writer`` so far.
+
+        A sample written before a reader matched never reaches it (volatile durability, as the SDK
+        uses), so a writer's first samples are only worth sending once this is > 0.
+        """
+        return int(writer.get_publication_matched_status().current_count)
+
     def reader(self, name: str, msg_type: Any, depth: int = 1) -> Any:
         """A reader of topic ``name`` with KeepLast(``depth``) history and otherwise default QoS."""
         from cyclonedds.qos import Policy, Qos

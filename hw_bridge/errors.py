@@ -6,6 +6,7 @@ __all__ = [
     "ConfigError",
     "DdsUnavailableError",
     "HwBridgeError",
+    "NoArmSdkReaderError",
     "NoGripperStateError",
     "NoLowStateError",
     "SingleWriterError",
@@ -26,6 +27,10 @@ class DdsUnavailableError(HwBridgeError):
 
 class NoLowStateError(HwBridgeError):
     """No ``rt/lowstate`` arrived on the chosen interface / domain within the start-up window."""
+
+
+class NoArmSdkReaderError(HwBridgeError):
+    """No ``rt/arm_sdk`` reader (the robot's motion service) matched the bridge's writer within its wait."""
 
 
 class NoGripperStateError(HwBridgeError):

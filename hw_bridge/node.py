@@ -40,10 +40,10 @@ from g1_description.robot import CONTROL_PERIOD_S, CONTROL_RATE_HZ
 from g1_description.robot_bridge import RobotBridge
 from hw_bridge.bridge_core import BridgeCore, TickInputs, TickOutput
 from hw_bridge.command_mapping import arm_sdk_lowcmd
-from hw_bridge.config import BridgeConfig
+from hw_bridge.config import ARM_SDK_MATCH_WAIT_S, BridgeConfig
 from hw_bridge.dds_link import DdsLink
 from hw_bridge.dex1_link import Dex1Config, Dex1Grippers
-from hw_bridge.errors import HwBridgeError, NoLowStateError, SingleWriterError
+from hw_bridge.errors import HwBridgeError, NoArmSdkReaderError, NoLowStateError, SingleWriterError
 from hw_bridge.g1_motors import ARM_SDK_TOPIC, DEX1_CMD_TOPICS, EMULATED_G1_MARK, LOWCMD_TOPIC
 from hw_bridge.gripper_backend import GripperBackend
 from hw_bridge.gripper_bus import GripperBus, GripperCanConfig
@@ -80,6 +80,8 @@ class BridgeOptions:
         config: safety and timing settings.
         grippers: the gripper backend: Dex1-1 over DDS, our CAN frames, or ``None`` (no grippers).
         lowstate_wait_s: [s] how long to wait for the first ``rt/lowstate`` after the start-up window.
+        arm_sdk_match_wait_s: [s] how long to wait for the robot's ``rt/arm_sdk`` reader to match the
+            bridge's new writer before the first sample (samples written earlier are lost).
         max_ticks: stop (ramp down) after this many ticks; 0 = run until signalled.
         record_path: JSONL file with one line per command the bridge sent (or would send in a dry run).
         summary_path: JSON file written at exit: counters, final state, reasons.
@@ -92,6 +94,7 @@ class BridgeOptions:
     config: BridgeConfig = field(default_factory=BridgeConfig)
     grippers: Dex1Config | GripperCanConfig | None = None
     lowstate_wait_s: float = 3.0
+    arm_sdk_match_wait_s: float = ARM_SDK_MATCH_WAIT_S
     max_ticks: int = 0
     record_path: Path | None = None
     summary_path: Path | None = None
@@ -259,7 +262,8 @@ class HwBridgeNode:
         """Start-up window (single-writer rule), first lowstate, first gripper state; then the core.
 
         Raises:
-            SingleWriterError, NoLowStateError, NoGripperStateError: nothing was sent; the summary says why.
+            SingleWriterError, NoLowStateError, NoGripperStateError, NoArmSdkReaderError: nothing was sent; the
+                summary says why.
         """
         cfg, opts = self.cfg, self.opts
         log.info("start-up: listening %.1f s on DDS domain %d via %s and on LCM for other writers",
@@ -285,6 +289,27 @@ class HwBridgeNode:
             except HwBridgeError as exc:
                 self._refuse("no_gripper_state", str(exc), exc)
         self._activate_core()
+
+    def _await_arm_sdk_reader(self) -> None:
+        """Return once the robot's ``rt/arm_sdk`` reader matched the new writer; refuse to start otherwise.
+
+        DDS drops what a writer sends before discovery matched a reader, so without this wait the
+        ramp's first samples (weight 0.01, 0.02, ...) were lost on a loaded machine and the robot's
+        first sample already had weight 0.1: a step instead of the ramp.
+
+        Raises:
+            NoArmSdkReaderError: no reader matched within ``arm_sdk_match_wait_s`` (nothing was sent).
+        """
+        writer, wait_s = self.writer, self.opts.arm_sdk_match_wait_s
+        t0 = time.monotonic()
+        self._listen(wait_s, until=lambda: DdsLink.matched_readers(writer) > 0)
+        if DdsLink.matched_readers(writer) > 0:
+            log.info("rt/arm_sdk reader matched after %.0f ms", 1e3 * (time.monotonic() - t0))
+            return
+        reason = (f"no rt/arm_sdk reader matched the bridge's writer within {wait_s:g} s on DDS domain "
+                  f"{self.opts.domain_id} via {self.opts.network_interface!r}: nothing on the robot takes arm commands "
+                  "(is the robot in its normal standing mode, with its motion service running?); nothing was sent")
+        self._refuse("no_arm_sdk_reader", reason, NoArmSdkReaderError(reason))
 
     def _listen(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
         t_end = time.monotonic() + seconds
@@ -314,6 +339,8 @@ class HwBridgeNode:
                                source=self.source, gripper_timeout_ticks=timeout,
                                gripper_state_label=grippers.state_label if grippers is not None else "")
         self.writer = None if cfg.dry_run else self.dds.arm_sdk_writer()
+        if self.writer is not None:
+            self._await_arm_sdk_reader()
         log.info("%s; %s G1; speed scale %g; %s", "DRY RUN: rt/arm_sdk writer NOT created, nothing is sent"
                  if cfg.dry_run else "rt/arm_sdk writer created", "emulated" if emulated else "real", cfg.speed_scale,
                  grippers.description if grippers is not None else "no grippers (--gripper none)")
@@ -328,7 +355,8 @@ class HwBridgeNode:
             0 after a normal stop and release; 1 when it ended released after an emergency.
 
         Raises:
-            SingleWriterError, NoLowStateError, NoGripperStateError: refused to start (nothing was sent).
+            SingleWriterError, NoLowStateError, NoGripperStateError, NoArmSdkReaderError: refused to start
+                (nothing was sent).
         """
         self.start_up()
         announce_ready(f"{'emulated' if self.source == robot_state_t.SOURCE_EMULATED_G1 else 'real'} G1")
@@ -461,6 +489,7 @@ def run_bridge(opts: BridgeOptions) -> int:
         SingleWriterError: the single-writer check refused to start (nothing was sent).
         NoLowStateError: no ``rt/lowstate`` arrived (nothing was sent).
         NoGripperStateError: the Dex1-1 backend got no ``rt/dex1/*/state`` (nothing was sent).
+        NoArmSdkReaderError: no ``rt/arm_sdk`` reader matched the bridge's writer (nothing was sent).
         DdsUnavailableError: the DDS domain could not be opened.
     """
     bridge: RobotBridge

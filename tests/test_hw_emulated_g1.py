@@ -105,6 +105,17 @@ class Procs:
             proc.send_signal(signal.SIGINT)
         return proc.wait(timeout=timeout)
 
+    def explain(self, name: str, lines: int = 40) -> str:
+        """For a failure message: the process's summary reason and the tail of its log."""
+        summary = self.tmp / f"{name}.json"
+        reason = ""
+        if summary.exists():
+            data = json.loads(summary.read_text())
+            reason = f"exit {data.get('exit')!r}, latched {data.get('latched_reason')!r}, reason {data.get('reason')!r}; "
+        log = self.tmp / f"{name}.log"
+        tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
+        return f"{name}: {reason}log tail:\n" + "\n".join(tail)
+
     def records(self) -> list[dict]:
         path = self.tmp / "emu.jsonl"
         return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
@@ -197,7 +208,7 @@ def test_ramps_limits_nan_crc_and_grippers_on_the_emulated_g1(procs: Procs) -> N
     state_seen: list[object] = []
     lc.subscribe(channels.ROBOT_STATE, lambda ch, data: state_seen.append(decode(ch, data)))
     _handle_until(lc, lambda: len(state_seen) >= 3, 5.0)  # the bridge's states after the commands (a few)
-    assert procs.stop(bridge) == 0
+    assert procs.stop(bridge) == 0, procs.explain("bridge")
     procs.stop(emu)
     rec = procs.records()
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
@@ -240,7 +251,7 @@ def test_stale_lowstate_or_fault_triggers_the_emergency_ramp(procs: Procs, trigg
     bridge = procs.bridge()
     procs.wait_log("bridge", "EMERGENCY ramp")
     procs.wait_log("bridge", "EMERGENCY_RAMP -> RELEASED")
-    assert procs.stop(bridge) == 1  # ended released after an emergency
+    assert procs.stop(bridge) == 1, procs.explain("bridge")  # ended released after an emergency
     procs.stop(emu)
     rec = procs.records()
     weights = np.array([r["weight"] for r in rec])
@@ -262,9 +273,43 @@ def test_dry_run_sends_nothing(procs: Procs) -> None:
     assert bridge.wait(timeout=60) == 0
     procs.stop(emu)
     would_send = [json.loads(line) for line in (procs.tmp / "bridge.jsonl").read_text().splitlines()]
-    assert len(would_send) >= 80 and all(r["dry_run"] for r in would_send)  # it ran the ramps ...
+    assert would_send and all(r["dry_run"] for r in would_send)
+    # It ran the ramps: up 0.01 per tick until tick 40 of the schedule, then down at the same rate to 0.
+    # (Counted in records, not schedule ticks: a starved loop skips deadlines, so fewer than 40 go up.)
+    weights = np.array([r["weight"] for r in would_send])
+    peak = int(np.argmax(weights))
+    assert weights[0] == pytest.approx(0.01) and np.all(np.diff(weights[: peak + 1]) > 0)
+    assert np.all(np.diff(weights[peak:]) < 0) and weights[-1] == 0.0
+    assert len(weights) - 1 - peak == peak + 1 >= 20  # down as many steps as up; at least half the 40 went up
     assert procs.summary("emu")["received"] == 0 and procs.summary("emu")["gripper_frames"] == 0  # ... and sent nothing
     assert "DRY RUN would send rt/arm_sdk" in (procs.tmp / "bridge.log").read_text()
+
+
+def test_the_ramp_starts_only_once_the_robot_side_reads_rt_arm_sdk(procs: Procs) -> None:
+    # A robot side whose rt/arm_sdk reader DDS discovery finds late (here: created 6 s after start-up).
+    # What a writer sends before a reader matched is lost: the robot's first sample must still be the
+    # ramp's first step (weight 0.01), not wherever the ramp had got to meanwhile.
+    emu = procs.emulator("--arm-sdk-reader-after-s", "6")
+    bridge = procs.bridge("--arm-sdk-match-wait-s", "60", "--max-ticks", "30")
+    assert bridge.wait(timeout=120) == 0, procs.explain("bridge")
+    procs.stop(emu)
+    rec, bsum = procs.records(), procs.summary("bridge")
+    weights = np.array([r["weight"] for r in rec])
+    assert len(rec) == bsum["counters"]["sent"] > 0
+    assert weights[0] == pytest.approx(0.01)
+    _ramp_checks(weights)
+    assert "rt/arm_sdk reader matched after" in (procs.tmp / "bridge.log").read_text()
+
+
+def test_refuses_to_start_when_nothing_reads_rt_arm_sdk(procs: Procs) -> None:
+    emu = procs.emulator("--arm-sdk-reader-after-s", "inf")  # a G1 that takes no arm commands
+    bridge = procs.bridge("--arm-sdk-match-wait-s", "1", wait_ready=False)  # refuses: never announces itself
+    assert bridge.wait(timeout=60) == 6, procs.explain("bridge")
+    procs.stop(emu)
+    bsum = procs.summary("bridge")
+    assert bsum["exit"] == "no_arm_sdk_reader" and "no rt/arm_sdk reader matched" in bsum["reason"]
+    assert "nothing was sent" in (procs.tmp / "bridge.log").read_text()
+    assert procs.records() == [] and procs.summary("emu")["received"] == 0
 
 
 def test_refuses_to_start_next_to_another_writer_or_robot_side(procs: Procs) -> None:
@@ -306,7 +351,7 @@ def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> N
     state_seen: list[object] = []
     lc.subscribe(channels.ROBOT_STATE, lambda ch, data: state_seen.append(decode(ch, data)))
     _handle_until(lc, lambda: len(state_seen) >= 3, 5.0)  # the bridge's states after the commands (a few)
-    assert procs.stop(bridge) == 0
+    assert procs.stop(bridge) == 0, procs.explain("bridge")
     procs.stop(emu)
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
     assert bsum["gripper"] == "dex1" and min(bsum["gripper_samples"]) > 100 and bsum["exit"] == "released"

@@ -35,6 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--summary", type=Path)
     p.add_argument("--stale-after-active-s", type=float, help="stop rt/lowstate this long after the bridge is ACTIVE")
     p.add_argument("--fault-after-active-s", type=float, help="report a motor fault this long after ACTIVE")
+    p.add_argument("--arm-sdk-reader-after-s", type=float, default=0.0,
+                   help="create the rt/arm_sdk reader this long after start-up (inf: never, a G1 taking no arm commands)")
     p.add_argument("--log-level", default="INFO")
     # The robot's own low-level loop is real time: so is its emulation, where permitted (below the controller).
     add_realtime_arguments(p, priority=EMULATOR_PRIORITY)
@@ -54,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
                                         record_path=args.record, summary_path=args.summary,
                                         stale_after_active_s=args.stale_after_active_s,
                                         fault_after_active_s=args.fault_after_active_s,
+                                        arm_sdk_reader_after_s=args.arm_sdk_reader_after_s,
                                         realtime=replace(config_from_args(args), freeze_gc=False)))
 
 

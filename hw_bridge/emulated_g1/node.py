@@ -75,6 +75,8 @@ class EmulatorOptions:
         summary_path: JSON written at exit.
         stale_after_active_s: stop publishing rt/lowstate this long after ACTIVE (``None``: never).
         fault_after_active_s: report a motor fault this long after ACTIVE (``None``: never).
+        arm_sdk_reader_after_s: [s] create the rt/arm_sdk reader this long after start-up (a robot side
+            that DDS discovery finds late; ``inf``: never, a robot that takes no arm commands).
     """
 
     network_interface: str
@@ -89,6 +91,7 @@ class EmulatorOptions:
     summary_path: Path | None = None
     stale_after_active_s: float | None = None
     fault_after_active_s: float | None = None
+    arm_sdk_reader_after_s: float = 0.0
     realtime: RealtimeConfig = field(default_factory=lambda: RealtimeConfig(enabled=False, freeze_gc=False))
 
 
@@ -150,7 +153,9 @@ class _Emulator:
         self.limits = arm_limits_from_model()
         self.dds = dds = DdsLink(opts.domain_id, opts.network_interface)  # kept: its participant owns the endpoints
         self.writer = dds.writer(LOWSTATE_TOPIC, LowState_)
-        self.reader = dds.reader(ARM_SDK_TOPIC, LowCmd_, depth=256)
+        self.reader: Any = None
+        self._reader_at = time.monotonic() + opts.arm_sdk_reader_after_s
+        self._open_arm_sdk_reader()
         self.can_bus: Any = None
         if opts.grippers is not None:
             import can
@@ -186,8 +191,15 @@ class _Emulator:
         self.writer.write(_fill_lowstate(self.msg, self.phys, round(self.phys.time * 1000), fault))
         self.counts["lowstate_sent"] += 1
 
+    def _open_arm_sdk_reader(self) -> None:
+        if self.reader is None and time.monotonic() >= self._reader_at:
+            self.reader = self.dds.reader(ARM_SDK_TOPIC, LowCmd_, depth=256)
+
     def take_arm_sdk(self, sim_t: float, lag_s: float) -> None:
         """Every rt/arm_sdk sample that arrived: counted, recorded, applied if its CRC is right."""
+        self._open_arm_sdk_reader()
+        if self.reader is None:
+            return
         counts, phys = self.counts, self.phys
         for sample in DdsLink.take_valid(self.reader, 256):
             counts["received"] += 1
