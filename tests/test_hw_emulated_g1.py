@@ -34,6 +34,11 @@ pytestmark = [pytest.mark.slow, pytest.mark.lcm_bus]
 REPO = Path(__file__).resolve().parents[1]
 _RNG = random.SystemRandom()
 CFG = BridgeConfig()
+# The emulator is a Python process: on a starved machine (no SCHED_FIFO, CPU hogs beside it) it once
+# published no rt/lowstate for 120 ms, beyond the bridge's 100 ms, and the bridge rightly took the
+# emergency ramp in a test about something else. Tests not about staleness give it 0.5 s; the stale
+# test keeps the default.
+STARVED_EMULATOR_OK = ("--lowstate-timeout-s", "0.5")
 
 
 class Procs:
@@ -191,7 +196,7 @@ def _command(seq: int, q_des: np.ndarray, gripper: float = 0.8) -> joint_command
 
 def test_ramps_limits_nan_crc_and_grippers_on_the_emulated_g1(procs: Procs) -> None:
     emu = procs.emulator()
-    bridge = procs.bridge()
+    bridge = procs.bridge(*STARVED_EMULATOR_OK)
     lc = open_lcm()
     elbow = ArmJoint.right_elbow_joint
     target = HOME_Q.copy()
@@ -214,7 +219,8 @@ def test_ramps_limits_nan_crc_and_grippers_on_the_emulated_g1(procs: Procs) -> N
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
     weights = np.array([r["weight"] for r in rec])
     # Every command reached the robot with a valid SDK CRC, and only arm motors were commanded.
-    assert len(rec) == bsum["counters"]["sent"] > 300
+    # (How many beyond both ramps depends on the machine: a starved bridge skips deadlines.)
+    assert len(rec) == bsum["counters"]["sent"] > CFG.ramp_up_ticks + CFG.ramp_down_ticks
     assert all(r["crc_ok"] and r["crc"] != 0 for r in rec) and esum["crc_bad"] == 0
     assert esum["legs_touched"] == 0 and esum["waist_changed"] == 0  # legs never, waist held constant
     assert np.allclose([w[1] for w in rec[0]["waist"]], (0.01, -0.005, 0.02), atol=1e-6)  # at the measured angles
@@ -269,7 +275,7 @@ def test_stale_lowstate_or_fault_triggers_the_emergency_ramp(procs: Procs, trigg
 
 def test_dry_run_sends_nothing(procs: Procs) -> None:
     emu = procs.emulator()
-    bridge = procs.bridge("--dry-run", "--max-ticks", "40")
+    bridge = procs.bridge(*STARVED_EMULATOR_OK, "--dry-run", "--max-ticks", "40")
     assert bridge.wait(timeout=60) == 0
     procs.stop(emu)
     would_send = [json.loads(line) for line in (procs.tmp / "bridge.jsonl").read_text().splitlines()]
@@ -290,7 +296,7 @@ def test_the_ramp_starts_only_once_the_robot_side_reads_rt_arm_sdk(procs: Procs)
     # What a writer sends before a reader matched is lost: the robot's first sample must still be the
     # ramp's first step (weight 0.01), not wherever the ramp had got to meanwhile.
     emu = procs.emulator("--arm-sdk-reader-after-s", "6")
-    bridge = procs.bridge("--arm-sdk-match-wait-s", "60", "--max-ticks", "30")
+    bridge = procs.bridge(*STARVED_EMULATOR_OK, "--arm-sdk-match-wait-s", "60", "--max-ticks", "30")
     assert bridge.wait(timeout=120) == 0, procs.explain("bridge")
     procs.stop(emu)
     rec, bsum = procs.records(), procs.summary("bridge")
@@ -345,7 +351,7 @@ def dex1_procs(tmp_path: Path) -> Iterator[Procs]:
 def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> None:
     procs = dex1_procs
     emu = procs.emulator()
-    bridge = procs.bridge()
+    bridge = procs.bridge(*STARVED_EMULATOR_OK)
     lc = open_lcm()
     _publish_commands(lc, 210, lambda i, _s: _command(i, HOME_Q, gripper=0.8))
     state_seen: list[object] = []
@@ -354,7 +360,8 @@ def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> N
     assert procs.stop(bridge) == 0, procs.explain("bridge")
     procs.stop(emu)
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
-    assert bsum["gripper"] == "dex1" and min(bsum["gripper_samples"]) > 100 and bsum["exit"] == "released"
+    # Gripper states came in all along (one per tick and side when nothing is starved; 97 once at load 6).
+    assert bsum["gripper"] == "dex1" and min(bsum["gripper_samples"]) > 50 and bsum["exit"] == "released"
     # One rt/dex1/left|right/cmd sample each per arm command sent. The emulated Dex1 service keeps the last 16
     # per topic (KeepLast 16): an emulator stalled > 0.3 s under load sees fewer (614 of 642 once, load 10), never more.
     assert 0.9 * 2 * bsum["counters"]["sent"] <= esum["dex1_cmds"] <= 2 * bsum["counters"]["sent"]
@@ -371,7 +378,7 @@ def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> N
 def test_dex1_dry_run_prints_what_it_would_send_and_sends_nothing(dex1_procs: Procs) -> None:
     procs = dex1_procs
     emu = procs.emulator()
-    bridge = procs.bridge("--dry-run", "--max-ticks", "40")
+    bridge = procs.bridge(*STARVED_EMULATOR_OK, "--dry-run", "--max-ticks", "40")
     assert bridge.wait(timeout=60) == 0
     procs.stop(emu)
     assert procs.summary("emu")["received"] == 0 and procs.summary("emu")["dex1_cmds"] == 0
