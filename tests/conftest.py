@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import random
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -64,7 +67,41 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             _FAULT_CLASS_OF[item.nodeid] = str(mark.args[0]) if mark.args else "unnamed"
 
 
+# ------------------------------------------------------------------ the machine a run had (printed at the end)
+# A failure that depends on load or on real-time scheduling is only diagnosable when the output says what the
+# machine was: CPU, cores, 1-minute load (at start, highest seen after a test, at the end), SCHED_FIFO allowed.
+def _load1() -> float:
+    try:
+        return float(Path("/proc/loadavg").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+_LOAD = {"start": _load1(), "max": _load1()}
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _sched_fifo_allowed() -> str:
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    try:
+        done = subprocess.run([sys.executable, "-c", probe], check=False, capture_output=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"unknown ({exc})"
+    return "yes" if done.returncode == 0 else "no (the real-time nodes ran as SCHED_OTHER)"
+
+
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.when == "call":
+        _LOAD["max"] = max(_LOAD["max"], _load1())
     cls = _FAULT_CLASS_OF.get(report.nodeid)
     if cls is None or report.skipped or not (report.when == "call" or (report.when == "setup" and report.failed)):
         return  # one count per case: its call, or a set-up error (a crash of that case)
@@ -74,9 +111,12 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    tr = terminalreporter
+    tr.write_line(f"machine: {_cpu_model()}, {os.cpu_count()} cores; load (1 min) {_LOAD['start']:.1f} at start, "
+                  f"{_LOAD['max']:.1f} highest after a test, {_load1():.1f} at the end; SCHED_FIFO allowed: "
+                  f"{_sched_fifo_allowed()}")
     if not config.getoption("--fault-table"):
         return
-    tr = terminalreporter
     tr.write_sep("=", "fault-injection table")
     tr.write_line(f"{'class':<28}{'cases':>7}{'handled':>9}{'crashes':>9}")
     total = {"cases": 0, "handled": 0, "crashes": 0}
