@@ -339,11 +339,11 @@ class HwBridgeNode:
                                source=self.source, gripper_timeout_ticks=timeout,
                                gripper_state_label=grippers.state_label if grippers is not None else "")
         self.writer = None if cfg.dry_run else self.dds.arm_sdk_writer()
-        if self.writer is not None:
-            self._await_arm_sdk_reader()
         log.info("%s; %s G1; speed scale %g; %s", "DRY RUN: rt/arm_sdk writer NOT created, nothing is sent"
                  if cfg.dry_run else "rt/arm_sdk writer created", "emulated" if emulated else "real", cfg.speed_scale,
                  grippers.description if grippers is not None else "no grippers (--gripper none)")
+        if self.writer is not None:
+            self._await_arm_sdk_reader()
         self._signals = _Signals()
         self._gc = GcBetweenTicks(apply_realtime(opts.realtime, "hw_bridge").gc_frozen)
 

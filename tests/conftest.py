@@ -77,7 +77,7 @@ def _load1() -> float:
         return float("nan")
 
 
-_LOAD = {"start": _load1(), "max": _load1()}
+_LOAD = dict.fromkeys(("start", "max"), _load1())
 
 
 def _cpu_model() -> str:

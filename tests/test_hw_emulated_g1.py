@@ -286,7 +286,7 @@ def test_dry_run_sends_nothing(procs: Procs) -> None:
     peak = int(np.argmax(weights))
     assert weights[0] == pytest.approx(0.01) and np.all(np.diff(weights[: peak + 1]) > 0)
     assert np.all(np.diff(weights[peak:]) < 0) and weights[-1] == 0.0
-    assert len(weights) - 1 - peak == peak + 1 >= 10  # down as many steps as up (25 of the 40 went up at load 4)
+    assert len(weights) - 1 - peak == peak + 1 >= 10  # down as many steps as up (25 of 40 went up: 2 hogs, no SCHED_FIFO)
     assert procs.summary("emu")["received"] == 0 and procs.summary("emu")["gripper_frames"] == 0  # ... and sent nothing
     assert "DRY RUN would send rt/arm_sdk" in (procs.tmp / "bridge.log").read_text()
 
@@ -360,7 +360,7 @@ def test_dex1_grippers_through_the_emulated_dex1_service(dex1_procs: Procs) -> N
     assert procs.stop(bridge) == 0, procs.explain("bridge")
     procs.stop(emu)
     bsum, esum = procs.summary("bridge"), procs.summary("emu")
-    # Gripper states came in all along (one per tick and side when nothing is starved; 97 once at load 6).
+    # Gripper states came in all along (one per tick and side unstarved; 97 once: 4 CPU hogs, no SCHED_FIFO).
     assert bsum["gripper"] == "dex1" and min(bsum["gripper_samples"]) > 50 and bsum["exit"] == "released"
     # One rt/dex1/left|right/cmd sample each per arm command sent. The emulated Dex1 service keeps the last 16
     # per topic (KeepLast 16): an emulator stalled > 0.3 s under load sees fewer (614 of 642 once, load 10), never more.
