@@ -15,8 +15,14 @@ message whose stream differs from the previous message's is a **switch**:
 
 ``switches_for_second`` (3) switches among the last ``window`` (50) messages mean a second
 publisher; the verdict clears once the window holds fewer. A new stream is **adopted** (a restart)
-after ``adopt_after`` consecutive messages with none of the old stream in between; only messages
-of the adopted stream that advance it are ``accepted``, and none while a second publisher is seen.
+after ``adopt_after`` consecutive messages with none of the old stream in between, and only while
+the consumer says the adopted stream went **quiet** (``observe(..., quiet=...)``: no message of it,
+``Observation.of_adopted``, for the consumer's stale time, which any real restart takes): message
+counts alone cannot tell a restart from an intruder that sends a burst faster than the real
+publisher, and a burst adopted before the streams interleave would be accepted. The consumer may also adopt a stream itself
+(:meth:`PublisherWatch.adopt`, a restart it accepted after a stale gap). Only messages of the
+adopted stream that advance it are ``accepted``, and none while a second publisher is seen; the
+adopted stream is never the one forgotten when more than ``max_streams`` streams are seen.
 """
 
 from __future__ import annotations
@@ -47,7 +53,10 @@ class Observation:
 
     Attributes:
         accepted: the message continues the adopted stream and no second publisher is seen.
-        duplicate: the seq repeats its stream's last one.
+        duplicate: the seq repeats its stream's last one (with the same bytes).
+        of_adopted: the message belongs to the adopted stream (accepted or not: also while a second
+            publisher is seen, and for an exact re-send of its last message); the consumer's
+            evidence that the adopted publisher is alive, i.e. not ``quiet``.
         switched: it came from another stream than the message before.
         adopted_new: this message made a stream other than the one adopted before it the adopted one
             (a publisher restart, confirmed by ``adopt_after`` messages); never set for the first stream.
@@ -55,11 +64,13 @@ class Observation:
 
     accepted: bool
     duplicate: bool = False
+    of_adopted: bool = False
     switched: bool = False
     adopted_new: bool = False
 
 
 _DUPLICATE = Observation(accepted=False, duplicate=True)
+_DUPLICATE_OF_ADOPTED = Observation(accepted=False, duplicate=True, of_adopted=True)
 
 
 @dataclass(eq=False)  # streams are told apart by identity, never by value
@@ -98,14 +109,16 @@ class PublisherWatch:
     _recent: deque[bool] = field(default_factory=deque)  # switch flag per message in the window
     _recent_switches: int = 0  # sum(_recent), kept as messages enter and leave the window
 
-    def observe(self, seq: int, data: bytes = b"") -> Observation:
+    def observe(self, seq: int, data: bytes = b"", *, quiet: bool = True) -> Observation:
         """Sort one received message (its ``seq`` and encoded bytes) into its stream and say whether
-        the consumer may use it."""
+        the consumer may use it. ``quiet``: the adopted stream has been silent for the consumer's
+        stale time, so another stream may be adopted (a restart); ``True`` for a consumer without a
+        clock of its own."""
         seq, digest = int(seq), _digest(data)
         prev = self._streams[0] if self._streams else None
         for s in self._streams:
             if seq == s.last and digest == s.digest:
-                return _DUPLICATE
+                return _DUPLICATE_OF_ADOPTED if s is self._adopted else _DUPLICATE
         stream, gap = None, self.max_gap + 1
         for s in self._streams:  # the nearest stream below; ties go to the most recently used
             if s.last < seq and seq - s.last < gap:
@@ -113,7 +126,9 @@ class PublisherWatch:
         if stream is None:
             stream = _Stream(last=seq, digest=digest, run=0)
             self._streams.insert(0, stream)
-            del self._streams[self.max_streams:]
+            if len(self._streams) > self.max_streams:  # forget the oldest, never the adopted one
+                oldest = next(s for s in reversed(self._streams) if s is not self._adopted)
+                self._streams.remove(oldest)
         else:
             self._streams.remove(stream)
             self._streams.insert(0, stream)
@@ -128,12 +143,22 @@ class PublisherWatch:
         if switched:
             self.switches += 1
         before = self._adopted
-        if self._adopted is None or (self._adopted not in self._streams) or (
-                stream is not self._adopted and stream.run >= self.adopt_after):
+        if self._adopted is None or (
+                quiet and stream is not self._adopted and stream.run >= self.adopt_after):
             self._adopted = stream
-        accepted = stream is self._adopted and advanced and not self.second_publisher
-        return Observation(accepted=accepted, switched=switched,
-                           adopted_new=before is not None and self._adopted is not before)
+        of_adopted = stream is self._adopted
+        return Observation(accepted=of_adopted and advanced and not self.second_publisher, switched=switched,
+                           of_adopted=of_adopted, adopted_new=before is not None and self._adopted is not before)
+
+    def adopt(self, seq: int) -> bool:
+        """Make the stream whose newest message has ``seq`` the adopted one (the consumer accepted
+        that message as a restart after a stale gap, e.g. a lockstep bridge's re-sent first state);
+        ``False`` when no stream ends there."""
+        for s in self._streams:
+            if s.last == int(seq):
+                self._adopted = s
+                return True
+        return False
 
     @property
     def second_publisher(self) -> str:

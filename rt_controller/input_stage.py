@@ -86,6 +86,9 @@ class InputStage:
         self.cfg, self.log = cfg, log
         self.state: robot_state_t | None = None  # last valid state
         self.state_tick = -1
+        # Last tick a state of the adopted robot side's stream arrived (accepted or not): while it is
+        # within the stale time the robot side is alive and no other stream is adopted as a restart.
+        self.adopted_heard_tick = -(1 << 62)
         self.state_watch = PublisherWatch(channels.ROBOT_STATE)  # a second G1_STATE publisher, at any time
         # Freshness windows (rt_controller.input_gate): checked before content; only accepted messages advance them.
         self.state_gate = SeqGate("robot state", seq_window=STATE_SEQ_WINDOW, utime_window=None)
@@ -116,9 +119,14 @@ class InputStage:
         evidence of a publisher) and only the freshness gate decides whether it forces a hold. Every
         other decoded ``robot_state_t`` goes through
         :class:`lcm_types.publisher_watch.PublisherWatch`: one that is neither of the adopted robot
-        side's seq stream nor an exact re-send is refused here (a spoofed or second robot side); a
-        restarted one is adopted after three states, and that state is marked as a restart for the
-        freshness gate. While a second publisher is seen no state is used at all (the controller holds).
+        side's seq stream nor an exact re-send of its last state is refused here (a spoofed or second
+        robot side); a restarted one is adopted after three states, and only once no state of the
+        adopted stream arrived for the stale time (``quiet``: any real restart takes longer; a
+        spoofer's burst beside a live robot side never does), and that state is marked as a restart
+        for the freshness gate. A re-send of another stream's state is kept only when quiet (a
+        lockstep bridge's re-sent first state after a restart; the gap re-sync accepts it and adopts
+        its stream). While a second publisher is seen no state is used at
+        all (the controller holds).
         """
         kept: list[tuple[robot_state_t, bool]] = []
         log = self.log
@@ -137,8 +145,11 @@ class InputStage:
             if kind == "non-finite":  # no evidence of a publisher; the freshness gate decides whether it holds
                 kept.append((msg, False))
                 continue
-            seen = self.state_watch.observe(msg.seq, data)
-            if seen.accepted or seen.duplicate:
+            quiet = tick - self.adopted_heard_tick >= self.cfg.stale_ticks
+            seen = self.state_watch.observe(msg.seq, data, quiet=quiet)
+            if seen.of_adopted:
+                self.adopted_heard_tick = tick
+            if seen.accepted or (seen.duplicate and (seen.of_adopted or quiet)):
                 kept.append((msg, seen.adopted_new))
             else:
                 log.state_rx += 1
@@ -177,6 +188,9 @@ class InputStage:
             if verdict.restart and self.state is not None and msg.seq <= self.state.seq:
                 self.robot_restarted = True
                 self.robot_restarts += 1
+            if resync:  # accepted after a stale gap: its stream is the robot side's from now on
+                self.state_watch.adopt(msg.seq)
+                self.adopted_heard_tick = tick
             gate.commit(msg.seq, restart=verdict.restart and self.state is not None)
             self.state, self.state_tick, bad, resync = msg, tick, None, False
         return bad

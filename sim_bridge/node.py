@@ -7,7 +7,11 @@ frame every ``1 / camera_hz`` s of sim time).
 * **lockstep**: the state with seq 0 is published at start; after that, exactly one control
   period is simulated per received ``joint_command_t`` and one state is published. Until the first
   command arrives the seq-0 state is re-sent every ``keepalive_s`` of wall time (same seq) so a
-  late-starting controller can join; nothing advances without commands. Deterministic.
+  late-starting controller can join; nothing advances without commands. Later too, when no
+  command came for ``keepalive_s``, the last state is re-sent byte for byte (the controller takes an
+  exact re-send as a duplicate and ticks on it once its own re-send time passed): a state or a
+  command lost on the bus (a flood overran a socket buffer) cannot stop the lockstep pair for
+  good. Deterministic (replay follows the controller's consumed counts, not the states sent).
 * **real time**: states leave on absolute wall-clock deadlines (50 Hz); overruns are counted, not
   caught up. After publishing state k the node waits (at most ``command_wait_s``) for the command
   that answers it (``state_seq == k``; the state-triggered controller needs about a millisecond),
@@ -87,7 +91,7 @@ class BridgeConfig:
     camera_width: int = 640  # [px]
     camera_height: int = 480  # [px]
     duration_s: float = 0.0  # [s] of sim time to run; 0 = forever
-    keepalive_s: float = 0.5  # [s] wall time between re-sends of the initial state in lockstep
+    keepalive_s: float = 0.5  # [s] lockstep: wall time without a command before the last state is re-sent
     command_wait_s: float = 0.010  # [s] real time: longest wait for the answer to a state before stepping
     spin_s: float = 0.0  # [s] real time: busy-poll the bus this long before each deadline (0: block; the CLI's --rt-spin-us)
     viewer: bool = False
@@ -111,6 +115,7 @@ class _Counters:
     clamped: int = 0  # commands the sanitiser changed
     overruns: int = 0
     states: int = 0
+    state_resends: int = 0  # lockstep: the last state re-sent after keepalive_s without a command
     frames: int = 0
     last_error: str = field(default="")
 
@@ -141,6 +146,7 @@ class SimBridgeNode:
         self.loop: DeadlineLoop | None = None  # the real-time schedule, once running
         self._command_in: JointCommand | None = None  # what read() latched for update()
         self._encoded: tuple[bytes, str] = (b"", "")  # the state update() encoded, for write()
+        self._last_state_bytes = b""  # the state last published (lockstep re-sends it byte for byte)
         if config.viewer:
             from sim_bridge.viewer import open_viewer
 
@@ -207,6 +213,7 @@ class SimBridgeNode:
             state.fault_reason = "; ".join(r for r in (self._sim_fault[1], second) if r)
             data = codec.encode(channels.ROBOT_STATE, state)
         self.lc.publish(channels.ROBOT_STATE, data)
+        self._last_state_bytes = data
         self.counters.states += 1
 
     def _publish_extras(self) -> None:
@@ -290,8 +297,12 @@ class SimBridgeNode:
                 self._publish_extras()
                 last_send = time.monotonic()
                 self._gc.collect()
-            if self._state_seq == 0 and time.monotonic() - last_send > self.config.keepalive_s:
-                self.publish_state()  # same seq 0: nothing has advanced
+            if time.monotonic() - last_send > self.config.keepalive_s:
+                if self._state_seq == 0:
+                    self.publish_state()  # same seq 0: nothing has advanced
+                else:  # the exact bytes: a re-send, never a second stream
+                    self.lc.publish(channels.ROBOT_STATE, self._last_state_bytes)
+                    self.counters.state_resends += 1
                 last_send = time.monotonic()
 
     def run_realtime(self) -> None:

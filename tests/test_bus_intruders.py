@@ -206,7 +206,11 @@ def test_second_state_publisher_does_not_reseed_the_controller_on_a_spoofed_pose
         dev = max(float(np.abs(np.array(c.q_des) - q_real).max()) for c in cmds)
         print(f"second G1_STATE publisher: {len(held)} held statuses, max |q_des - q_real| {dev:.4f} rad while it ran")
         assert dev < 0.1, dev  # never toward the spoofed pose (0.5 rad away)
-        assert bus.wait(lambda: bus.statuses[-1][1].mode == MODE.MODE_IDLE, 30)
+        resumed = bus.wait(lambda: bus.statuses[-1][1].mode == MODE.MODE_IDLE, 30)
+        t_last, last = bus.statuses[-1]
+        assert resumed, (f"not idle 30 s after the intruder stopped: last status {time.monotonic() - t_last:.1f} s ago, "
+                         f"tick {last.tick}, mode {last.mode}, reason {last.fault_reason!r}; "
+                         f"{len(bus.states)} states, {len(bus.commands)} commands heard", ctl.lines[-8:], sim.lines[-8:])
     finally:
         _stop_all(sim, ctl)
         bus.close()

@@ -261,9 +261,60 @@ def test_a_robot_restart_under_a_running_controller_reseeds_without_a_jump(model
     rig.robot = new
     outs = rig.run(RESTART_CONFIRM + 10)
     assert rig.c.robot_restarts == 1
-    after = outs[next(i for i, o in enumerate(outs) if o.status.state_seq == RESTART_CONFIRM - 1 or
-                      (gap and o.status.state_seq == 0)):]
+    first_new = next(i for i, o in enumerate(outs) if o.status.state_seq < 40)  # the old stream ended past 50
+    # Without a gap the new stream is adopted only once the old one was silent for the stale time (a
+    # real restart always is; a second publisher's burst beside a live robot side never is).
+    assert first_new + 1 >= (ControllerConfig().stale_ticks if gap == 0 else 0), first_new  # outs[i]: i + 1 ticks on
+    after = outs[first_new:]
     tracking = [o for o in after if o.command.mode == joint_command_t.MODE_TRACK]
     assert np.abs(q_des(tracking[0]) - new.q).max() <= rig.c.slew_step + 1e-12  # from the new pose
     q = np.array([q_des(o) for o in tracking])
     assert np.abs(np.diff(q, axis=0)).max() <= rig.c.slew_step + 1e-12
+
+
+# --------------------------------------------------------------- a second state publisher's burst
+def _spoof(real, seq: int) -> bytes:
+    from lcm_types import robot_state_t
+    m = robot_state_t.decode(real.encode())
+    m.seq, m.q = seq, [float(v) + 0.5 for v in real.q]  # a pose 0.5 rad away on every joint
+    return m.encode()
+
+
+@pytest.mark.fault_class("second_publisher")
+@pytest.mark.parametrize("where", ["behind", "just_ahead", "far_ahead"])
+@pytest.mark.parametrize("resend", [False, True])
+def test_a_spoofed_state_burst_beside_a_live_robot_side_is_never_used(model: ArmModel, where: str,
+                                                                      resend: bool) -> None:
+    """Three spoofed states before each real one (faster than the robot side, as a burst is): the
+    watch never adopts the spoofer's stream while the robot side's is heard, so no spoofed pose is
+    ever the measured state, nothing counts as a restart, and once the spoofer stops the controller
+    runs on without a re-seed and without a jump. ``resend``: each spoofed state sent twice (an exact
+    re-send is kept only from the robot side's own stream). Before: the burst's third state was
+    adopted as a restart and used (an adopted stream skips the freshness window); a spoofer just
+    ahead of the robot side's seq is still taken for one tick (see the assertion)."""
+    rig = Rig(model)
+    rig.step()
+    rig.step(gains=[gain_set(1)])
+    rig.step(tasks=[task_command(1)])
+    rig.run(30)
+    base = {"behind": 0, "just_ahead": rig.robot.seq + 5, "far_ahead": rig.robot.seq + 10_000}[where]
+    spoofed_ticks = 0
+    for k in range(20):
+        real = rig.state()
+        burst = [_spoof(real, base + 3 * k + j) for j in range(3)]
+        if resend:
+            burst = [b for b in burst for _ in range(2)]
+        out = rig.step(states=[*burst, real.encode()])
+        assert out.command is not None
+        # a tick that ran (not held) on a spoofed measured state (the spoofed pose is 0.5 rad away)
+        spoofed = np.abs(np.asarray(rig.c.inputs.state.q) - np.asarray(real.q)).max() > 0.25
+        spoofed_ticks += bool(spoofed and out.status.mode in (MODE.MODE_RUNNING, MODE.MODE_IDLE))
+    # A spoofed seq a few ahead of the robot side's continues its stream (as after a lost message):
+    # by seq alone it is the robot side's until the streams interleave, one tick later (then held).
+    assert spoofed_ticks <= (1 if where == "just_ahead" else 0), spoofed_ticks
+    assert rig.c.robot_restarts == 0
+    after = rig.run(80)
+    assert after[-1].status.mode in (MODE.MODE_RUNNING, MODE.MODE_IDLE), after[-1].status.fault_reason
+    q = np.array([q_des(o) for o in [rig.outs[-81], *after]])
+    assert np.abs(np.diff(q, axis=0)).max() <= rig.c.slew_step + 1e-12
+    assert rig.c.robot_restarts == 0

@@ -78,3 +78,30 @@ def test_only_finite_in_range_states_count_as_a_publisher():
     assert state_plausibility([*q[:13], float("nan")], dq) == "non-finite"
     assert state_plausibility([*q[:13], 7.0], dq) == "implausible"
     assert state_plausibility(q, [*dq[:13], 1e300]) == "implausible"
+
+
+@pytest.mark.fault_class("second_publisher")
+@pytest.mark.parametrize("start", [0, 10_000])  # a restart-like seq, one far ahead
+def test_a_burst_is_adopted_only_when_the_consumer_says_the_adopted_stream_went_quiet(start):
+    w = PublisherWatch("G1_STATE")
+    assert all(_feed(w, range(500, 600)))
+    burst = [w.observe(s, b"x%d" % s, quiet=False) for s in range(start, start + 60)]  # 60 in a row
+    assert not any(o.accepted or o.adopted_new or o.of_adopted for o in burst)
+    assert w.observe(600, b"real600", quiet=False).accepted  # the robot side's stream is still the one
+    # a real restart: the consumer heard nothing of the adopted stream for its stale time
+    w2 = PublisherWatch("G1_STATE")
+    _feed(w2, range(500, 600))
+    again = [w2.observe(s, b"y%d" % s, quiet=True) for s in range(start, start + 5)]
+    assert [o.accepted for o in again] == [False, False, True, True, True] and again[2].adopted_new
+
+
+def test_the_adopted_stream_is_never_forgotten_and_adopt_makes_a_stream_the_robot_sides():
+    w = PublisherWatch("G1_STATE", max_streams=4)
+    _feed(w, range(100, 110))
+    for k in range(1, 10):  # nine other streams, far apart: more than max_streams
+        w.observe(k * 100_000, b"s%d" % k, quiet=False)
+    assert w.observe(110, b"real110", quiet=False).of_adopted
+    dup = w.observe(900_000, b"s9", quiet=False)  # an exact re-send of another stream's message
+    assert dup.duplicate and not dup.of_adopted
+    assert w.adopt(900_000) and not w.adopt(123)
+    assert w.observe(900_001, b"n", quiet=False).of_adopted
