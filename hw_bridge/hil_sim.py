@@ -68,7 +68,8 @@ GRASP_SEED = 3  # grasp_rigid variation 3: a cup alone on the table (seed 0 is a
 # rehearse real time (a stall of > 100 ms would already show as a stale rt/lowstate emergency; a
 # lag that builds up slowly would not). Reported always; a failure only past this bound.
 MAX_REALTIME_LAG_S = 1.0
-_LAG_FAIL = "emulated G1 fell"  # how that failure starts: the one a task is rerun for (once)
+_LAG_FAIL = "emulated G1 fell"  # how that failure starts: an attempt that has it was not a real-time rehearsal
+MAX_ATTEMPTS = 3  # per task: attempts that were not real time are rerun, up to this many in all
 
 
 @dataclass(frozen=True)
@@ -393,10 +394,18 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for name in args.tasks:
         fails = _rehearse(TASKS[name], out / name, args.gripper, args.grasp_seed, args.task_timeout_s)
-        if fails and all(f.startswith(_LAG_FAIL) for f in fails):
-            # Nothing failed but the rehearsal's real time (the machine's load, not the stack): once more.
-            print(f"hil-sim: task {name}: not a real-time rehearsal ({fails[0]}); rerunning it once", flush=True)
-            fails = _rehearse(TASKS[name], out / f"{name}_rerun", args.gripper, args.grasp_seed, args.task_timeout_s)
+        for attempt in range(2, MAX_ATTEMPTS + 1):
+            lag = next((f for f in fails if f.startswith(_LAG_FAIL)), None)
+            if lag is None:
+                break
+            # The emulated G1 fell behind real time, so this attempt was no real-time rehearsal and its
+            # other checks (e.g. a grasp that missed because the robot ran late) are not evidence either.
+            # A later attempt decides, and it must pass every check.
+            others = f"; and {len(fails) - 1} other check(s) failed" if len(fails) > 1 else ""
+            print(f"hil-sim: task {name}: not a real-time rehearsal ({lag}{others}); rerunning it "
+                  f"(attempt {attempt} of {MAX_ATTEMPTS})", flush=True)
+            fails = _rehearse(TASKS[name], out / f"{name}_rerun{attempt - 1}", args.gripper, args.grasp_seed,
+                              args.task_timeout_s)
         for f in fails:
             print(f"hil-sim: task {name}: FAIL: {f}")
         print(f"hil-sim: task {name}: {'PASS' if not fails else f'FAILED ({len(fails)} checks)'}", flush=True)

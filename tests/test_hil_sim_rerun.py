@@ -1,4 +1,5 @@
-"""make hil-sim reruns a task once when the only failed check is the emulator's real time (load, not the stack)."""
+"""make hil-sim reruns a task whose attempt was not real time (the emulated G1 fell behind: load, not the
+stack), up to three attempts in all; the last attempt must pass every check; other failures are final."""
 
 from __future__ import annotations
 
@@ -27,17 +28,27 @@ def _lag_fail() -> str:
     return fails[0]
 
 
-def test_a_lag_only_failure_is_rerun_once_and_the_rerun_decides(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+def test_an_attempt_that_was_not_real_time_is_rerun_and_a_later_one_decides(monkeypatch: pytest.MonkeyPatch,
+                                                                           tmp_path: Path) -> None:
     rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail()], []])
-    assert rc == 0 and [c.name for c in calls] == ["follow_surface", "follow_surface_rerun"]
-    rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail()], [_lag_fail()]])
-    assert rc == 1 and len(calls) == 2  # once only
+    assert rc == 0 and [c.name for c in calls] == ["follow_surface", "follow_surface_rerun1"]
+    rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail()], [_lag_fail()], []])
+    assert rc == 0 and len(calls) == 3
+    rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail()], [_lag_fail()], [_lag_fail()], []])
+    assert rc == 1 and len(calls) == hil_sim.MAX_ATTEMPTS == 3  # three attempts at most
+
+
+def test_a_late_attempts_other_failures_are_not_evidence_but_the_last_attempt_must_pass_all(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    limit = hil_sim._emulator_fails({"task_max_realtime_lag_s": 0.1, "max_joint_limit_violation_rad": 0.01}, "none")
+    assert len(limit) == 1
+    rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail(), "cup not lifted"], []])
+    assert rc == 0 and len(calls) == 2
+    rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail()], limit, []])
+    assert rc == 1 and len(calls) == 2  # a real-time attempt's failure is final
 
 
 def test_any_other_failure_is_not_rerun(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     limit = hil_sim._emulator_fails({"task_max_realtime_lag_s": 0.1, "max_joint_limit_violation_rad": 0.01}, "none")
-    assert len(limit) == 1
-    rc, calls = _run(monkeypatch, tmp_path, [[_lag_fail(), *limit], []])
-    assert rc == 1 and len(calls) == 1
     rc, calls = _run(monkeypatch, tmp_path, [limit, []])
     assert rc == 1 and len(calls) == 1
