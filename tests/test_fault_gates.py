@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lcm_types import controller_status_t, joint_command_t
+from lcm_types import controller_status_t, joint_command_t, robot_state_t
 from lcm_types.joints import Arm
 from rt_controller.config import ControllerConfig
 from rt_controller.controller import Controller, TickInputs, TickOutput
@@ -274,7 +274,6 @@ def test_a_robot_restart_under_a_running_controller_reseeds_without_a_jump(model
 
 # --------------------------------------------------------------- a second state publisher's burst
 def _spoof(real, seq: int) -> bytes:
-    from lcm_types import robot_state_t
     m = robot_state_t.decode(real.encode())
     m.seq, m.q = seq, [float(v) + 0.5 for v in real.q]  # a pose 0.5 rad away on every joint
     return m.encode()
