@@ -370,8 +370,11 @@ class Controller:
         self.gains.apply_pending()  # a task start is a boundary
         self.force.start_task(self.gains.active)
         self.rot.start(self.gains.active.arms if self.gains.active is not None else {})  # rotational gains + moment tare
-        pos, _ = self.model.fk(np.asarray(self._measured().q, dtype=np.float64))  # measured hand start pose
-        self.runner.start(tick, traj, hand_start=pos, gripper_start=self.joints.gripper_cmd.copy(),
+        # Laid out from where the hands are held (the idle reference: the pose latched at seeding, or the
+        # end / STOP pose of the last task), not from a measurement taken at this tick: a START that
+        # arrives while the arms still move (e.g. the ~3 cm sag and recovery when the hardware bridge's
+        # weight ramp ends) would shift the whole task by that transient.
+        self.runner.start(tick, traj, hand_start=self.runner.x_hold.copy(), gripper_start=self.joints.gripper_cmd.copy(),
                           active=self.gains.active)
         new = self._advance_reference(tick)
         self.compliance.rebase(old.x, old.v, new.x, new.v)

@@ -342,6 +342,28 @@ def test_workspace_box_clips_the_hand_target(model: ArmModel) -> None:
     assert min(o.status.arms[Arm.RIGHT].x[0] for o in outs) >= x0[0] - 0.02 - 2e-3
 
 
+def test_a_task_is_laid_out_from_the_held_pose_not_from_a_transient_measurement(model: ArmModel) -> None:
+    """A START while the arm is away from its hold (the sag and recovery at the end of the hardware
+    bridge's weight ramp: ~3 cm for a few ticks) runs the task from the held pose: anchored on the
+    measurement, every offset of the task would be shifted by the transient (a grasp 3 cm low)."""
+    rig = Rig(model)
+    rig.step()
+    x_hold = np.array(rig.outs[-1].status.arms[Arm.RIGHT].x_ref)
+    rig.step(gains=[gain_set(1, [arm_gains(Arm.RIGHT, (3, 3, 3), (2, 2, 2))], trajectory="follow_surface")])
+    rig.robot.q[7] += 0.08  # right shoulder pitch: the hand ~2.5 cm lower and back (hil-sim measured 3.3 cm)
+    sagged = np.array(model.fk(rig.robot.q)[0][Arm.RIGHT])
+    assert np.linalg.norm(sagged - x_hold) > 0.02
+    out = rig.step(tasks=[task_command(1, "follow_surface")])
+    assert out.status.task == "follow_surface"
+    np.testing.assert_allclose(out.status.arms[Arm.RIGHT].x_ref, x_hold, atol=1e-9)
+    np.testing.assert_allclose(out.status.arms[Arm.RIGHT].x, sagged, atol=1e-9)
+    first = TRAJECTORIES["follow_surface"].segments[0]
+    n = round(first.duration / rig.c.cfg.dt_nominal)
+    outs = rig.run(n)
+    end = next(o for o in outs if o.status.segment != first.name)  # the first tick of the next segment
+    np.testing.assert_allclose(end.status.arms[Arm.RIGHT].x_ref, x_hold + np.array(first.offset[Arm.RIGHT]), atol=2e-3)
+
+
 def test_stop_ends_the_task_without_a_jump(model: ArmModel) -> None:
     rig = Rig(model)
     rig.step()
