@@ -373,7 +373,9 @@ class Controller:
         # Laid out from where the hands are held (the idle reference: the pose latched at seeding, or the
         # end / STOP pose of the last task), not from a measurement taken at this tick: a START that
         # arrives while the arms still move (e.g. the ~3 cm sag and recovery when the hardware bridge's
-        # weight ramp ends) would shift the whole task by that transient.
+        # weight ramp ends) would shift the whole task by that transient. The reference is then
+        # continuous at START and the rebase below changes nothing; it stays the one reference-switch
+        # path (STOP uses it too).
         self.runner.start(tick, traj, hand_start=self.runner.x_hold.copy(), gripper_start=self.joints.gripper_cmd.copy(),
                           active=self.gains.active)
         new = self._advance_reference(tick)

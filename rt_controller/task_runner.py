@@ -184,7 +184,7 @@ class TaskRunner:
 
     def start(self, tick: int, traj: TaskTrajectory, *, hand_start: np.ndarray, gripper_start: np.ndarray,
               active: GainSet | None) -> None:
-        """Lay ``traj`` out from ``hand_start`` ((2, 3) [m]: the held hand poses); latch the gripper settings of ``active``."""
+        """Lay ``traj`` out from ``hand_start`` ((2, 3) [m], the held hand poses); latch ``active``'s gripper settings."""
         cfg = self.cfg
         if active is not None:
             for arm in Arm:

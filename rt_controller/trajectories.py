@@ -3,8 +3,8 @@
 Each task of the paper is a list of :class:`Segment` (approach, contact, action, retreat, ...).
 Waypoints are offsets [m] in world axes (x forward, y left, z up) from the hand position held
 when the task starts (the controller's idle reference: latched from the measured pose at seeding,
-or the end / STOP pose of the last task), so a task runs from wherever the hands rest. Between consecutive waypoints the
-reference follows a minimum-jerk profile (zero velocity and acceleration at both ends), so every
+or the end / STOP pose of the last task), so a task runs from wherever the hands rest. Between
+consecutive waypoints the reference follows a minimum-jerk profile (zero velocity and acceleration at both ends), so every
 segment end is a rest point: these ends are the **task boundaries** at which a pending gain set
 may be applied. Grasp phases set the gripper to the gain set's "open" / "close" target, also along
 a minimum-jerk profile. :data:`TRAJECTORIES` is keyed on the catalogue's

@@ -70,7 +70,8 @@ NOMINAL_ARM_Q: Final = {
 # camera sees different arm poses) but is then corrected so that each TCP starts at its nominal
 # position (:func:`_keep_tcp_positions`): the task trajectories are offsets from the held hand pose
 # (latched from the measured one), so a raw joint jitter would move every contact and grasp height by
-# up to +-3 cm, far more than the tasks (egg grasp: +-3 mm) absorb. The hand orientation still varies by a few degrees.
+# up to +-3 cm, far more than the tasks (egg grasp: +-3 mm) absorb. The hand orientation still
+# varies by a few degrees.
 _ARM_Q_JITTER: Final = np.array([0.04, 0.04, 0.05, 0.04, 0.05, 0.05, 0.05])
 _CAMERA_POS_JITTER: Final = 0.01  # [m] uniform +- per axis
 _CAMERA_ANGLE_JITTER: Final = 0.05  # [rad] uniform +- on pitch and yaw
