@@ -8,15 +8,16 @@ loops compiled by numba (LLVM), ahead of the loop:
 
 * **eager signatures**: each kernel is compiled when this module is imported (from numba's on-disk
   cache, ``cache=True``, after the first time; ``make setup`` fills it), never on a tick;
-* **no fast-math** (IEEE arithmetic, no reassociation, no FMA contraction), no threads, no
-  allocation inside the loops but the outputs, and no Python objects: a kernel's result is a
-  deterministic function of its inputs, so a log replay stays bit-identical;
+* **no fast-math flags** (IEEE arithmetic in the order written), no threads, small scratch arrays
+  and no Python objects: a kernel's result is a deterministic function of its inputs, so a log
+  replay stays bit-identical;
 * the linear systems are symmetric positive definite by construction (J Jᵀ + λ I, λ > 0) and are
   solved by Cholesky; a non-finite input gives non-finite outputs (never an exception), which the
   controller's finiteness checks turn into a hold, as before.
 
 The numpy formulations these replace stay in the tests as the reference
-(``tests/test_controller_kernels.py``: same results to ~1e-12 on random and limit cases).
+(``tests/test_controller_kernels.py``: the same results within 1e-9 on random, limit and
+undone-step cases; ~1e-15 apart where measured).
 """
 
 from __future__ import annotations
