@@ -38,9 +38,10 @@ def _spawn(*args: str, **kw) -> subprocess.Popen:
                             text=True, start_new_session=True, **kw)
 
 
-def _udp_drops(pid: int) -> int:
+def _udp_drops(pid: int) -> int | None:
     """Datagrams the kernel dropped at the UDP sockets of process ``pid`` (receive buffer full), from
-    /proc/net/udp's ``drops`` column: tells a flood that overran a process's socket from a late sender."""
+    /proc/net/udp's ``drops`` column: tells a flood that overran a process's socket from a late sender.
+    ``None`` when none of its sockets could be found (the figure is then unknown, not zero)."""
     inodes = set()
     with contextlib.suppress(OSError):
         for fd in os.listdir(f"/proc/{pid}/fd"):
@@ -48,14 +49,14 @@ def _udp_drops(pid: int) -> int:
                 link = os.readlink(f"/proc/{pid}/fd/{fd}")
                 if link.startswith("socket:["):
                     inodes.add(link[8:-1])
-    drops = 0
+    drops, found = 0, False
     for table in ("/proc/net/udp", "/proc/net/udp6"):
         with contextlib.suppress(OSError), open(table) as f:
             for line in f.read().splitlines()[1:]:
                 cols = line.split()
                 if len(cols) >= 13 and cols[9] in inodes:
-                    drops += int(cols[12])
-    return drops
+                    drops, found = drops + int(cols[12]), True
+    return drops if found else None
 
 
 def _end(*procs: subprocess.Popen) -> list[tuple[int | None, str]]:
