@@ -53,7 +53,7 @@ from hw_bridge.single_writer import StartupObservations
 from hw_bridge.state_mapping import arm_reading, lowstate_crc_ok
 from hw_bridge.weight_ramp import BringUpState
 from lcm_types import channels, robot_state_t
-from lcm_types.bus import open_lcm
+from lcm_types.bus import open_lcm, subscribe_input
 from lcm_types.codec import decode, encode
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
@@ -175,7 +175,7 @@ class HwBridgeNode:
         self.state_watch = PublisherWatch(channels.ROBOT_STATE)
         self._pending: JointCommand | None = None
         for channel, handler in ((channels.JOINT_COMMAND, self._on_command), (channels.ROBOT_STATE, self._on_state)):
-            self._resources.callback(self.lc.unsubscribe, self.lc.subscribe(channel, handler))
+            self._resources.callback(self.lc.unsubscribe, subscribe_input(self.lc, channel, handler))
         self.dds = DdsLink(opts.domain_id, opts.network_interface)
         self.reader = self.dds.lowstate_reader(depth=4)
         self.grippers = _open_grippers(opts, self.dds)

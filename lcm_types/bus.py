@@ -21,13 +21,15 @@ import os
 import re
 import shutil
 import subprocess
+from collections.abc import Callable
 from urllib.parse import urlparse
 
 import lcm
 
 from lcm_types.errors import LcmBusError
 
-__all__ = ["DEFAULT_URL", "FIX_HINT", "bus_url", "ensure_loopback_multicast_route", "multicast_route_device", "open_lcm"]
+__all__ = ["DEFAULT_URL", "FIX_HINT", "INPUT_QUEUE_CAPACITY", "bus_url", "ensure_loopback_multicast_route",
+           "multicast_route_device", "open_lcm", "subscribe_input"]
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 FIX_HINT = (
@@ -37,6 +39,26 @@ FIX_HINT = (
     "(`make setup` does this when run as root.) On a robot/ground-station LAN, route 224.0.0.0/4 to the "
     "LAN interface instead, use a ttl=1 URL in LCM_DEFAULT_URL, and set HVLM_LCM_ROUTE=skip."
 )
+
+
+# [messages] What a real-time node's input subscription holds while the node's thread is busy (a tick,
+# a collection, a stalled vCPU). LCM's own default is 30 per subscription, and its receive thread drops
+# whatever arrives beyond that *without a trace* (the kernel counts no drop): 3 ms of a 10 kHz flood on
+# the channel, after which a real state, gain set or STOP between the garbage is lost. 200 holds a
+# period (20 ms) of a 10 kHz flood on each input. It is also the bound on how late a queued input can
+# be handled when a flood outruns the node: a deeper queue turns lost states into old ones (with 1000,
+# states reached an overloaded controller 0.4 s late on the slower host; with 200, < 0.1 s, and the
+# controller's stale hold covers the rest).
+INPUT_QUEUE_CAPACITY = 200
+
+
+def subscribe_input(lc: lcm.LCM, channel: str, handler: Callable[[str, bytes], None],
+                    capacity: int = INPUT_QUEUE_CAPACITY) -> lcm.LCMSubscription:
+    """``lc.subscribe(channel, handler)`` with room for ``capacity`` queued messages (see
+    :data:`INPUT_QUEUE_CAPACITY`): the subscription of a node's input stream."""
+    sub = lc.subscribe(channel, handler)
+    sub.set_queue_capacity(capacity)
+    return sub
 
 
 def bus_url(url: str | None = None) -> str:

@@ -32,6 +32,11 @@ def fingerprint(msg_type: type) -> bytes:
 
 _BY_FINGERPRINT: dict[bytes, type] = {fingerprint(t): t for t in _ALL_TYPES}
 
+# [bytes] The shortest valid encoding of each type: a default instance's (empty strings, zero-length
+# variable arrays, every fixed field). A shorter payload is refused before any decoding, so garbage
+# that carries a type's fingerprint costs a length check, not a failed decode (a flood's case).
+_MIN_SIZE: dict[type, int] = {t: len(t().encode()) for t in _ALL_TYPES}
+
 
 def type_for_fingerprint(data: bytes) -> type | None:
     """The contract type whose fingerprint starts ``data``, or ``None`` if it is none of ours."""
@@ -90,6 +95,9 @@ def decode(channel: str, data: bytes) -> object:
         actual = type_for_fingerprint(data)
         what = f"a {actual.__name__}" if actual is not None else f"an unknown type (fingerprint {bytes(data[:8]).hex()})"
         raise ContractError(f"{channel}: fingerprint mismatch: expected {expected.__name__}, got {what}")
+    if len(data) < _MIN_SIZE[expected]:
+        raise ContractError(f"{channel}: corrupt {expected.__name__}: {len(data)} bytes, shorter than its "
+                            f"shortest encoding ({_MIN_SIZE[expected]} bytes)")
     try:
         decoded: object = _decode_robot_state(data) if expected is robot_state_t else None
         if decoded is None:

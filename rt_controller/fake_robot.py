@@ -72,7 +72,7 @@ class FakeRobot:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the fake robot on the LCM bus until ``--ticks`` states were sent (0 = forever)."""
-    from lcm_types.bus import open_lcm
+    from lcm_types.bus import open_lcm, subscribe_input
 
     parser = argparse.ArgumentParser(prog="python -m rt_controller.fake_robot", description=__doc__)
     parser.add_argument("--lockstep", action="store_true", help="publish one state per received command")
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         with contextlib.suppress(ContractError):  # a wrong message on the command channel is ignored here
             got.append(decode(channels.JOINT_COMMAND, data))
 
-    lc.subscribe(channels.JOINT_COMMAND, on_command)
+    subscribe_input(lc, channels.JOINT_COMMAND, on_command)
     stop = StopFlag()  # Ctrl-C / SIGTERM: leave the loop, exit 0 (no traceback)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

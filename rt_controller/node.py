@@ -48,6 +48,7 @@ import lcm
 
 from g1_description.robot import CONTROL_RATE_HZ
 from lcm_types import channels, controller_status_t, robot_state_t
+from lcm_types.bus import subscribe_input
 from lcm_types.codec import decode, encode, type_for_fingerprint
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
@@ -163,9 +164,10 @@ class ControllerNode:
         self.stats_ignored_triggers = 0
         self.stop_event = StopFlag()  # set by the signal handlers: no lock
         self.run_id = secrets.randbits(62)
-        lc.subscribe(channels.ROBOT_STATE, self._on_state)
-        lc.subscribe(channels.GAIN_SET, lambda _c, data: self._gains.append(bytes(data)))
-        lc.subscribe(channels.TASK_COMMAND, lambda _c, data: self._tasks.append(bytes(data)))
+        # Room for a flood's backlog while a tick runs: LCM would otherwise drop real inputs beside garbage.
+        subscribe_input(lc, channels.ROBOT_STATE, self._on_state)
+        subscribe_input(lc, channels.GAIN_SET, lambda _c, data: self._gains.append(bytes(data)))
+        subscribe_input(lc, channels.TASK_COMMAND, lambda _c, data: self._tasks.append(bytes(data)))
 
     def _on_state(self, _channel: str, data: bytes) -> None:
         data = bytes(data)
@@ -173,8 +175,8 @@ class ControllerNode:
         if type_for_fingerprint(data) is not robot_state_t:
             return
         try:
-            seq = int(robot_state_t.decode(data).seq)
-        except Exception:
+            seq = int(decode(channels.ROBOT_STATE, data).seq)
+        except ContractError:
             self.stats_ignored_triggers += 1
             return
         if seq > self._trigger_seq:

@@ -64,7 +64,7 @@ from g1_description.command_checks import (
 from g1_description.joint_command import JointCommand
 from g1_description.robot import CONTROL_PERIOD_S
 from lcm_types import channels, codec
-from lcm_types.bus import open_lcm
+from lcm_types.bus import open_lcm, subscribe_input
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import PublisherWatch, state_plausibility
@@ -135,7 +135,7 @@ class SimBridgeNode:
         self._limits = arm_limits_from_model()
         self._grippers = GripperLimits(q_max=GRIPPER_Q_MAX, effort_max=GRIPPER_EFFORT_MAX)
         self._q_applied = np.array(self.sim.command.q_des)  # [rad] slew reference: the start-pose hold at first
-        self._sub: lcm.LCMSubscription | None = self.lc.subscribe(channels.JOINT_COMMAND, self._on_command)
+        self._sub: lcm.LCMSubscription | None = subscribe_input(self.lc, channels.JOINT_COMMAND, self._on_command)
         self._state_seq = 0
         self._answered_seq = -1  # newest state seq a received command answers (its state_seq)
         self._camera = HeadCamera(self.sim.model, config.camera_width, config.camera_height) if config.camera_hz > 0 else None

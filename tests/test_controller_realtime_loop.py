@@ -17,13 +17,14 @@ from pathlib import Path
 
 import pytest
 
-from lcm_types import channels, controller_status_t, joint_command_t
+from lcm_types import channels, controller_status_t, joint_command_t, robot_state_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from rt_controller.controller import Controller, TickInputs
 from rt_controller.fake_robot import FakeRobot
 from rt_controller.node import CacheWarmer, ControllerNode
+from rt_controller.testing import arm_gains, gain_set
 
 pytestmark = [pytest.mark.lcm_bus]
 MODE = controller_status_t
@@ -102,6 +103,43 @@ def test_watchdog_ticks_without_states_into_the_stale_hold_and_recovers(running_
     peer.pump_until(lambda: any(s.mode == MODE.MODE_IDLE and s.tick > held.tick for s in peer.statuses))
     ticks = [s.tick for s in peer.statuses if s.tick >= 0]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # one status per tick, consecutive
+
+
+def test_inputs_that_arrive_behind_garbage_while_a_tick_runs_are_not_lost(running_node) -> None:
+    # A long tick (here: held 0.2 s) while garbage arrives at 10 kHz on every input: LCM queues at
+    # most 30 messages per subscription unless told otherwise and drops the rest without a trace (no
+    # kernel drop counted), real ones included. The node's subscriptions hold a flood's backlog.
+    node, peer = running_node
+    robot = FakeRobot()
+    for _ in range(3):
+        state = robot.state()
+        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
+        peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
+        time.sleep(0.02)
+    step, held, release = node.controller.step, threading.Event(), threading.Event()
+
+    def slow_step(tick, inputs):
+        held.set()
+        release.wait(5.0)
+        return step(tick, inputs)
+
+    node.controller.step = slow_step  # type: ignore[method-assign]
+    peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, robot.state()))
+    assert held.wait(5.0)
+    node.controller.step = step  # type: ignore[method-assign]  # the next ticks run at full speed
+    junk = robot_state_t._get_packed_fingerprint() + bytes(64)  # the state's fingerprint, then too short
+    last = robot.state()
+    for channel in (channels.GAIN_SET, channels.TASK_COMMAND, channels.ROBOT_STATE):
+        for _ in range(150):
+            peer.lc.publish(channel, junk)
+    peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, last))  # behind 150 garbage states
+    seq = int(time.time() * 1e6)
+    peer.lc.publish(channels.GAIN_SET, encode(channels.GAIN_SET, gain_set(seq, [arm_gains(1)], utime=seq)))
+    time.sleep(0.2)  # all of it arrives while the tick is held
+    release.set()
+    peer.pump_until(lambda: any(c.state_seq == last.seq for c in peer.commands))  # the state behind the garbage
+    peer.pump_until(lambda: any(s.active_gain_seq == seq for s in peer.statuses))  # and the gain set
+    assert max(s.rejected_count for s in peer.statuses) >= 450
 
 
 def test_the_cache_warmer_changes_nothing_the_controller_computes() -> None:

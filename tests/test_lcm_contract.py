@@ -90,6 +90,16 @@ def test_foreign_or_truncated_bytes_are_contract_errors() -> None:
         decode("NOT_A_CHANNEL", good)
 
 
+def test_a_payload_shorter_than_its_types_shortest_encoding_is_refused_before_decoding() -> None:
+    # A flood of a type's fingerprint + random bytes costs a length check, not a failed decode.
+    for channel, msg_type in channels.CHANNEL_TYPES.items():
+        shortest = msg_type().encode()  # empty strings and variable arrays: nothing valid is shorter
+        assert isinstance(decode(channel, shortest), msg_type)
+        for cut in (8, 9, len(shortest) // 2, len(shortest) - 1):
+            with pytest.raises(ContractError, match=f"corrupt {msg_type.__name__}: {cut} bytes, shorter than"):
+                decode(channel, shortest[:cut])
+
+
 def test_the_fast_state_decoder_gives_the_generated_decoders_values() -> None:
     rng = np.random.default_rng(7)
     for reason in ("", "x", "motor 3 overheated \u00e9", "a" * 300):
