@@ -40,6 +40,8 @@ most to about F_max). Exceeding the limit for ``force_hold_s`` without a break h
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["LIMIT_RELEASE_FRACTION", "deadband", "force_limit_step", "model_input"]
@@ -55,11 +57,15 @@ def deadband(F: np.ndarray, band: float) -> np.ndarray:
         band: [N] >= 0.
 
     Returns:
-        [N] shape (n, 3).
+        [N] shape (n, 3), a new array.
     """
-    norm = np.linalg.norm(F, axis=-1, keepdims=True)
-    scale = np.where(norm > band, 1.0 - band / np.maximum(norm, 1e-300), 0.0)
-    return F * scale
+    # Per row on Python floats: n is 2 (one row per hand), where numpy's per-call cost is the cost.
+    out = np.empty(np.shape(F))
+    for i, (x, y, z) in enumerate(np.asarray(F, dtype=np.float64).tolist()):
+        norm = math.sqrt(x * x + y * y + z * z)
+        k = 1.0 - band / max(norm, 1e-300) if norm > band else 0.0  # a NaN force stays NaN (F × 0)
+        out[i] = (x * k, y * k, z * k)
+    return out
 
 
 def model_input(a_ref: np.ndarray, F: np.ndarray, M: np.ndarray, scale: float, ref_weight: float = 0.0) -> np.ndarray:
@@ -95,13 +101,19 @@ def force_limit_step(offset: np.ndarray, F: np.ndarray, F_max: np.ndarray, *, st
     Returns:
         (new offset (n, 3), limited (n,) bool: |F| > F_max this tick).
     """
-    norm = np.linalg.norm(F, axis=-1)
-    limited = norm > F_max
-    out = offset.copy()
-    for i in range(len(F)):
-        if limited[i]:
-            out[i] = offset[i] + step * F[i] / norm[i]
-        elif norm[i] < LIMIT_RELEASE_FRACTION * F_max[i]:
-            size = float(np.linalg.norm(offset[i]))
-            out[i] = offset[i] * (max(0.0, size - step) / size) if size > 0.0 else offset[i]
+    out = np.array(offset, dtype=np.float64)
+    limited = np.zeros(len(F), dtype=bool)
+    release = LIMIT_RELEASE_FRACTION
+    for i, ((fx, fy, fz), f_max) in enumerate(zip(np.asarray(F, dtype=np.float64).tolist(),
+                                                  np.asarray(F_max, dtype=np.float64).tolist(), strict=True)):
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > f_max:
+            limited[i] = True
+            k = step / norm
+            out[i] += (fx * k, fy * k, fz * k)
+        elif norm < release * f_max:
+            ox, oy, oz = out[i].tolist()
+            size = math.sqrt(ox * ox + oy * oy + oz * oz)
+            if size > 0.0:
+                out[i] *= max(0.0, size - step) / size
     return out, limited

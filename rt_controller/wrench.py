@@ -38,8 +38,9 @@ environment applies on the hand and what it holds, at the TCP, world frame). Two
    [m²] (a regulariser for near-singular arm poses). Without a band this is F = (J Jᵀ + λ I)⁻¹ J r.
    With it, a convex problem solved by a fixed number (``band_iterations``) of alternating exact
    minimisations (F given f: the DLS solve; f given F: clip(r − Jᵀ F, ±b)), which decrease the cost
-   monotonically; deterministic. In free space the residual is mostly inside the band and F is 0;
-   in contact the estimate is short of the truth by at most what the band can hold.
+   monotonically; deterministic (compiled: :func:`rt_controller.kernels.dead_band_forces`). In
+   free space the residual is mostly inside the band and F is 0; in contact the estimate is short
+   of the truth by at most what the band can hold.
 
 What remains unmodelled, by design (the same as on the robot): friction beyond the model, the
 noise beyond the band, model errors. The held object's weight is *part* of F_ext
@@ -55,9 +56,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
+from g1_description.robot import NUM_ARM_JOINTS
 from rt_controller.errors import ConfigError
-from rt_controller.linalg import solve as _solve
+from rt_controller.kernels import dead_band_forces, observer_step
 from rt_controller.model import ArmModel
 
 __all__ = ["ObserverState", "WrenchEstimate", "WrenchEstimator", "dls_force"]
@@ -133,20 +134,19 @@ class WrenchEstimator:
             raise ConfigError(f"wrench estimator: need tau_s >= dt > 0, got tau_s={tau_s!r}, dt={dt!r}")
         if not damping > 0.0:
             raise ConfigError(f"wrench estimator: damping must be > 0, got {damping!r}")
-        self.model, self.dt, self.tau_s, self.damping = model, dt, tau_s, damping
+        self.model, self.dt, self.tau_s, self.damping = model, float(dt), float(tau_s), float(damping)
         if not (friction_nm >= 0.0 and friction_v_s > 0.0 and band_nm >= 0.0 and band_stick >= 0.0
                 and band_iterations >= 1):
             raise ConfigError(f"wrench estimator: need friction_nm, band_nm, band_stick >= 0, friction_v_s > 0 and "
                               f"band_iterations >= 1, got {friction_nm!r}, {band_nm!r}, {band_stick!r}, "
                               f"{friction_v_s!r}, {band_iterations!r}")
         self.k_o = 1.0 / tau_s
-        self.friction_nm, self.friction_v_s = friction_nm, friction_v_s
-        self.band_nm, self.band_stick, self.band_iterations = band_nm, band_stick, int(band_iterations)
+        self.friction_nm, self.friction_v_s = float(friction_nm), float(friction_v_s)
+        self.band_nm, self.band_stick, self.band_iterations = float(band_nm), float(band_stick), int(band_iterations)
         self._pin = model.model
         self._data = self._pin.createData()
         self._perm = model._perm  # contract -> model index map
         self._zero = np.zeros(NUM_ARM_JOINTS)
-        self._damp = damping * np.eye(3)
 
     def _terms(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(p = M q̇, β = Cᵀ q̇ − g), contract order, shape (14,) each."""
@@ -177,12 +177,10 @@ class WrenchEstimator:
             The new state and the estimate at this measurement.
         """
         p, beta = self._terms(q, dq)
-        integral = state.integral + (tau_est + state.beta + state.r) * self.dt
-        r = self.k_o * (p - integral)
-        slide = np.tanh(dq / self.friction_v_s)
-        tau_ext = r + self.friction_nm * slide if self.friction_nm > 0.0 else r
-        band = self.band_nm + self.band_stick * self.friction_nm * (1.0 - np.abs(slide))
-        F = self.hand_forces(tau_ext, jac, band)
+        integral, r, tau_ext, F = observer_step(
+            p, state.integral, state.beta, state.r, np.asarray(tau_est, dtype=np.float64), np.asarray(dq, dtype=np.float64),
+            jac, self.dt, self.k_o, self.friction_nm, self.friction_v_s, self.band_nm, self.band_stick, self.damping,
+            self.band_iterations)
         return ObserverState(integral, r, beta), WrenchEstimate(F, r, tau_ext)
 
     def hand_forces(self, tau_ext: np.ndarray, jac: np.ndarray, band: np.ndarray | float) -> np.ndarray:
@@ -196,24 +194,7 @@ class WrenchEstimator:
         Returns:
             [N] shape (2, 3).
         """
-        J = jac[:, :3, :]  # (2, 3, 7)
-        Jt = J.transpose(0, 2, 1)
-        G = _solve(J @ Jt + self._damp, J)  # (2, 3, 7): F = G (τ − f)
-        rr = tau_ext.reshape(2, JOINTS_PER_ARM, 1)
-        b = np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,)).reshape(2, JOINTS_PER_ARM, 1)
-        if not np.any(b > 0.0):
-            return (G @ rr)[..., 0]
-        # f given F is clip(τ − Jᵀ G (τ − f)) = clip(c + P f) with P = Jᵀ G, c = τ − P τ. A fixed number of
-        # iterations, in place (an iterate that repeats exactly would repeat ever after, so no early-exit
-        # test is needed for the same result; the test cost as much as the iteration).
-        P = Jt @ G  # (2, 7, 7)
-        c = rr - P @ rr
-        nb = -b
-        f = np.zeros_like(rr)
-        t = np.empty_like(rr)
-        for _ in range(self.band_iterations):
-            np.matmul(P, f, out=t)
-            np.add(c, t, out=t)
-            np.maximum(t, nb, out=t)
-            np.minimum(t, b, out=f)
-        return (G @ (rr - f))[..., 0]
+        b = band if isinstance(band, np.ndarray) and band.shape == (NUM_ARM_JOINTS,) and band.dtype == np.float64 \
+            else np.broadcast_to(np.asarray(band, dtype=np.float64), (NUM_ARM_JOINTS,))
+        return dead_band_forces(jac, np.asarray(tau_ext, dtype=np.float64), b, self.damping,  # type: ignore[no-any-return]
+                                self.band_iterations)

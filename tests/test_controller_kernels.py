@@ -1,0 +1,145 @@
+"""The compiled kernels of the tick (rt_controller.kernels) against the numpy formulations they
+replaced (tests/helpers/numpy_reference.py): the rotation log, the dead-banded force solve and the
+IK step, on the real G1 model, including the rare paths (joint limits, undone steps)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from rt_controller.fake_robot import READY_Q
+from rt_controller.ik import DlsIk
+from rt_controller.kernels import dead_band_forces, log3, observer_step
+from rt_controller.model import ArmModel
+from rt_controller.safety import joint_target_bounds
+from tests.helpers.numpy_reference import NumpyDlsIk, numpy_hand_forces, numpy_observer_update
+
+
+@pytest.fixture(scope="module")
+def model() -> ArmModel:
+    return ArmModel()
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    return np.asarray(pin.exp3(axis / np.linalg.norm(axis) * angle))
+
+
+def _log3(R: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    log3(R, out)
+    return out
+
+
+def test_log3_matches_pinocchio_at_every_angle() -> None:
+    rng = np.random.default_rng(3)
+    angles = np.concatenate([rng.uniform(0.0, math.pi - 1e-2, 300), [0.0, 1e-12, 1e-8, 1e-5, 9.9e-5, 1e-4, 1.1e-4, 1e-3]])
+    for angle in angles:
+        R = _rotation(rng.normal(size=3), float(angle))
+        np.testing.assert_allclose(_log3(R), pin.log3(R), rtol=0, atol=1e-9)  # pinocchio: acos, less exact near π
+
+
+def test_log3_near_pi_is_a_logarithm_of_the_rotation() -> None:
+    """Near π the axis comes from the symmetric part; the result must be a rotation vector of R
+    (±axis at exactly π both are), with the right angle and, below π, the same as pinocchio's."""
+    rng = np.random.default_rng(4)
+    for angle in [math.pi - 1e-2, math.pi - 1e-3, math.pi - 1e-6, math.pi - 1e-9, math.pi]:
+        for _ in range(50):
+            R = _rotation(rng.normal(size=3), angle)
+            w = _log3(R)
+            assert np.linalg.norm(w) == pytest.approx(angle, abs=1e-9)
+            np.testing.assert_allclose(pin.exp3(w), R, atol=1e-9)
+            if angle < math.pi - 1e-4:
+                np.testing.assert_allclose(w, pin.log3(R), atol=1e-6)
+    for axis in np.eye(3):  # axis-aligned half turns
+        R = _rotation(axis, math.pi)
+        np.testing.assert_allclose(pin.exp3(_log3(R)), R, atol=1e-12)
+
+
+def _arm_jacobians(model: ArmModel, rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    out = []
+    for _ in range(n):
+        q = np.clip(READY_Q + rng.normal(scale=0.4, size=14), model.q_lower, model.q_upper)
+        out.append((q, np.array(model.jacobians(q)[2])))
+    return out
+
+
+def test_dead_band_forces_match_the_numpy_formulation(model: ArmModel) -> None:
+    rng = np.random.default_rng(5)
+    for _q, jac in _arm_jacobians(model, rng, 60):
+        tau = rng.normal(scale=2.0, size=14)
+        for band in (np.zeros(14), np.full(14, 0.3), rng.uniform(0.0, 1.5, 14),
+                     np.concatenate([np.zeros(7), np.full(7, 0.5)])):
+            for damping, iterations in ((1e-3, 10), (1e-1, 1), (1e-3, 3)):
+                got = dead_band_forces(jac, tau, band, damping, iterations)
+                want = numpy_hand_forces(tau, jac, band, damping, iterations)
+                np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+    # Non-finite in, non-finite out (no exception): the controller's checks hold on it.
+    _q, jac = _arm_jacobians(model, rng, 1)[0]
+    tau = np.full(14, np.nan)
+    assert not np.isfinite(dead_band_forces(jac, tau, np.full(14, 0.3), 1e-3, 10)).any()
+
+
+def test_observer_step_matches_the_numpy_formulation(model: ArmModel) -> None:
+    rng = np.random.default_rng(7)
+    for _q, jac in _arm_jacobians(model, rng, 40):
+        p, integral, beta, r, tau = (rng.normal(scale=2.0, size=14) for _ in range(5))
+        dq = rng.normal(scale=0.05, size=14)  # across the friction's velocity scale
+        for friction_nm, band_nm, band_stick in ((0.6, 0.3, 0.6), (0.0, 0.3, 0.0), (0.0, 0.0, 0.0)):
+            got = observer_step(p, integral, beta, r, tau, dq, jac, 0.02, 25.0, friction_nm, 0.02, band_nm, band_stick,
+                                1e-3, 10)
+            want = numpy_observer_update(p, (integral, beta, r), tau, dq, jac, dt=0.02, k_o=25.0, friction_nm=friction_nm,
+                                         friction_v_s=0.02, band_nm=band_nm, band_stick=band_stick, damping=1e-3,
+                                         iterations=10)
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-9)
+
+
+def _iks(model: ArmModel, iterations: int, posture_gain: float) -> tuple[DlsIk, NumpyDlsIk]:
+    lo, hi = joint_target_bounds(model.q_lower, model.q_upper, 0.05)
+    return (DlsIk(model, lo, hi, damping=0.02, rot_weight=0.3, iterations=iterations, posture_gain=posture_gain),
+            NumpyDlsIk(model, lo, hi, damping=0.02, rot_weight=0.3, iterations=iterations, posture_gain=posture_gain))
+
+
+@pytest.mark.parametrize(("iterations", "posture_gain"), [(1, 0.1), (3, 0.1), (6, 0.0)])
+def test_ik_matches_the_numpy_formulation(model: ArmModel, iterations: int, posture_gain: float) -> None:
+    """Reachable, far (unreachable, steps clipped and undone) and at-limit cases: the same targets,
+    residuals and verdict as the numpy step, and the case set takes both rare paths."""
+    ik, ref = _iks(model, iterations, posture_gain)
+    rng = np.random.default_rng(6 + iterations)
+    lo, hi = ik.lower, ik.upper
+    for case in range(150):
+        kind = case % 3
+        q = np.clip(READY_Q + rng.normal(scale=0.3, size=14), lo, hi)
+        if kind == 2:  # some joints on (or beyond) a limit
+            pick = rng.random(14) < 0.3
+            q = np.where(pick, np.where(rng.random(14) < 0.5, lo - 0.01, hi + 0.01), q)
+        pos, rot = model.fk(np.clip(q, lo, hi))
+        reach = 0.04 if kind != 1 else 0.8
+        x_t = pos + rng.normal(scale=reach, size=(2, 3))
+        R_t = np.array([_rotation(rng.normal(size=3), rng.uniform(0.0, 0.4 if kind != 1 else 2.5)) @ rot[a]
+                        for a in range(2)])
+        rest = np.clip(READY_Q + rng.normal(scale=0.2, size=14), lo, hi)
+        got, want = ik.solve(q, x_t, R_t, q_rest=rest), ref.solve(q, x_t, R_t, q_rest=rest)
+        assert got.ok == want.ok
+        np.testing.assert_allclose(got.q, want.q, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got.pos_residual, want.pos_residual, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got.rot_residual, want.rot_residual, rtol=0, atol=1e-9)
+    assert ref.limit_passes > 0
+    if iterations > 1:
+        assert ref.worse_steps > 0
+
+
+def test_ik_without_orientation_weight_and_with_non_finite_targets(model: ArmModel) -> None:
+    lo, hi = joint_target_bounds(model.q_lower, model.q_upper, 0.05)
+    ik = DlsIk(model, lo, hi, damping=0.02, rot_weight=0.0, iterations=2)
+    ref = NumpyDlsIk(model, lo, hi, damping=0.02, rot_weight=0.0, iterations=2)
+    pos, rot = model.fk(READY_Q)
+    R_t = np.array([_rotation(np.array([0.0, 0.0, 1.0]), 0.3) @ rot[a] for a in range(2)])
+    got, want = ik.solve(READY_Q, pos + 0.02, R_t), ref.solve(READY_Q, pos + 0.02, R_t)
+    np.testing.assert_allclose(got.rot_residual, want.rot_residual, atol=1e-9)
+    assert (got.rot_residual > 0.1).all()  # untracked: the 0.3 rad error is not driven out
+    bad = ik.solve(READY_Q, np.full((2, 3), np.nan), R_t)
+    assert not bad.ok
