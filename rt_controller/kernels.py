@@ -22,6 +22,7 @@ undone-step cases; ~1e-15 apart where measured).
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
@@ -30,6 +31,8 @@ import numpy as np
 from numba import types
 
 __all__ = ["dead_band_forces", "ik_finish", "ik_iteration", "log3", "observer_step"]
+
+log = logging.getLogger(__name__)
 
 _F8 = types.float64
 _I8 = types.int64
@@ -48,8 +51,29 @@ def _out(ndim: int) -> types.Array:
 
 def _kernel(signature: Any) -> Any:
     """Compile eagerly for ``signature``: cached on disk, no GIL, numpy's error model (a division by
-    zero gives inf/nan, not an exception), no bounds checks (fixed sizes), IEEE arithmetic."""
-    return nb.njit(signature, cache=True, nogil=True, error_model="numpy", boundscheck=False)
+    zero gives inf/nan, not an exception), no bounds checks (fixed sizes), IEEE arithmetic.
+
+    Where numba finds no writable cache directory (beside this file, ``$NUMBA_CACHE_DIR`` or the
+    user's cache directory: e.g. a service user without a home running a checkout it cannot write)
+    it refuses ``cache=True`` at import; the kernels are then compiled in memory (the same code,
+    ~10-25 s more start-up on the slower host), with a warning that says how to keep a cache.
+    """
+    def compile_(fn: Any) -> Any:
+        try:
+            return nb.njit(signature, cache=True, nogil=True, error_model="numpy", boundscheck=False)(fn)
+        except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available ..."
+            if "no locator" not in str(exc):
+                raise
+            if not _uncached:
+                log.warning("no writable numba cache directory (%s): compiling the controller's kernels in "
+                            "memory at every start; set NUMBA_CACHE_DIR to a directory this user can write", exc)
+            _uncached.append(fn.__name__)
+            return nb.njit(signature, cache=False, nogil=True, error_model="numpy", boundscheck=False)(fn)
+
+    return compile_
+
+
+_uncached: list[str] = []  # kernels compiled without an on-disk cache (see _kernel)
 
 
 @_kernel(types.void(_arr(2), _out(1)))

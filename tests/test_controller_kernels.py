@@ -5,6 +5,12 @@ IK step, on the real G1 model, including the rare paths (joint limits, undone st
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -143,3 +149,28 @@ def test_ik_without_orientation_weight_and_with_non_finite_targets(model: ArmMod
     assert (got.rot_residual > 0.1).all()  # untracked: the 0.3 rad error is not driven out
     bad = ik.solve(READY_Q, np.full((2, 3), np.nan), R_t)
     assert not bad.ok
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(os.geteuid() != 0 or shutil.which("setpriv") is None, reason="needs root and setpriv to run as nobody")
+def test_kernels_import_for_a_user_who_can_write_no_numba_cache() -> None:
+    # A service user without a home, running a checkout it cannot write: numba refuses cache=True
+    # ("no locator available"); the kernels then compile in memory, with the warning that says so.
+    src = Path(__file__).resolve().parents[1] / "rt_controller" / "kernels.py"
+    d = Path(tempfile.mkdtemp(prefix="ro_kernels_", dir="/tmp"))
+    try:
+        shutil.copy(src, d / "kernels_copy.py")
+        d.chmod(0o555)
+        code = ("import sys; sys.path.insert(0, sys.argv[1]); import numpy as np; import kernels_copy as k; "
+                "out = np.empty(3); k.log3(np.eye(3), out); print(sorted(k._uncached), out.tolist())")
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "XDG_"))}
+        env["HOME"] = "/nonexistent"
+        res = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-c", code,
+                              str(d)], capture_output=True, text=True, timeout=300, env=env, cwd="/", check=False)
+    finally:
+        d.chmod(0o755)
+        shutil.rmtree(d)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "no writable numba cache directory" in res.stderr and "NUMBA_CACHE_DIR" in res.stderr
+    names, out = res.stdout.strip().rsplit("] ", 1)
+    assert "log3" in names and "ik_iteration" in names and out == "[0.0, 0.0, 0.0]"
