@@ -52,10 +52,12 @@ from lcm_types.bus import subscribe_input
 from lcm_types.codec import decode, encode, type_for_fingerprint
 from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.errors import ContractError
+from lcm_types.publisher_watch import state_plausibility
 from lcm_types.ready import announce_ready
 from lcm_types.realtime import GcBetweenTicks, handle_until
 from lcm_types.stop_flag import StopFlag
 from rt_controller.controller import Controller, TickInputs, TickOutput
+from rt_controller.input_gate import STATE_SEQ_WINDOW
 
 __all__ = ["CacheWarmer", "ControllerNode", "NodeStats"]
 
@@ -175,8 +177,16 @@ class ControllerNode:
         if type_for_fingerprint(data) is not robot_state_t:
             return
         try:
-            seq = int(decode(channels.ROBOT_STATE, data).seq)
+            msg = decode(channels.ROBOT_STATE, data)
         except ContractError:
+            self.stats_ignored_triggers += 1
+            return
+        seq = int(msg.seq)
+        # Random bytes of a state's length decode: they trigger nothing (the input stage rejects them
+        # anyway) when beyond any G1 joint, or when their seq is past the stream's window (a NaN among
+        # them: ~1 in 70 random payloads is non-finite rather than implausible).
+        if state_plausibility(msg.q, msg.dq) == "implausible" or (
+                self._trigger_seq >= 0 and seq > self._trigger_seq + STATE_SEQ_WINDOW):
             self.stats_ignored_triggers += 1
             return
         if seq > self._trigger_seq:

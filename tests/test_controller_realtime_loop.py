@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import random
 import subprocess
 import sys
 import threading
@@ -103,6 +104,28 @@ def test_watchdog_ticks_without_states_into_the_stale_hold_and_recovers(running_
     peer.pump_until(lambda: any(s.mode == MODE.MODE_IDLE and s.tick > held.tick for s in peer.statuses))
     ticks = [s.tick for s in peer.statuses if s.tick >= 0]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # one status per tick, consecutive
+
+
+def test_garbage_of_a_states_length_triggers_no_tick(running_node) -> None:
+    # Random bytes after the state fingerprint, as long as a real state, decode (to values beyond any
+    # G1 joint, or a NaN, with a random seq): they must not start ticks between the real states.
+    node, peer = running_node
+    robot, rng = FakeRobot(), random.Random(5)
+    fp, size = robot_state_t._get_packed_fingerprint(), len(robot_state_t().encode()) - 8
+    ignored_before, n = node.stats_ignored_triggers, 15
+    for _ in range(n):
+        state = robot.state()
+        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
+        peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
+        robot.apply(peer.commands[-1])
+        for _ in range(100):
+            peer.lc.publish(channels.ROBOT_STATE, fp + rng.randbytes(size))
+        time.sleep(0.02)
+    handle_until(peer.lc, time.monotonic() + 0.1)
+    answered = [c.state_seq for c in peer.commands]
+    assert sorted(set(answered)) == list(range(n))
+    assert len(answered) - n <= node.stats.watchdog_ticks  # no tick but the states' and the watchdog's
+    peer.pump_until(lambda: node.stats_ignored_triggers - ignored_before >= 100 * n - 10)  # all seen, none a trigger
 
 
 def test_inputs_that_arrive_behind_garbage_while_a_tick_runs_are_not_lost(running_node) -> None:
