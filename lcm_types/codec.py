@@ -45,7 +45,8 @@ def type_for_fingerprint(data: bytes) -> type | None:
 
 # robot_state_t is decoded every controller tick: one precompiled unpack of its fixed part instead of the
 # generated decoder's BytesIO reads (the same values, field by field; tests/test_lcm_contract.py compares
-# both). Anything irregular (too short, a string running past the end) goes to the generated decoder.
+# both). A string that runs past the end is refused (the generated decoder would keep what is there:
+# a truncated message); anything else irregular goes to the generated decoder.
 _STATE_FIXED = struct.Struct(">8xqqq14d14d14d2d2d2dbbI")
 
 
@@ -56,7 +57,7 @@ def _decode_robot_state(data: bytes) -> robot_state_t | None:
     v = _STATE_FIXED.unpack_from(data)
     end = size + v[53]
     if len(data) < end:
-        return None
+        raise ValueError(f"fault_reason ({v[53]} bytes) runs past the end")  # decode() names channel and type
     msg = robot_state_t.__new__(robot_state_t)
     msg.utime, msg.seq, msg.command_seq = v[0], v[1], v[2]
     # tuples, as the generated decoder's struct.unpack gives them (its type hints say list)

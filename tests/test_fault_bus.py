@@ -21,7 +21,7 @@ from typing import IO
 
 import pytest
 
-from lcm_types import camera_image_t, channels, controller_status_t, sim_ground_truth_t, task_label_t
+from lcm_types import camera_image_t, channels, controller_status_t, robot_state_t, sim_ground_truth_t, task_label_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
 from perception.camera_frame import image_to_frame
@@ -126,14 +126,18 @@ def _running_stack(lockstep: bool):
 
 # ------------------------------------------------------------------------------------ floods
 @pytest.mark.fault_class("flood")
-@pytest.mark.parametrize("fingerprint", ["", "robot_state_t"])
+# "robot_state_t-full": random bytes as long as a real state after its fingerprint (they get past the
+# length check; most decode only as far as a string that runs past the end).
+@pytest.mark.parametrize("fingerprint", ["", "robot_state_t", "robot_state_t-full"])
 @pytest.mark.parametrize("lockstep", [False, True], ids=["realtime", "lockstep"])
 def test_10khz_garbage_on_all_three_inputs_loses_no_real_state(lockstep: bool, fingerprint: str) -> None:
+    size = len(robot_state_t().encode()) - 8 if fingerprint.endswith("-full") else 64
+    fingerprint = fingerprint.removesuffix("-full")
     ctl, robot, bus = _running_stack(lockstep)
     try:
         before = bus.status
         t0 = time.monotonic()
-        flood = _spawn("-m", "tests.helpers.flood", "--rate", "10000", "--seconds", "3",
+        flood = _spawn("-m", "tests.helpers.flood", "--rate", "10000", "--seconds", "3", "--size", str(size),
                        *(["--fingerprint", fingerprint] if fingerprint else []),
                        channels.ROBOT_STATE, channels.GAIN_SET, channels.TASK_COMMAND)
         while flood.poll() is None:

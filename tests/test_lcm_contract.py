@@ -115,14 +115,9 @@ def test_the_fast_state_decoder_gives_the_generated_decoders_values() -> None:
             assert _same(fast, generated) and type(fast.q) is type(generated.q)
     bad = bytearray(data)
     bad[-5 - len(msg.fault_reason):-1 - len(msg.fault_reason)] = (10**6).to_bytes(4, "big")  # string past the end
-    generated_error = pytest.raises(ContractError, match="corrupt robot_state_t")
-    try:
-        robot_state_t.decode(bytes(bad))
-    except Exception:  # the generated decoder's own verdict decides (it reads what is there)
-        with generated_error:
-            decode(channels.ROBOT_STATE, bytes(bad))
-    else:
-        assert _same(decode(channels.ROBOT_STATE, bytes(bad)), robot_state_t.decode(bytes(bad)))
+    # Refused, where the generated decoder would keep the truncated string (it reads what is there).
+    with pytest.raises(ContractError, match=r"corrupt robot_state_t .*runs past the end"):
+        decode(channels.ROBOT_STATE, bytes(bad))
 
 
 def test_encode_refuses_the_wrong_type_or_bad_array_sizes() -> None:
