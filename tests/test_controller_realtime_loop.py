@@ -107,19 +107,22 @@ def test_watchdog_ticks_without_states_into_the_stale_hold_and_recovers(running_
 
 
 def test_garbage_of_a_states_length_triggers_no_tick(running_node) -> None:
-    # Random bytes after the state fingerprint, as long as a real state, decode (to values beyond any
-    # G1 joint, or a NaN, with a random seq): they must not start ticks between the real states.
+    # Random fields after the state fingerprint, with a well-formed (empty) fault_reason so that they
+    # decode (to values beyond any G1 joint, or a NaN, with a random seq), and fully random bytes of a
+    # state's length (refused by the codec): neither may start a tick between the real states.
     node, peer = running_node
     robot, rng = FakeRobot(), random.Random(5)
-    fp, size = robot_state_t._get_packed_fingerprint(), len(robot_state_t().encode()) - 8
+    fields = len(robot_state_t().encode()) - 8 - 5  # the fixed fields, without the string's length and NUL
+    fp = robot_state_t._get_packed_fingerprint()
     ignored_before, n = node.stats_ignored_triggers, 15
     for _ in range(n):
         state = robot.state()
         peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
         peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
         robot.apply(peer.commands[-1])
-        for _ in range(100):
-            peer.lc.publish(channels.ROBOT_STATE, fp + rng.randbytes(size))
+        for i in range(100):
+            junk = rng.randbytes(fields) + (1).to_bytes(4, "big") + b"\0" if i % 2 else rng.randbytes(fields + 5)
+            peer.lc.publish(channels.ROBOT_STATE, fp + junk)
         time.sleep(0.02)
     handle_until(peer.lc, time.monotonic() + 0.1)
     answered = [c.state_seq for c in peer.commands]
