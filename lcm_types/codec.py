@@ -46,14 +46,12 @@ def type_for_fingerprint(data: bytes) -> type | None:
 # robot_state_t is decoded every controller tick: one precompiled unpack of its fixed part instead of the
 # generated decoder's BytesIO reads (the same values, field by field; tests/test_lcm_contract.py compares
 # both). A string that runs past the end is refused (the generated decoder would keep what is there:
-# a truncated message); anything else irregular goes to the generated decoder.
+# a truncated message). Called after decode()'s length check: the fixed part is always there.
 _STATE_FIXED = struct.Struct(">8xqqq14d14d14d2d2d2dbbI")
 
 
-def _decode_robot_state(data: bytes) -> robot_state_t | None:
+def _decode_robot_state(data: bytes) -> robot_state_t:
     size = _STATE_FIXED.size
-    if len(data) < size:
-        return None
     v = _STATE_FIXED.unpack_from(data)
     end = size + v[53]
     if len(data) < end:
@@ -100,10 +98,9 @@ def decode(channel: str, data: bytes) -> object:
         raise ContractError(f"{channel}: corrupt {expected.__name__}: {len(data)} bytes, shorter than its "
                             f"shortest encoding ({_MIN_SIZE[expected]} bytes)")
     try:
-        decoded: object = _decode_robot_state(data) if expected is robot_state_t else None
-        if decoded is None:
-            decoded = expected.decode(data)  # type: ignore[attr-defined]
-        return decoded
+        if expected is robot_state_t:
+            return _decode_robot_state(data)
+        return expected.decode(data)  # type: ignore[attr-defined,no-any-return]
     except Exception as exc:  # the generated decoder raises struct.error/ValueError/UnicodeDecodeError
         raise ContractError(f"{channel}: corrupt {expected.__name__} ({len(data)} bytes): {exc!r}") from exc
 
