@@ -41,6 +41,12 @@ class _Peer:
         self.lc.subscribe(channels.JOINT_COMMAND, lambda c, d: self.commands.append(decode(c, d)))
         self.lc.subscribe(channels.CONTROLLER_STATUS, lambda c, d: self.statuses.append(decode(c, d)))
 
+    def answer(self, state) -> joint_command_t:
+        """Publish ``state`` and wait for the controller's command for it."""
+        self.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
+        self.pump_until(lambda: any(c.state_seq == state.seq for c in self.commands))
+        return self.commands[-1]
+
     def pump_until(self, pred, timeout: float = 10.0) -> None:
         end = time.monotonic() + timeout
         while not pred():
@@ -68,10 +74,7 @@ def test_each_state_is_answered_by_one_command_for_it(running_node) -> None:
     _node, peer = running_node
     robot = FakeRobot()
     for _ in range(20):
-        state = robot.state()
-        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
-        peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
-        robot.apply(peer.commands[-1])
+        robot.apply(peer.answer(robot.state()))
         time.sleep(0.02)  # the bridge's period
     answered = [c.state_seq for c in peer.commands]
     # One command per state, in order, none for an old state. Under CPU load this loop can take longer
@@ -116,10 +119,7 @@ def test_garbage_of_a_states_length_triggers_no_tick(running_node) -> None:
     fp = robot_state_t._get_packed_fingerprint()
     ignored_before, n = node.stats_ignored_triggers, 15
     for _ in range(n):
-        state = robot.state()
-        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
-        peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
-        robot.apply(peer.commands[-1])
+        robot.apply(peer.answer(robot.state()))
         for i in range(100):
             junk = rng.randbytes(fields) + (1).to_bytes(4, "big") + b"\0" if i % 2 else rng.randbytes(fields + 5)
             peer.lc.publish(channels.ROBOT_STATE, fp + junk)
@@ -138,9 +138,7 @@ def test_inputs_that_arrive_behind_garbage_while_a_tick_runs_are_not_lost(runnin
     node, peer = running_node
     robot = FakeRobot()
     for _ in range(3):
-        state = robot.state()
-        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, state))
-        peer.pump_until(lambda s=state: any(c.state_seq == s.seq for c in peer.commands))
+        peer.answer(robot.state())
         time.sleep(0.02)
     step, held, release = node.controller.step, threading.Event(), threading.Event()
 

@@ -38,27 +38,6 @@ def _spawn(*args: str, **kw) -> subprocess.Popen:
                             text=True, start_new_session=True, **kw)
 
 
-def _udp_drops(pid: int) -> int | None:
-    """Datagrams the kernel dropped at the UDP sockets of process ``pid`` (receive buffer full), from
-    /proc/net/udp's ``drops`` column: tells a flood that overran a process's socket from a late sender.
-    ``None`` when none of its sockets could be found (the figure is then unknown, not zero)."""
-    inodes = set()
-    with contextlib.suppress(OSError):
-        for fd in os.listdir(f"/proc/{pid}/fd"):
-            with contextlib.suppress(OSError):
-                link = os.readlink(f"/proc/{pid}/fd/{fd}")
-                if link.startswith("socket:["):
-                    inodes.add(link[8:-1])
-    drops, found = 0, False
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        with contextlib.suppress(OSError), open(table) as f:
-            for line in f.read().splitlines()[1:]:
-                cols = line.split()
-                if len(cols) >= 13 and cols[9] in inodes:
-                    drops, found = drops + int(cols[12]), True
-    return drops if found else None
-
-
 def _end(*procs: subprocess.Popen) -> list[tuple[int | None, str]]:
     out = []
     for p in procs:
@@ -145,10 +124,9 @@ def test_10khz_garbage_on_all_three_inputs_loses_no_real_state(lockstep: bool, f
         elapsed = time.monotonic() - t0
         bus.pump(0.3)
         after = bus.status
-        drops = {"controller": _udp_drops(ctl.pid), "robot side": _udp_drops(robot.pid)}
         assert flood.returncode == 0
         assert after.stale_count == before.stale_count and after.fault_count == before.fault_count, \
-            f"{after.last_fault_reason}; UDP datagrams the kernel dropped at each process's socket: {drops}"
+            after.last_fault_reason
         assert after.mode in (MODE.MODE_RUNNING, MODE.MODE_IDLE) and after.rejected_count > before.rejected_count
         # garbage drives no extra ticks: at most one tick per real state period (50 Hz), plus slack
         assert after.tick - before.tick <= 50 * (elapsed + 0.3) * 1.2 + 10
