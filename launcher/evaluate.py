@@ -104,6 +104,8 @@ def run_table1(scenes: list[str], seeds: list[int], backend: str, work: Path, lo
             if not out_json.exists():
                 (work / f"episode_{scene}_{seed}.log").write_text(buf.getvalue())
                 print(f"  {scene:<17} seed {seed}: NO RESULT (exit {rc}, {wall:.0f} s); log in {work}", file=log)
+                # the work folder may be temporary: the stack's last lines say why, here
+                print("\n".join(f"    | {line}" for line in buf.getvalue().splitlines()[-40:]), file=log)
                 rows.append({"task": scene, "seed": seed, "arm": "right", "success": False,
                              "error": f"stack exited {rc} without a result"})
                 continue

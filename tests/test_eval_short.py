@@ -25,7 +25,7 @@ def test_every_task_succeeds_through_the_full_pipeline_one_seed_each(tmp_path: P
     keys = {"task", "arm", "K_z", "D_z", "mean_abs_e_z_m", "max_abs_e_z_m", "max_abs_F_virt_z", "max_contact_force_N",
             "success"}
     for row in report["table1"]:
-        assert keys <= set(row), row
+        assert keys <= set(row), f"{row}\n{proc.stdout[-6000:]}\n{proc.stderr[-3000:]}"  # the stack's log tail
     assert {"backend", "correct", "total"} <= set(report["retrieval"])
     assert report["retrieval"]["backend"] == "scene-oracle" and report["retrieval"]["is_oracle"]
     failed = [f"{r['task']}/{r['arm']}: {r.get('success_reason') or r.get('error')}"
