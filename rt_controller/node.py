@@ -261,9 +261,7 @@ class ControllerNode:
         try:
             return int(self.lc.handle_timeout(timeout_ms))
         except OSError as exc:
-            self.stats.receive_errors += 1
-            if self.stats.receive_errors <= 10 or self.stats.receive_errors % 1000 == 0:
-                log.warning("LCM receive error #%d: %s", self.stats.receive_errors, exc)
+            self._receive_error(exc)
             return 0
 
     def run(self, max_ticks: int | None = None) -> NodeStats:
@@ -345,10 +343,18 @@ class ControllerNode:
         try:
             handle_until(self.lc, deadline)
         except OSError as exc:
-            self.stats.receive_errors += 1
-            if self.stats.receive_errors <= 10 or self.stats.receive_errors % 1000 == 0:
-                log.warning("LCM receive error #%d: %s", self.stats.receive_errors, exc)
-            time.sleep(min(0.001, max(0.0, deadline - time.monotonic())))
+            if self._receive_error(exc):
+                time.sleep(min(0.001, max(0.0, deadline - time.monotonic())))
+
+    def _receive_error(self, exc: OSError) -> bool:
+        """Count and log a failed LCM receive; False when it was the stop signal interrupting the wait
+        (LCM returns -1 when SIGINT / SIGTERM lands in its select: that is a stop, not a bus error)."""
+        if self.stop_event.is_set():
+            return False
+        self.stats.receive_errors += 1
+        if self.stats.receive_errors <= 10 or self.stats.receive_errors % 1000 == 0:
+            log.warning("LCM receive error #%d: %s", self.stats.receive_errors, exc)
+        return True
 
     def install_signal_handlers(self) -> None:
         """Stop the loop cleanly on SIGINT / SIGTERM."""

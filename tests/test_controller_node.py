@@ -204,3 +204,27 @@ def test_cli_rejects_a_bad_config_with_a_reason(tmp_path: Path) -> None:
     out = _stop(proc, timeout=60)
     assert proc.returncode == 2 and "slew_rate_max" in out
 
+
+
+def test_a_stop_signal_during_the_bus_wait_is_a_clean_stop_not_a_receive_error() -> None:
+    # A lockstep node waits in LCM's own select (lcm.handle_timeout) between states: SIGINT lands
+    # there and LCM returns -1. That is the operator's stop, not a bus error (it used to be logged as
+    # "LCM receive error #1: lcm_handle_timeout() returned -1" at every stop of `make demo`).
+    node = _spawn("-m", "rt_controller", "--lockstep")
+    try:
+        out = ""
+        assert node.stdout is not None
+        while "lockstep mode" not in out:  # the handlers are installed once this line is written
+            line = node.stdout.readline()
+            assert line, f"the node exited during start-up: {out}"
+            out += line
+        time.sleep(0.5)  # in its wait for the first state
+        node.send_signal(signal.SIGINT)
+        out += _stop(node, timeout=20)
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait()
+    assert node.returncode == 0, out
+    assert "stopped after" in out
+    assert "receive error" not in out, out
