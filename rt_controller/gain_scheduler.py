@@ -4,7 +4,8 @@ An accepted set becomes *pending* (:meth:`GainScheduler.offer`); it is applied
 (:meth:`GainScheduler.apply_pending`) when no task runs, at a task start, or at a segment end, and
 expires after ``pending_max_age_s``. Applying sets the targets; :meth:`GainScheduler.step` then moves
 the applied gains toward them, one rate-limited tick at a time, and returns the Kronander–Billard
-check of that change (:mod:`rt_controller.gain_schedule`, the pure math). An out-of-distribution or
+check of that change (:mod:`rt_controller.gain_schedule`, the pure math; the tick runs its compiled
+twin :func:`rt_controller.kernels.gain_transition`). An out-of-distribution or
 default set drops any pending set and latches a start block until an in-distribution set is
 accepted (:attr:`GainScheduler.ood_latched`).
 """
@@ -15,8 +16,9 @@ import numpy as np
 
 from lcm_types.joints import Arm
 from rt_controller.config import ControllerConfig
-from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
+from rt_controller.gain_schedule import StabilityCheck, kb_margin
 from rt_controller.gains import GainSet
+from rt_controller.kernels import gain_transition
 from rt_controller.telemetry import EventLog
 
 __all__ = ["GainScheduler"]
@@ -38,9 +40,9 @@ class GainScheduler:
 
     def __init__(self, cfg: ControllerConfig, log: EventLog) -> None:
         self.cfg, self.log = cfg, log
-        self.M = np.asarray(cfg.mass)
-        self.default_K = np.tile(np.asarray(cfg.default_K), (2, 1))
-        self.default_D = np.tile(np.asarray(cfg.default_D), (2, 1))
+        self.M = np.asarray(cfg.mass, dtype=np.float64)
+        self.default_K = np.tile(np.asarray(cfg.default_K, dtype=np.float64), (2, 1))
+        self.default_D = np.tile(np.asarray(cfg.default_D, dtype=np.float64), (2, 1))
         self.K = self.default_K.copy()
         self.D = self.default_D.copy()
         self.K_target, self.D_target = self.K.copy(), self.D.copy()
@@ -89,14 +91,17 @@ class GainScheduler:
         cfg = self.cfg
         if not (self.in_transition or self._steady_check is None):
             return self._steady_check  # gains constant: the condition's value does not change from tick to tick
-        K_prev, D_prev = self.K, self.D
-        self.K, self.D = transition_step(K_prev, D_prev, self.K_target, self.D_target, dt=cfg.dt_nominal,
-                                         alpha=cfg.alpha, d_rate_max=cfg.d_rate_max,
-                                         k_rise_fraction=cfg.k_rise_fraction)
+        # transition_step then kb_margin of the change, compiled into one call (the same arithmetic: it
+        # was ~180 µs of numpy calls on the slower host, the largest cost of a tick in a transition).
+        K, D = np.empty_like(self.K), np.empty_like(self.D)
+        margin, damping_ok = np.empty(len(K)), np.empty(len(K), dtype=np.bool_)
+        ok, reached = gain_transition(self.K, self.D, self.K_target, self.D_target, self.M, float(cfg.dt_nominal),
+                                      float(cfg.alpha), float(cfg.d_rate_max), float(cfg.k_rise_fraction),
+                                      K, D, margin, damping_ok)
+        self.K, self.D = K, D
         _freeze(self.K, self.D)
-        stability = kb_margin(K_prev, D_prev, self.K, self.D, self.M, alpha=cfg.alpha, dt=cfg.dt_nominal)
-        k, d, k_target, d_target = self.K, self.D, self.K_target, self.D_target
-        self.in_transition = not (bool((k == k_target).all()) and bool((d == d_target).all()))
+        stability = StabilityCheck(margin=margin, damping_ok=damping_ok, ok=bool(ok))
+        self.in_transition = not reached
         self._steady_check = None if self.in_transition else kb_margin(
             self.K, self.D, self.K, self.D, self.M, alpha=cfg.alpha, dt=cfg.dt_nominal)
         return stability

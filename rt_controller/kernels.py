@@ -30,7 +30,7 @@ import numba as nb
 import numpy as np
 from numba import types
 
-__all__ = ["dead_band_forces", "ik_finish", "ik_iteration", "log3", "observer_step"]
+__all__ = ["dead_band_forces", "gain_transition", "ik_finish", "ik_iteration", "log3", "observer_step"]
 
 log = logging.getLogger(__name__)
 
@@ -426,3 +426,65 @@ def ik_finish(q, pos, rot, x_t, R_t, w, q_best, ew_best, rot_best, cost_best,  #
         for k in range(7):
             total += q[a, k]
     return math.isfinite(total)
+
+
+@_kernel(_F8(_F8, _F8))
+def _np_min(a, b):  # type: ignore[no-untyped-def]
+    """``np.minimum`` of two floats (a NaN propagates)."""
+    return a if (a <= b or a != a) else b
+
+
+@_kernel(_F8(_F8, _F8))
+def _np_max(a, b):  # type: ignore[no-untyped-def]
+    """``np.maximum`` of two floats (a NaN propagates)."""
+    return a if (a >= b or a != a) else b
+
+
+@_kernel(types.UniTuple(_B1, 2)(_arr(2), _arr(2), _arr(2), _arr(2), _arr(1), _F8, _F8, _F8, _F8, _out(2), _out(2),
+                                _out(1), types.Array(_B1, 1, "A")))
+def gain_transition(K, D, K_target, D_target, M, dt, alpha, d_rate_max, rho,  # type: ignore[no-untyped-def]  # noqa: PLR0917
+                    K_new, D_new, margin, damping_ok):  # numba: positional arrays
+    """One rate-limited gain transition step and its Kronander-Billard check, in one call:
+    :func:`rt_controller.gain_schedule.transition_step` then
+    :func:`rt_controller.gain_schedule.kb_margin` of (K, D) -> (K_new, D_new), the same arithmetic
+    in the same order (bit-identical results, tested; those two stay the readable definition).
+
+    Args:
+        K, D, K_target, D_target: applied and target gains, (n, 3) each.
+        M: mass per axis, (3,).
+        dt, alpha, d_rate_max, rho: the tick [s], α [1/s], the D rise cap and ρ (``k_rise_fraction``).
+        K_new, D_new: (n, 3), written: the gains to apply this tick.
+        margin, damping_ok: (n,), written: the check's margin and condition (1) per row.
+
+    Returns:
+        (the check's ``ok``: every margin <= 1e-9 and every row's damping condition holds,
+        whether (K_new, D_new) equal the targets: the transition is over).
+    """
+    ok = True
+    reached = True
+    for a in range(K.shape[0]):
+        m = 0.0
+        d_ok = True
+        for j in range(K.shape[1]):
+            k, d = K[a, j], D[a, j]
+            kt, dtg = K_target[a, j], D_target[a, j]
+            # transition_step
+            d_rise = _np_min(d_rate_max, rho * k) * dt
+            dn = dtg if dtg <= d else _np_min(dtg, d + d_rise)
+            d_dot_rise = _np_max(dn - d, 0.0) / dt
+            k_rise = rho * (2.0 * alpha * k - alpha * d_dot_rise) * dt
+            kn = kt if kt <= k else _np_min(kt, k + _np_max(k_rise, 0.0))
+            K_new[a, j], D_new[a, j] = kn, dn
+            reached = reached and kn == kt and dn == dtg
+            # kb_margin(K, D, K_new, D_new)
+            k_dot = (kn - k) / dt
+            d_dot = (dn - d) / dt
+            g = k_dot + alpha * d_dot - 2.0 * alpha * _np_min(kn, k)
+            if j == 0:
+                m = g
+            elif m == m and (g != g or g > m):  # np.max: the first NaN wins
+                m = g
+            d_ok = d_ok and (dn - alpha * M[j] > 0.0)
+        margin[a], damping_ok[a] = m, d_ok
+        ok = ok and (m <= 1e-9) and d_ok
+    return ok, reached

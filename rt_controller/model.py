@@ -81,6 +81,10 @@ class ArmModel:
         self._cols_left: np.ndarray | slice = self._perm[self.arm_slice[Arm.LEFT]]
         self._cols_right: np.ndarray | slice = self._perm[self.arm_slice[Arm.RIGHT]]
         self.data = self.model.createData()
+        # The two TCP placements in ``data.oMf``, held once: each element is a live reference into the
+        # vector (it reads what the last kinematics call wrote and keeps the vector alive), and looking
+        # ``data.oMf`` up through the binding costs several microseconds a time.
+        self._oMf_left, self._oMf_right = self.data.oMf[self._tcp_left], self.data.oMf[self._tcp_right]
         self._zero = np.zeros(NUM_ARM_JOINTS)
         # The last kinematics and gravity evaluated, per joint vector (bytes of q): a repeated q is not recomputed.
         self._kin_key: bytes | None = None
@@ -134,8 +138,7 @@ class ArmModel:
         return pos, rot
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
-        oMf = self.data.oMf
-        H = np.array((oMf[self._tcp_left].homogeneous, oMf[self._tcp_right].homogeneous))
+        H = np.array((self._oMf_left.homogeneous, self._oMf_right.homogeneous))
         pos, rot = H[:, :3, 3].copy(), H[:, :3, :3].copy()
         pos.flags.writeable = rot.flags.writeable = False
         return pos, rot

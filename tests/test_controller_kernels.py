@@ -18,7 +18,9 @@ import pytest
 
 from rt_controller.fake_robot import READY_Q
 from rt_controller.ik import DlsIk
-from rt_controller.kernels import dead_band_forces, log3, observer_step
+from rt_controller.config import ControllerConfig
+from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
+from rt_controller.kernels import dead_band_forces, gain_transition, log3, observer_step
 from rt_controller.model import ArmModel
 from rt_controller.safety import joint_target_bounds
 from tests.helpers.numpy_reference import NumpyDlsIk, numpy_hand_forces, numpy_observer_update
@@ -174,3 +176,44 @@ def test_kernels_import_for_a_user_who_can_write_no_numba_cache() -> None:
     assert "no writable numba cache directory" in res.stderr and "NUMBA_CACHE_DIR" in res.stderr
     names, out = res.stdout.strip().rsplit("] ", 1)
     assert "log3" in names and "ik_iteration" in names and out == "[0.0, 0.0, 0.0]"
+
+
+def _gain_transition(K, D, Kt, Dt, M, *, dt: float, alpha: float, d_rate_max: float, rho: float):
+    K_new, D_new = np.empty_like(K), np.empty_like(D)
+    margin, damping_ok = np.empty(len(K)), np.empty(len(K), dtype=np.bool_)
+    ok, reached = gain_transition(K, D, Kt, Dt, M, dt, alpha, d_rate_max, rho, K_new, D_new, margin, damping_ok)
+    return K_new, D_new, StabilityCheck(margin=margin, damping_ok=damping_ok, ok=ok), reached
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_gain_transition_kernel_is_bit_identical_to_transition_step_and_kb_margin(seed: int) -> None:
+    # The tick runs the compiled twin; gain_schedule's two functions are the definition. Random starts
+    # and targets per axis: raised, lowered, equal, D targets below α M (condition (1) fails), and a
+    # NaN target (it propagates as in numpy); each followed tick by tick until both stop changing.
+    rng = np.random.default_rng(seed)
+    rows = 1 + seed % 2
+    cfg = ControllerConfig()
+    dt, alpha, d_rate, rho = cfg.dt_nominal, cfg.alpha, cfg.d_rate_max, cfg.k_rise_fraction
+    M = np.asarray(cfg.mass, dtype=np.float64)
+    K, D = rng.uniform(0.5, 8.0, (rows, 3)), rng.uniform(0.05, 4.0, (rows, 3))
+    Kt, Dt = rng.uniform(0.5, 8.0, (rows, 3)), rng.uniform(0.05, 4.0, (rows, 3))
+    Kt[0, 0], Dt[0, 1] = K[0, 0], D[0, 1]  # already at its target
+    if seed == 5:
+        Kt[-1, 2] = np.nan
+    K_py, D_py = K.copy(), D.copy()
+    for _ in range(2000):
+        K_ref, D_ref = transition_step(K_py, D_py, Kt, Dt, dt=dt, alpha=alpha, d_rate_max=d_rate, k_rise_fraction=rho)
+        check_ref = kb_margin(K_py, D_py, K_ref, D_ref, M, alpha=alpha, dt=dt)
+        K_new, D_new, check, reached = _gain_transition(K, D, Kt, Dt, M, dt=dt, alpha=alpha, d_rate_max=d_rate,
+                                                        rho=rho)
+        np.testing.assert_array_equal(K_new, K_ref)
+        np.testing.assert_array_equal(D_new, D_ref)
+        np.testing.assert_array_equal(check.margin, check_ref.margin)
+        np.testing.assert_array_equal(check.damping_ok, check_ref.damping_ok)
+        assert check.ok == check_ref.ok
+        assert reached == (bool((K_ref == Kt).all()) and bool((D_ref == Dt).all()))
+        if reached or (np.array_equal(K_new, K, equal_nan=True) and np.array_equal(D_new, D)):
+            break
+        K, D, K_py, D_py = K_new, D_new, K_ref, D_ref
+    else:
+        raise AssertionError("the transition never settled")
