@@ -431,13 +431,13 @@ def ik_finish(q, pos, rot, x_t, R_t, w, q_best, ew_best, rot_best, cost_best,  #
 @_kernel(_F8(_F8, _F8))
 def _np_min(a, b):  # type: ignore[no-untyped-def]
     """``np.minimum`` of two floats (a NaN propagates)."""
-    return a if (a <= b or a != a) else b
+    return a if (a <= b or math.isnan(a)) else b
 
 
 @_kernel(_F8(_F8, _F8))
 def _np_max(a, b):  # type: ignore[no-untyped-def]
     """``np.maximum`` of two floats (a NaN propagates)."""
-    return a if (a >= b or a != a) else b
+    return a if (a >= b or math.isnan(a)) else b
 
 
 @_kernel(types.UniTuple(_B1, 2)(_arr(2), _arr(2), _arr(2), _arr(2), _arr(1), _F8, _F8, _F8, _F8, _out(2), _out(2),
@@ -480,9 +480,7 @@ def gain_transition(K, D, K_target, D_target, M, dt, alpha, d_rate_max, rho,  # 
             k_dot = (kn - k) / dt
             d_dot = (dn - d) / dt
             g = k_dot + alpha * d_dot - 2.0 * alpha * _np_min(kn, k)
-            if j == 0:
-                m = g
-            elif m == m and (g != g or g > m):  # np.max: the first NaN wins
+            if j == 0 or (not math.isnan(m) and (math.isnan(g) or g > m)):  # np.max: the first NaN wins
                 m = g
             d_ok = d_ok and (dn - alpha * M[j] > 0.0)
         margin[a], damping_ok[a] = m, d_ok

@@ -16,10 +16,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from rt_controller.fake_robot import READY_Q
-from rt_controller.ik import DlsIk
 from rt_controller.config import ControllerConfig
+from rt_controller.fake_robot import READY_Q
 from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
+from rt_controller.ik import DlsIk
 from rt_controller.kernels import dead_band_forces, gain_transition, log3, observer_step
 from rt_controller.model import ArmModel
 from rt_controller.safety import joint_target_bounds
