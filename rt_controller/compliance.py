@@ -4,8 +4,8 @@ Holds the model error e_c = x_ref − x_cmd and its rate (shape (2, 3) each, row
 compliant target inside the workspace box (no wind-up: when the box clips, the model rests on the
 box face), keeps x_cmd continuous when the reference switches (:meth:`Compliance.rebase`), and
 advances the model one tick with the exact ZOH update of :mod:`rt_controller.impedance` (the
-arithmetic of :func:`~rt_controller.impedance.impedance_step`, on the (2, 3) arrays)
-(discretisations cached per gain pair).
+arithmetic of :func:`~rt_controller.impedance.impedance_step`, on the (2, 3) arrays; the
+discretisation compiled, recomputed when the gains change).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 
 from rt_controller.config import ControllerConfig
 from rt_controller.force_feedback import model_input
-from rt_controller.impedance import ZohDiscretisation, discretise
+from rt_controller.kernels import zoh_coefficients
 from rt_controller.safety import clip_workspace
 
 __all__ = ["Compliance"]
@@ -30,16 +30,14 @@ class Compliance:
     def __init__(self, cfg: ControllerConfig) -> None:
         self.cfg = cfg
         self.force_driven = cfg.impedance_mode == "force"  # the estimated force is an input of the model
-        self.dt = cfg.dt_nominal
-        self.M = np.asarray(cfg.mass)
-        self.M6 = np.tile(self.M, 2)
+        self.dt = float(cfg.dt_nominal)
+        self.M = np.asarray(cfg.mass, dtype=np.float64)
         self.ws_lo = np.asarray(cfg.workspace_lo)
         self.ws_hi = np.asarray(cfg.workspace_hi)
         self.e = np.zeros((2, 3))  # impedance model error e_c = x_ref - x_cmd [m], at the current tick
         self.de = np.zeros((2, 3))  # [m/s]
-        self._disc_cache: dict[bytes, ZohDiscretisation] = {}
-        self._disc_last: tuple[np.ndarray, np.ndarray, ZohDiscretisation] | None = None  # gains of the last lookup
-        self._coeff_last: tuple[ZohDiscretisation, tuple[np.ndarray, ...]] | None = None
+        # the gains of the last discretisation and its coefficients
+        self._coeff_last: tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]] | None = None
 
     def reset(self) -> None:
         """At rest on the reference (seeding)."""
@@ -82,25 +80,16 @@ class Compliance:
         self.e, self.de = p00 * e + p01 * de + g0 * a_in, p10 * e + p11 * de + g1 * a_in
 
     def _coefficients(self, K: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Φ and Γ of the gains in force as six (2, 3) arrays (Φ00, Φ01, Φ10, Φ11, Γ0, Γ1), cached."""
-        disc = self._disc(K, D)
-        coeffs = self._coeff_last
-        if coeffs is None or coeffs[0] is not disc:
-            phi = np.ascontiguousarray(disc.phi.reshape(2, 3, 4).transpose(2, 0, 1))  # Φ00, Φ01, Φ10, Φ11
-            gamma = np.ascontiguousarray(disc.gamma.reshape(2, 3, 2).transpose(2, 0, 1))  # Γ0, Γ1
-            coeffs = self._coeff_last = (disc, (phi[0], phi[1], phi[2], phi[3], gamma[0], gamma[1]))
-        return coeffs[1]
+        """Φ and Γ of the gains in force as six (2, 3) arrays (Φ00, Φ01, Φ10, Φ11, Γ0, Γ1).
 
-    def _disc(self, K: np.ndarray, D: np.ndarray) -> ZohDiscretisation:
-        last = self._disc_last
-        # Same (read-only) gain arrays as last tick: constant gains, same discretisation.
+        The same (read-only) gain arrays as last tick are constant gains: the same coefficients. Any
+        other gains (a transition replaces the arrays every tick) are discretised again, compiled
+        (:func:`rt_controller.kernels.zoh_coefficients`, bit-identical to :func:`~rt_controller.impedance.discretise`).
+        """
+        last = self._coeff_last
         if last is not None and last[0] is K and last[1] is D and not (K.flags.writeable or D.flags.writeable):
             return last[2]
-        key = K.tobytes() + D.tobytes()
-        disc = self._disc_cache.get(key)
-        if disc is None:
-            if len(self._disc_cache) > 512:  # transitions create many; keep the cache bounded
-                self._disc_cache.clear()
-            disc = self._disc_cache[key] = discretise(K.ravel(), D.ravel(), self.M6, self.dt)
-        self._disc_last = (K, D, disc)
-        return disc
+        coeffs = tuple(np.empty((2, 3)) for _ in range(6))
+        zoh_coefficients(K, D, self.M, self.dt, *coeffs)
+        self._coeff_last = (K, D, coeffs)
+        return coeffs

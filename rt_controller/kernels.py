@@ -30,7 +30,8 @@ import numba as nb
 import numpy as np
 from numba import types
 
-__all__ = ["dead_band_forces", "gain_transition", "ik_finish", "ik_iteration", "log3", "observer_step"]
+__all__ = ["dead_band_forces", "gain_transition", "ik_finish", "ik_iteration", "log3", "observer_step",
+           "zoh_coefficients"]
 
 log = logging.getLogger(__name__)
 
@@ -486,3 +487,36 @@ def gain_transition(K, D, K_target, D_target, M, dt, alpha, d_rate_max, rho,  # 
         margin[a], damping_ok[a] = m, d_ok
         ok = ok and (m <= 1e-9) and d_ok
     return ok, reached
+
+
+@_kernel(types.void(_arr(2), _arr(2), _arr(1), _F8, _out(2), _out(2), _out(2), _out(2), _out(2), _out(2)))
+def zoh_coefficients(K, D, M, dt, p00, p01, p10, p11, g0, g1):  # type: ignore[no-untyped-def]  # noqa: PLR0917
+    """The exact ZOH coefficients of M ë + D ė + K e = M a per arm and axis, as six (n, 3) arrays:
+    Φ = [[p00, p01], [p10, p11]] and Γ = [g0, g1] (:func:`rt_controller.impedance.discretise`, the
+    definition: the same arithmetic in the same order and the same libm functions, bit-identical, tested).
+
+    Args:
+        K, D: stiffness and damping, (n, 3) each, > 0.
+        M: mass per axis, (3,), > 0.
+        dt: [s] step.
+        p00, p01, p10, p11, g0, g1: (n, 3) each, written.
+    """
+    for a in range(K.shape[0]):
+        for j in range(K.shape[1]):
+            k, d, m = K[a, j], D[a, j], M[j]
+            sigma = -d / (2.0 * m)
+            w2 = k / m - sigma * sigma
+            x = w2 * dt * dt
+            if abs(x) < 1e-8:
+                c = 1.0 - x / 2.0 + x * x / 24.0
+                s = dt * (1.0 - x / 6.0 + x * x / 120.0)
+            elif w2 > 0.0:
+                w = math.sqrt(w2)
+                c, s = math.cos(w * dt), math.sin(w * dt) / w
+            else:
+                w = math.sqrt(-w2)
+                c, s = math.cosh(w * dt), math.sinh(w * dt) / w
+            ex = math.exp(sigma * dt)
+            q00, q01, q10, q11 = ex * (c - sigma * s), ex * s, -ex * (k / m) * s, ex * (c + sigma * s)
+            p00[a, j], p01[a, j], p10[a, j], p11[a, j] = q00, q01, q10, q11
+            g0[a, j], g1[a, j] = -(d / k) * q01 - (m / k) * (q11 - 1.0), q01

@@ -20,7 +20,8 @@ from rt_controller.config import ControllerConfig
 from rt_controller.fake_robot import READY_Q
 from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
 from rt_controller.ik import DlsIk
-from rt_controller.kernels import dead_band_forces, gain_transition, log3, observer_step
+from rt_controller.impedance import discretise
+from rt_controller.kernels import dead_band_forces, gain_transition, log3, observer_step, zoh_coefficients
 from rt_controller.model import ArmModel
 from rt_controller.safety import joint_target_bounds
 from tests.helpers.numpy_reference import NumpyDlsIk, numpy_hand_forces, numpy_observer_update
@@ -217,3 +218,23 @@ def test_gain_transition_kernel_is_bit_identical_to_transition_step_and_kb_margi
         K, D, K_py, D_py = K_new, D_new, K_ref, D_ref
     else:
         raise AssertionError("the transition never settled")
+
+
+def test_zoh_coefficients_kernel_is_bit_identical_to_discretise() -> None:
+    # Under-, over- and critically damped axes (and the series branch next to critical), each arm's
+    # three axes with their own mass: the compiled coefficients are discretise()'s, bit for bit.
+    rng = np.random.default_rng(7)
+    M = np.array([0.8, 1.0, 1.7])
+    dt = ControllerConfig().dt_nominal
+    for _ in range(300):
+        K = rng.uniform(0.1, 50.0, (2, 3))
+        D = rng.uniform(0.05, 20.0, (2, 3))
+        D[0, 0] = 2.0 * math.sqrt(K[0, 0] * M[0])  # critical: w2 = 0 up to rounding
+        D[1, 1] = 2.0 * math.sqrt(K[1, 1] * M[1]) * (1.0 + 1e-7)  # within the series band
+        coeffs = [np.empty((2, 3)) for _ in range(6)]
+        zoh_coefficients(K, D, M, dt, *coeffs)
+        ref = discretise(K.ravel(), D.ravel(), np.tile(M, 2), dt)
+        phi, gamma = ref.phi.reshape(2, 3, 2, 2), ref.gamma.reshape(2, 3, 2)
+        for got, want in zip(coeffs, (phi[..., 0, 0], phi[..., 0, 1], phi[..., 1, 0], phi[..., 1, 1],
+                                      gamma[..., 0], gamma[..., 1]), strict=True):
+            np.testing.assert_array_equal(got, want)
