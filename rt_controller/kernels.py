@@ -1,4 +1,5 @@
-"""The tick's small fixed-size numerics, compiled (numba): the dead-banded force solve and the IK step.
+"""The tick's small fixed-size numerics, compiled (numba): the dead-banded force solve, the IK step,
+the gain transition with its stability check and the impedance model's discretisation.
 
 Why compiled: every array of the tick is tiny (3×7 Jacobians, 7-vectors), so in numpy each of the
 ~100 operations of the IK step and the wrench estimate costs its call overhead (1-5 µs), not its
@@ -15,9 +16,11 @@ loops compiled by numba (LLVM), ahead of the loop:
   solved by Cholesky; a non-finite input gives non-finite outputs (never an exception), which the
   controller's finiteness checks turn into a hold, as before.
 
-The numpy formulations these replace stay in the tests as the reference
+The numpy formulations of the force solve and the IK step stay in the tests as the reference
 (``tests/test_controller_kernels.py``: the same results within 1e-9 on random, limit and
-undone-step cases; ~1e-15 apart where measured).
+undone-step cases; ~1e-15 apart where measured). The gain transition and the discretisation are
+defined by :mod:`rt_controller.gain_schedule` and :func:`rt_controller.impedance.discretise`, which
+stay in the package; their kernels are tested bit-identical to them.
 """
 
 from __future__ import annotations
