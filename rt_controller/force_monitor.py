@@ -17,8 +17,9 @@ import numpy as np
 
 from lcm_types.joints import Arm
 from rt_controller.config import ControllerConfig
-from rt_controller.force_feedback import deadband, force_limit_step
+from rt_controller.force_feedback import LIMIT_RELEASE_FRACTION
 from rt_controller.gains import GainSet
+from rt_controller.kernels import force_limit_tick
 from rt_controller.model import ArmModel
 from rt_controller.wrench import ObserverState, WrenchEstimator
 
@@ -41,10 +42,12 @@ class ForceMonitor:
                                       band_nm=cfg.wrench_band_nm, band_stick=cfg.wrench_band_stick)
         self._observer: ObserverState | None = None  # None: latch on the next state
         self._F: np.ndarray | None = None  # [N] (2, 3) tared force of this tick (None: no task)
+        self._drive: np.ndarray | None = None  # [N] (2, 3) _F with the dead band removed (None: no task)
+        self._persistent: tuple[np.ndarray, int | None] | None = None  # (the tick counts, the arm they name)
         self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
         self.tau_ext: np.ndarray | None = None  # [N m] friction-corrected joint residual of the last estimate
         self.F_tare = np.zeros((2, 3))  # [N] F_ext at the task start
-        self.F_max = np.full(2, cfg.force_max_default_n)  # [N] limit per arm of the running task
+        self.F_max = np.full(2, float(cfg.force_max_default_n))  # [N] limit per arm of the running task
         self.offset = np.zeros((2, 3))  # [m] back-off of x_cmd along F while over the limit
         self.limited = np.zeros(2, dtype=bool)
         self.limited_ticks = np.zeros(2, dtype=np.int64)  # consecutive ticks over the limit
@@ -88,24 +91,34 @@ class ForceMonitor:
             self.F_ext, self.tau_ext = est.F_ext, est.tau_ext
         if not task_running:
             self.limited, self.limited_ticks = self._false2, self._zero_ticks
-            self._F = None
+            self._F = self._drive = None
             return
-        F = self._F = self.F_ext - self.F_tare
-        self.offset, self.limited = force_limit_step(self.offset, F, self.F_max,
-                                                     step=self.cfg.force_backoff_speed * self.dt)
-        self.limited_ticks = np.where(self.limited, self.limited_ticks + 1, 0)
-        self.limit_count += int(self.limited.any())
+        # F = F_ext − F_tare, force_limit_step, the tick counts and the drive's dead band, in one compiled
+        # call (the same arithmetic: force_feedback's functions stay the definitions, tested bit-identical).
+        F, offset, drive = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
+        limited, ticks = np.empty(2, dtype=np.bool_), np.empty(2, dtype=np.int64)
+        persistent, any_limited = force_limit_tick(
+            self.F_ext, self.F_tare, self.F_max, self.offset, self.limited_ticks,
+            float(self.cfg.force_backoff_speed * self.dt), LIMIT_RELEASE_FRACTION, float(self.cfg.force_deadband_n),
+            self._hold_ticks, F, offset, limited, ticks, drive)
+        drive.flags.writeable = False
+        self._F, self._drive, self.offset, self.limited, self.limited_ticks = F, drive, offset, limited, ticks
+        self._persistent = (ticks, None if persistent < 0 else int(persistent))
+        self.limit_count += int(any_limited)
 
     def drive(self) -> np.ndarray:
         """[N] (2, 3) the force that drives the model this tick: tared, dead band removed; zero when no
-        task runs (computed on demand: only force mode and a force-limit hold use it)."""
-        if self._F is None:
+        task runs (read-only)."""
+        if self._drive is None:
             return self._zeros23
-        return deadband(self._F, self.cfg.force_deadband_n)
+        return self._drive
 
     def persistent_arm(self) -> int | None:
         """The arm over its limit for ``force_hold_s`` without a break (``None`` when none is)."""
         ticks = self.limited_ticks
+        known = self._persistent
+        if known is not None and known[0] is ticks:  # counted by this tick's update
+            return known[1]
         if int(ticks.max()) >= self._hold_ticks:
             return int(np.argmax(ticks))
         return None

@@ -33,7 +33,7 @@ import numba as nb
 import numpy as np
 from numba import types
 
-__all__ = ["dead_band_forces", "gain_transition", "ik_finish", "ik_iteration", "log3", "observer_step",
+__all__ = ["dead_band_forces", "force_limit_tick", "gain_transition", "ik_finish", "ik_iteration", "log3", "observer_step",
            "zoh_coefficients"]
 
 log = logging.getLogger(__name__)
@@ -523,3 +523,64 @@ def zoh_coefficients(K, D, M, dt, p00, p01, p10, p11, g0, g1):  # type: ignore[n
             q00, q01, q10, q11 = ex * (c - sigma * s), ex * s, -ex * (k / m) * s, ex * (c + sigma * s)
             p00[a, j], p01[a, j], p10[a, j], p11[a, j] = q00, q01, q10, q11
             g0[a, j], g1[a, j] = -(d / k) * q01 - (m / k) * (q11 - 1.0), q01
+
+
+@_kernel(_F8(_F8, _F8))
+def _py_max(a, b):  # type: ignore[no-untyped-def]
+    """Python's ``max(a, b)`` of two floats: ``a`` unless ``b > a`` (``max(0.0, nan)`` is 0.0)."""
+    return b if b > a else a
+
+
+_I8_ARR = types.Array(_I8, 1, "A")
+_B1_ARR = types.Array(_B1, 1, "A")
+
+
+@_kernel(types.UniTuple(_I8, 2)(_arr(2), _arr(2), _arr(1), _arr(2), types.Array(_I8, 1, "A", readonly=True), _F8,
+                                _F8, _F8, _I8, _out(2), _out(2), _B1_ARR, _I8_ARR, _out(2)))
+def force_limit_tick(F_ext, F_tare, F_max, offset, ticks_prev, step, release, band,  # type: ignore[no-untyped-def]  # noqa: PLR0917
+                     hold_ticks, F, offset_new, limited, ticks, drive):  # numba: positional arrays
+    """The force limit of one task tick, both hands, in one call (the arithmetic of
+    :func:`rt_controller.force_feedback.force_limit_step` and :func:`~rt_controller.force_feedback.deadband`,
+    which stay the definitions; bit-identical, tested).
+
+    Args:
+        F_ext, F_tare: [N] estimate and tare, (n, 3).
+        F_max: [N] limit per arm, (n,).
+        offset: [m] back-off offset so far, (n, 3).
+        ticks_prev: consecutive ticks over the limit so far, (n,).
+        step: [m] back-off per tick; release: the fraction of F_max below which the offset returns;
+        band: [N] the drive's radial dead band; hold_ticks: ticks over the limit that force a hold.
+        F, offset_new, limited, ticks, drive: (n, 3), (n, 3), (n,), (n,), (n, 3), written: the tared
+            force, the new offset, over the limit now, the new tick counts, the dead-banded force.
+
+    Returns:
+        (the first arm with the most ticks over its limit when that count reaches ``hold_ticks``,
+        else -1; 1 when any arm is over its limit this tick, else 0).
+    """
+    any_limited = 0
+    most, persistent = -1, -1
+    for i in range(F_ext.shape[0]):
+        fx = F_ext[i, 0] - F_tare[i, 0]
+        fy = F_ext[i, 1] - F_tare[i, 1]
+        fz = F_ext[i, 2] - F_tare[i, 2]
+        F[i, 0], F[i, 1], F[i, 2] = fx, fy, fz
+        ox, oy, oz = offset[i, 0], offset[i, 1], offset[i, 2]
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        over = norm > F_max[i]
+        if over:
+            k = step / norm
+            ox, oy, oz = ox + fx * k, oy + fy * k, oz + fz * k
+        elif norm < release * F_max[i]:
+            size = math.sqrt(ox * ox + oy * oy + oz * oz)
+            if size > 0.0:
+                r = _py_max(0.0, size - step) / size
+                ox, oy, oz = ox * r, oy * r, oz * r
+        offset_new[i, 0], offset_new[i, 1], offset_new[i, 2] = ox, oy, oz
+        limited[i] = over
+        ticks[i] = ticks_prev[i] + 1 if over else 0
+        any_limited = 1 if over else any_limited
+        if ticks[i] > most:
+            most, persistent = ticks[i], i
+        kd = 1.0 - band / _py_max(norm, 1e-300) if norm > band else 0.0
+        drive[i, 0], drive[i, 1], drive[i, 2] = fx * kd, fy * kd, fz * kd
+    return (persistent if most >= hold_ticks else -1), any_limited

@@ -18,10 +18,18 @@ import pytest
 
 from rt_controller.config import ControllerConfig
 from rt_controller.fake_robot import READY_Q
+from rt_controller.force_feedback import LIMIT_RELEASE_FRACTION, deadband, force_limit_step
 from rt_controller.gain_schedule import StabilityCheck, kb_margin, transition_step
 from rt_controller.ik import DlsIk
 from rt_controller.impedance import discretise
-from rt_controller.kernels import dead_band_forces, gain_transition, log3, observer_step, zoh_coefficients
+from rt_controller.kernels import (
+    dead_band_forces,
+    force_limit_tick,
+    gain_transition,
+    log3,
+    observer_step,
+    zoh_coefficients,
+)
 from rt_controller.model import ArmModel
 from rt_controller.safety import joint_target_bounds
 from tests.helpers.numpy_reference import NumpyDlsIk, numpy_hand_forces, numpy_observer_update
@@ -238,3 +246,36 @@ def test_zoh_coefficients_kernel_is_bit_identical_to_discretise() -> None:
         for got, want in zip(coeffs, (phi[..., 0, 0], phi[..., 0, 1], phi[..., 1, 0], phi[..., 1, 1],
                                       gamma[..., 0], gamma[..., 1]), strict=True):
             np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_force_limit_kernel_is_bit_identical_to_force_limit_step_and_deadband(seed: int) -> None:
+    # Over the limit, in the release zone (the offset returns), between the two (it stays), a zero
+    # offset, a NaN force, and tick counts reaching the hold: the compiled tick is force_feedback's
+    # functions and ForceMonitor's bookkeeping, bit for bit.
+    rng = np.random.default_rng(100 + seed)
+    step, band, hold = 0.02 * 0.05, 0.7, 5
+    ticks_ref = np.zeros(2, dtype=np.int64)
+    offset_ref = np.zeros((2, 3))
+    F_max = rng.uniform(5.0, 20.0, 2)
+    F_tare = rng.normal(0.0, 1.0, (2, 3))
+    for tick in range(400):
+        F_ext = F_tare + rng.normal(0.0, 1.0, (2, 3)) * rng.choice([1.0, 5.0, 12.0, 30.0], size=(2, 1))
+        if tick % 97 == 13:
+            F_ext[tick % 2, 1] = np.nan
+        F_ref = F_ext - F_tare
+        new_offset_ref, limited_ref = force_limit_step(offset_ref, F_ref, F_max, step=step)
+        new_ticks_ref = np.where(limited_ref, ticks_ref + 1, 0)
+        persistent_ref = int(np.argmax(new_ticks_ref)) if int(new_ticks_ref.max()) >= hold else -1
+        F, offset, drive = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
+        limited, ticks = np.empty(2, dtype=np.bool_), np.empty(2, dtype=np.int64)
+        persistent, any_limited = force_limit_tick(F_ext, F_tare, F_max, offset_ref, ticks_ref, step,
+                                                   LIMIT_RELEASE_FRACTION, band, hold, F, offset, limited, ticks,
+                                                   drive)
+        np.testing.assert_array_equal(F, F_ref)
+        np.testing.assert_array_equal(offset, new_offset_ref)
+        np.testing.assert_array_equal(limited, limited_ref)
+        np.testing.assert_array_equal(ticks, new_ticks_ref)
+        np.testing.assert_array_equal(drive, deadband(F_ref, band))
+        assert (persistent, any_limited) == (persistent_ref, int(limited_ref.any()))
+        offset_ref, ticks_ref = new_offset_ref, new_ticks_ref
