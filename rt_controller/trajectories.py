@@ -20,7 +20,6 @@ import numpy as np
 
 from lcm_types.joints import Arm
 from lcm_types.tasks import TrajectoryName
-from rt_controller.kernels import segment_sample
 
 __all__ = ["TRAJECTORIES", "RefSample", "Segment", "TaskPlan", "TaskTrajectory", "closes_gripper", "min_jerk", "plan", "sample"]
 
@@ -228,16 +227,19 @@ class TaskPlan:
 
     def sample(self, t: float) -> RefSample:
         """References at ``t`` [s] since the task start (tick count × dt, never a clock)."""
-        # Compiled (kernels.segment_sample, every task tick): the segment by searchsorted, min_jerk on its
-        # end points, bit-identical to the numpy formulation (tests/helpers/numpy_reference.py).
-        x, v, a, g = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2)
-        index, progress = segment_sample(self.t_end, self.duration, self.x_from, self.x_to, self.g_from, self.g_to,
-                                         float(t), x, v, a, g)
+        index = int(np.searchsorted(self.t_end, t, side="right"))
         if index >= len(self.t_end):
             zeros = np.zeros((2, 3))
-            return RefSample(self.x_to[-1].copy(), zeros, zeros.copy(), self.g_to[-1].copy(), len(self.t_end), 1.0,
-                             True)
-        return RefSample(x=x, v=v, a=a, gripper=g, segment_index=int(index), progress=progress, done=False)
+            return RefSample(self.x_to[-1].copy(), zeros, zeros.copy(), self.g_to[-1].copy(), index, 1.0, True)
+        T = float(self.duration[index])
+        tau = (t - (float(self.t_end[index]) - T)) / T
+        s, ds, dds = min_jerk(tau)
+        x0 = self.x_from[index]
+        delta = self.x_to[index] - x0
+        g0 = self.g_from[index]
+        return RefSample(x=x0 + delta * s, v=delta * (ds / T), a=delta * (dds / (T * T)),
+                         gripper=g0 + (self.g_to[index] - g0) * s, segment_index=index, progress=max(tau, 0.0),
+                         done=False)
 
 
 def closes_gripper(traj: TaskTrajectory, arm: Arm) -> bool:

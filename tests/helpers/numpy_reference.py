@@ -1,7 +1,7 @@
-"""The numpy formulations of the IK step, the dead-banded force solve and a task plan's sampling that
-:mod:`rt_controller.kernels` replaced (rt_controller/ik.py, rt_controller/wrench.py and
-rt_controller/trajectories.py before the compiled kernels, unchanged but for the names): the
-reference the kernels are checked against in tests/test_controller_kernels.py. Not used by the stack.
+"""The numpy formulations of the IK step and the dead-banded force solve that
+:mod:`rt_controller.kernels` replaced (rt_controller/ik.py and rt_controller/wrench.py before the
+compiled kernels, unchanged but for the names): the reference the kernels are checked against in
+tests/test_controller_kernels.py. Not used by the stack.
 """
 
 from __future__ import annotations
@@ -14,9 +14,8 @@ import pinocchio as pin
 from g1_description.robot import JOINTS_PER_ARM, NUM_ARM_JOINTS
 from rt_controller.ik import IkResult
 from rt_controller.model import ArmModel
-from rt_controller.trajectories import RefSample, TaskPlan, min_jerk
 
-__all__ = ["NumpyDlsIk", "numpy_hand_forces", "numpy_plan_sample"]
+__all__ = ["NumpyDlsIk", "numpy_hand_forces"]
 
 _solve = np.linalg.solve  # (was rt_controller.linalg.solve: the same LAPACK call without the wrapper's checks)
 _MAX_STEP = 0.2  # [rad] per iteration: keeps each linearisation local
@@ -217,20 +216,3 @@ def numpy_observer_update(p: np.ndarray, prev: tuple[np.ndarray, np.ndarray, np.
     tau_ext = r + friction_nm * slide if friction_nm > 0.0 else r
     band = band_nm + band_stick * friction_nm * (1.0 - np.abs(slide))
     return integral, r, tau_ext, numpy_hand_forces(tau_ext, jac, band, damping, iterations)
-
-
-def numpy_plan_sample(plan: TaskPlan, t: float) -> RefSample:
-    """``TaskPlan.sample`` before the compiled kernel: references at ``t`` [s] since the task start."""
-    index = int(np.searchsorted(plan.t_end, t, side="right"))
-    if index >= len(plan.t_end):
-        zeros = np.zeros((2, 3))
-        return RefSample(plan.x_to[-1].copy(), zeros, zeros.copy(), plan.g_to[-1].copy(), index, 1.0, True)
-    T = float(plan.duration[index])
-    tau = (t - (float(plan.t_end[index]) - T)) / T
-    s, ds, dds = min_jerk(tau)
-    x0 = plan.x_from[index]
-    delta = plan.x_to[index] - x0
-    g0 = plan.g_from[index]
-    return RefSample(x=x0 + delta * s, v=delta * (ds / T), a=delta * (dds / (T * T)),
-                     gripper=g0 + (plan.g_to[index] - g0) * s, segment_index=index, progress=max(tau, 0.0),
-                     done=False)
