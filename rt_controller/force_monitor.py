@@ -41,8 +41,7 @@ class ForceMonitor:
                                       friction_nm=cfg.wrench_friction_nm, friction_v_s=cfg.wrench_friction_v_s,
                                       band_nm=cfg.wrench_band_nm, band_stick=cfg.wrench_band_stick)
         self._observer: ObserverState | None = None  # None: latch on the next state
-        self._F: np.ndarray | None = None  # [N] (2, 3) tared force of this tick (None: no task)
-        self._drive: np.ndarray | None = None  # [N] (2, 3) _F with the dead band removed (None: no task)
+        self._drive: np.ndarray | None = None  # [N] (2, 3) this tick's tared force, dead band removed (None: no task)
         self._persistent: tuple[np.ndarray, int | None] | None = None  # (the tick counts, the arm they name)
         self.F_ext = np.zeros((2, 3))  # [N] estimate at the current tick, world frame
         self.tau_ext: np.ndarray | None = None  # [N m] friction-corrected joint residual of the last estimate
@@ -91,7 +90,7 @@ class ForceMonitor:
             self.F_ext, self.tau_ext = est.F_ext, est.tau_ext
         if not task_running:
             self.limited, self.limited_ticks = self._false2, self._zero_ticks
-            self._F = self._drive = None
+            self._drive = None
             return
         # F = F_ext − F_tare, force_limit_step, the tick counts and the drive's dead band, in one compiled
         # call (the same arithmetic: force_feedback's functions stay the definitions, tested bit-identical).
@@ -102,7 +101,7 @@ class ForceMonitor:
             float(self.cfg.force_backoff_speed * self.dt), LIMIT_RELEASE_FRACTION, float(self.cfg.force_deadband_n),
             self._hold_ticks, F, offset, limited, ticks, drive)
         drive.flags.writeable = False
-        self._F, self._drive, self.offset, self.limited, self.limited_ticks = F, drive, offset, limited, ticks
+        self._drive, self.offset, self.limited, self.limited_ticks = drive, offset, limited, ticks
         self._persistent = (ticks, None if persistent < 0 else int(persistent))
         self.limit_count += int(any_limited)
 

@@ -44,7 +44,7 @@ def test_second_state_publisher_after_start_up_triggers_the_emergency_ramp(procs
 def _second_publisher_scenario(procs: Procs) -> bool:
     """Start the emulator and the bridge, spoof a second robot side once ACTIVE; False when the bridge
     had already taken an emergency for another reason before the spoof (the scenario is void)."""
-    (procs.tmp).mkdir(parents=True, exist_ok=True)
+    procs.tmp.mkdir(parents=True, exist_ok=True)
     emu = procs.emulator()
     bridge = procs.bridge()
     procs.wait_log("bridge", "RAMP_UP -> ACTIVE", timeout=60)
