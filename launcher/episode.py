@@ -35,6 +35,12 @@ from lcm_types.stop_flag import StopFlag
 __all__ = ["EpisodeResult", "run_episode"]
 
 _ANSWER = {qa_step_t.ANSWER_NO: "NO", qa_step_t.ANSWER_YES: "YES", qa_step_t.ANSWER_UNKNOWN: "UNKNOWN"}
+# LCM keeps at most a subscription's queue capacity of messages (default 30) while the process is
+# not in handle(): an episode descheduled for a second on a busy machine (or importing a module)
+# would lose the statuses and ground truth its success rule is judged on. 50 Hz each, so this
+# covers a stall of 100 s; the label and the gain set are one-shot.
+_QUEUE_CAPACITY = 5000
+
 _MODE = {controller_status_t.MODE_WAIT_STATE: "WAIT_STATE", controller_status_t.MODE_IDLE: "IDLE",
          controller_status_t.MODE_RUNNING: "RUNNING", controller_status_t.MODE_HOLD_STALE: "HOLD_STALE",
          controller_status_t.MODE_HOLD_FAULT: "HOLD_FAULT"}
@@ -76,7 +82,7 @@ class _Listener:
         self._gt_by_state: dict[int, Any] = {}  # ground truth by the state it describes
         self.contract_errors: list[str] = []
         for ch in (channels.TASK_LABEL, channels.GAIN_SET, channels.CONTROLLER_STATUS, channels.SIM_GROUND_TRUTH):
-            lc.subscribe(ch, self._on)
+            lc.subscribe(ch, self._on).set_queue_capacity(_QUEUE_CAPACITY)
 
     def _on(self, channel: str, data: bytes) -> None:
         try:
@@ -197,10 +203,12 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
     if res.out_of_distribution or not g.trajectory:
         res.success_reason = "no task run: out-of-distribution / default gain set"
         return res
+    n_segments = _n_segments(g.trajectory)  # before the task starts: nothing to import while it runs
     _start_task(lc, ls, g, timeout_s)
     res.ran = True
     used = {a.arm for a in g.arms}
-    _follow_task(lc, ls, res, g.trajectory, used, task_timeout_s=task_timeout_s, progress=progress, out=out)
+    _follow_task(lc, ls, res, g.trajectory, used, n_segments=n_segments, task_timeout_s=task_timeout_s, progress=progress,
+                 out=out)
     ls.recording = False
     for _ in range(5):  # the ground truth of the last recorded states may still be on its way
         _handle(lc, 20)
@@ -228,12 +236,11 @@ def _take_gains(res: EpisodeResult, g: Any) -> None:
                     for a in g.arms}
 
 
-def _follow_task(lc: Any, ls: _Listener, res: EpisodeResult, trajectory: str, used: set[int], *, task_timeout_s: float,
-                 progress: bool, out: Any) -> None:
+def _follow_task(lc: Any, ls: _Listener, res: EpisodeResult, trajectory: str, used: set[int], *, n_segments: int,
+                 task_timeout_s: float, progress: bool, out: Any) -> None:
     """Handle messages while the task runs; progress: a bar on a terminal, one line per segment on a pipe."""
     bar = tqdm(total=100, desc=trajectory, unit="%", disable=not (progress and out.isatty()), file=out,
                leave=False, bar_format="{desc}: {percentage:3.0f}%|{bar}| {postfix}")
-    n_segments = _n_segments(trajectory)
     last_segment = -1
     t_end = time.monotonic() + task_timeout_s
     while ls.status.mode == controller_status_t.MODE_RUNNING and ls.status.task == trajectory:

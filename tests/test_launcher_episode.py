@@ -111,3 +111,34 @@ def test_demo_runs_the_whole_stack_as_processes_and_reports(tmp_path: Path) -> N
     # Every process was started and stopped by the launcher: none left running, exit code = the task's.
     assert proc.returncode == (0 if result["success"] else 1), log[-3000:]
     assert "sim: exit" in log and "controller: exit" in log
+
+
+def test_episode_listener_keeps_every_status_and_ground_truth_through_a_stall(lcm_url: str) -> None:
+    # The episode's success rule is judged on every status and ground truth of the task. A listener
+    # that is not in handle() for a while (descheduled, importing) must find them all queued
+    # afterwards, not LCM's default 30 per channel: 300 of each here, published while it stalls.
+    import time
+
+    from launcher.episode import _handle, _Listener
+    from lcm_types import channels, controller_status_t
+    from lcm_types.bus import open_lcm
+    from lcm_types.codec import encode
+
+    rx, tx = open_lcm(lcm_url), open_lcm(lcm_url)
+    ls = _Listener(rx)
+    ls.recording = True
+    n = 300
+    for k in range(n):
+        st = controller_status_t()
+        st.tick, st.state_seq, st.mode, st.task = k, k, controller_status_t.MODE_RUNNING, "follow_surface"
+        gt = _gt({("right_hand", "curved_surface"): 3.0})
+        gt.state_seq = k
+        tx.publish(channels.CONTROLLER_STATUS, encode(channels.CONTROLLER_STATUS, st))
+        tx.publish(channels.SIM_GROUND_TRUTH, encode(channels.SIM_GROUND_TRUTH, gt))
+        if k % 50 == 49:
+            time.sleep(0.005)  # the kernel's socket buffer is not what this tests: LCM's queue is
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and not (len(ls.samples) == n and all(g is not None for _, g in ls.samples)):
+        _handle(rx, 50)
+    assert [s.tick for s, _ in ls.samples] == list(range(n))
+    assert all(g is not None and g.state_seq == s.state_seq for s, g in ls.samples)
