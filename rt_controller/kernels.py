@@ -34,7 +34,7 @@ import numpy as np
 from numba import types
 
 __all__ = ["dead_band_forces", "force_limit_tick", "gain_transition", "ik_finish", "ik_iteration", "log3", "observer_step",
-           "zoh_coefficients"]
+           "segment_sample", "zoh_coefficients"]
 
 log = logging.getLogger(__name__)
 
@@ -584,3 +584,48 @@ def force_limit_tick(F_ext, F_tare, F_max, offset, ticks_prev, step, release, ba
         kd = 1.0 - band / _py_max(norm, 1e-300) if norm > band else 0.0
         drive[i, 0], drive[i, 1], drive[i, 2] = fx * kd, fy * kd, fz * kd
     return (persistent if most >= hold_ticks else -1), any_limited
+
+
+@_kernel(types.UniTuple(_F8, 2)(_arr(1), _arr(1), _arr(3), _arr(3), _arr(2), _arr(2), _F8, _out(2), _out(2), _out(2),
+                                _out(1)))
+def segment_sample(t_end, duration, x_from, x_to, g_from, g_to, t, x, v, a, g):  # type: ignore[no-untyped-def]  # noqa: PLR0917
+    """A task plan's references at ``t`` [s] (:meth:`rt_controller.trajectories.TaskPlan.sample`: the
+    segment by ``searchsorted(t_end, t, side="right")``, its minimum-jerk profile
+    (:func:`rt_controller.trajectories.min_jerk`) applied to the segment's end points; the same
+    arithmetic in the same order, tested bit-identical to ``TaskPlan.sample``, which stays the
+    definition; :func:`rt_controller.task_runner.sample_plan` calls it).
+
+    Args:
+        t_end, duration: [s] per segment, (n,).
+        x_from, x_to: [m] hand positions at each segment's start and end, (n, 2, 3).
+        g_from, g_to: [rad] gripper targets at each segment's start and end, (n, 2).
+        t: [s] since the task start.
+        x, v, a, g: (2, 3), (2, 3), (2, 3), (2,), written (not when the plan is over).
+
+    Returns:
+        (the segment index as a float, n when the plan is over; the progress in the segment, max(τ, 0)).
+    """
+    n = t_end.shape[0]
+    if math.isnan(t):  # searchsorted sorts NaN after everything
+        return float(n), 1.0
+    index = 0
+    while index < n and t_end[index] <= t:
+        index += 1
+    if index >= n:
+        return float(n), 1.0
+    T = duration[index]
+    tau = (t - (t_end[index] - T)) / T
+    tc = 0.0 if tau < 0.0 else tau  # min(max(τ, 0), 1) as Python evaluates it
+    tc = 1.0 if tc > 1.0 else tc
+    s = tc * tc * tc * (10.0 + tc * (-15.0 + 6.0 * tc))
+    ds = 30.0 * tc * tc * (1.0 - tc) * (1.0 - tc)
+    dds = 60.0 * tc * (1.0 - tc) * (1.0 - 2.0 * tc)
+    kv, ka = ds / T, dds / (T * T)
+    for r in range(x_from.shape[1]):
+        for c in range(x_from.shape[2]):
+            x0 = x_from[index, r, c]
+            delta = x_to[index, r, c] - x0
+            x[r, c], v[r, c], a[r, c] = x0 + delta * s, delta * kv, delta * ka
+        g0 = g_from[index, r]
+        g[r] = g0 + (g_to[index, r] - g0) * s
+    return float(index), (0.0 if tau < 0.0 else tau)

@@ -24,9 +24,24 @@ from lcm_types import task_command_t
 from lcm_types.joints import Arm
 from rt_controller.config import ControllerConfig
 from rt_controller.gains import GainSet
+from rt_controller.kernels import segment_sample
 from rt_controller.trajectories import TRAJECTORIES, RefSample, TaskPlan, TaskTrajectory, closes_gripper, plan
 
-__all__ = ["Boundary", "RunMode", "TaskRunner", "start_refusal"]
+__all__ = ["Boundary", "RunMode", "TaskRunner", "sample_plan", "start_refusal"]
+
+
+def sample_plan(p: TaskPlan, t: float) -> RefSample:
+    """``p.sample(t)`` in one compiled call (:func:`rt_controller.kernels.segment_sample`: the segment
+    lookup and its minimum-jerk references; tested bit-identical to :meth:`TaskPlan.sample`, the
+    definition, on every tick of every task). Here, not in :mod:`rt_controller.trajectories`, so that
+    the tools that only read the task table do not import numba."""
+    x, v, a, g = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2)
+    index, progress = segment_sample(p.t_end, p.duration, p.x_from, p.x_to, p.g_from, p.g_to, float(t), x, v, a, g)
+    n = len(p.t_end)
+    if index >= n:
+        zeros = np.zeros((2, 3))
+        return RefSample(p.x_to[-1].copy(), zeros, zeros.copy(), p.g_to[-1].copy(), n, 1.0, True)
+    return RefSample(x=x, v=v, a=a, gripper=g, segment_index=int(index), progress=progress, done=False)
 
 
 class RunMode(enum.Enum):
@@ -145,7 +160,7 @@ class TaskRunner:
             return RefSample(self.x_hold, z, z, gripper_idle, -1, 0.0, False)
         if self.plan is None:  # pragma: no cover - a task always has a plan
             raise RuntimeError("task without a plan")
-        return self.plan.sample((tick - self.start_tick) * self.dt)
+        return sample_plan(self.plan, (tick - self.start_tick) * self.dt)
 
     def advance(self, ref: RefSample) -> Boundary:
         """Take a sample of the running task as the current one: its segment, its progress, and the

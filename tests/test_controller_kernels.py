@@ -32,6 +32,8 @@ from rt_controller.kernels import (
 )
 from rt_controller.model import ArmModel
 from rt_controller.safety import joint_target_bounds
+from rt_controller.task_runner import sample_plan
+from rt_controller.trajectories import TRAJECTORIES, plan
 from tests.helpers.numpy_reference import NumpyDlsIk, numpy_hand_forces, numpy_observer_update
 
 
@@ -279,3 +281,20 @@ def test_force_limit_kernel_is_bit_identical_to_force_limit_step_and_deadband(se
         np.testing.assert_array_equal(drive, deadband(F_ref, band))
         assert (persistent, any_limited) == (persistent_ref, int(limited_ref.any()))
         offset_ref, ticks_ref = new_offset_ref, new_ticks_ref
+
+
+@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+def test_plan_sampling_kernel_is_bit_identical_to_task_plan_sample(name) -> None:
+    # Every tick of every task (both arms, a time scale that is not 1), before its start, exactly on
+    # segment ends, past its end and at NaN: the compiled sample_plan against TaskPlan.sample.
+    rng = np.random.default_rng(3)
+    p = plan(TRAJECTORIES[name], start=rng.uniform(-0.3, 0.4, (2, 3)), gripper_start=rng.uniform(0.0, 0.9, 2),
+             gripper_open=np.array([0.1, 0.15]), gripper_close=np.array([0.8, 0.9]), time_scale=1.3)
+    dt = ControllerConfig().dt_nominal
+    times = [k * dt for k in range(-3, int(p.t_end[-1] / dt) + 5)] + [float(te) for te in p.t_end] + [math.nan]
+    for t in times:
+        got, want = sample_plan(p, t), p.sample(t)
+        for field in ("x", "v", "a", "gripper"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field), err_msg=f"{field} at t={t}")
+        assert (got.segment_index, got.progress, got.done) == (want.segment_index, want.progress, want.done), t
+        assert type(got.segment_index) is int
