@@ -138,8 +138,8 @@ class ArmModel:
         return pos, rot
 
     def _poses(self) -> tuple[np.ndarray, np.ndarray]:
-        H = np.array((self._oMf_left.homogeneous, self._oMf_right.homogeneous))
-        pos, rot = H[:, :3, 3].copy(), H[:, :3, :3].copy()
+        L, R = self._oMf_left, self._oMf_right  # each property is a view into the placement: np.array copies
+        pos, rot = np.array((L.translation, R.translation)), np.array((L.rotation, R.rotation))
         pos.flags.writeable = rot.flags.writeable = False
         return pos, rot
 

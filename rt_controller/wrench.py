@@ -51,7 +51,7 @@ reproduces the estimate bit for bit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -64,9 +64,8 @@ from rt_controller.model import ArmModel
 __all__ = ["ObserverState", "WrenchEstimate", "WrenchEstimator", "dls_force"]
 
 
-@dataclass(frozen=True)
-class ObserverState:
-    """The momentum observer's state (contract joint order, shape (14,) each).
+class ObserverState(NamedTuple):
+    """The momentum observer's state (contract joint order, shape (14,) each; a tuple: one per tick, cheaply).
 
     Attributes:
         integral: [N m s] p_0 + Σ (τ_est + Cᵀ q̇ − g + r) dt so far.
@@ -79,9 +78,8 @@ class ObserverState:
     beta: np.ndarray
 
 
-@dataclass(frozen=True)
-class WrenchEstimate:
-    """One tick's estimate.
+class WrenchEstimate(NamedTuple):
+    """One tick's estimate (a tuple: one per tick, cheaply).
 
     Attributes:
         F_ext: [N] force of the environment on each hand (and what it holds), world frame, shape (2, 3).
