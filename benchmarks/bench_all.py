@@ -7,7 +7,8 @@ Figures (how each is measured: see the module of each part and ``"method"`` in t
 * ``controller_tick_us_p50`` / ``_p99``: :func:`bench_controller.tick_times` (pure controller
   step, two arms, dual_placement with gain switches, in this process) run as the controller
   process runs it by default (SCHED_FIFO where permitted, collector frozen, collection between
-  ticks); ``controller_tick_no_rt`` the same without;
+  ticks); ``controller_tick_no_rt`` the same without; the two in three rounds of alternating
+  order (``controller_tick.rounds`` has each round's figures);
 * ``loop_period_jitter_us_p99``, ``state_to_command_latency_us_p50`` / ``_p99``:
   :func:`bench_loop.realtime_loop` (``python -m rt_controller`` real-time, state-triggered +
   ``python -m sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, kernel
@@ -189,6 +190,28 @@ def _clean(x: Any) -> Any:
     return x
 
 
+_TICK_ROUNDS = 3
+
+
+def _interleaved_ticks(ticks: int) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """[us] tick times with and without real-time scheduling, ``ticks`` of each, measured in
+    :data:`_TICK_ROUNDS` rounds of one block each in alternating order, and each round's p50 / p99."""
+    per = max(1, ticks // _TICK_ROUNDS)
+    pooled: dict[bool, list[np.ndarray]] = {True: [], False: []}
+    rounds: list[dict[str, Any]] = []
+    for k in range(_TICK_ROUNDS):
+        n = per if k < _TICK_ROUNDS - 1 else ticks - per * (_TICK_ROUNDS - 1)
+        row: dict[str, Any] = {"first": "rt" if k % 2 == 0 else "no_rt"}
+        for realtime in ((True, False) if k % 2 == 0 else (False, True)):
+            times, _parts = tick_times(n, realtime=realtime)
+            us = np.asarray(times) * 1e6
+            pooled[realtime].append(us)
+            row["rt" if realtime else "no_rt"] = {"p50_us": float(np.percentile(us, 50)),
+                                                  "p99_us": float(np.percentile(us, 99)), "ticks": len(us)}
+        rounds.append(row)
+    return np.concatenate(pooled[True]), np.concatenate(pooled[False]), rounds
+
+
 def _table(r: dict[str, Any]) -> str:
     rows = [
         ("controller tick compute, two arms",
@@ -283,22 +306,25 @@ def main(argv: list[str] | None = None) -> int:
 
         # The timing-sensitive parts first, while nothing of ours runs beside them.
         ticks = 300 if quick else 3000
-        log(f"controller tick compute ({ticks} ticks, with and without real-time scheduling)", "controller")
+        log(f"controller tick compute ({ticks} ticks, with and without real-time scheduling, interleaved)",
+            "controller")
         t0 = time.monotonic()
-        times, _parts = tick_times(ticks, realtime=True)
-        us = np.asarray(times) * 1e6
+        rt_us, no_rt_us, rounds = _interleaved_ticks(ticks)
         fifo_ok = _fifo_permitted()
-        result["controller_tick_us_p50"] = float(np.percentile(us, 50))
-        result["controller_tick_us_p99"] = float(np.percentile(us, 99))
-        result["controller_tick"] = {"ticks": ticks, "max_us": float(us.max()), "sched_fifo": fifo_ok,
+        result["controller_tick_us_p50"] = float(np.percentile(rt_us, 50))
+        result["controller_tick_us_p99"] = float(np.percentile(rt_us, 99))
+        result["controller_tick"] = {"ticks": ticks, "max_us": float(rt_us.max()), "sched_fifo": fifo_ok,
+                                     "rounds": rounds,
                                      "method": "Controller.step in this process, two arms, dual_placement + gain switches, "
                                                "kinematic FakeRobot, 50 warm-up ticks skipped; as the controller process "
                                                "runs it: SCHED_FIFO 50 (where permitted), gc frozen + disabled, gc.collect(0) "
-                                               "between ticks (not timed)"}
-        times, _parts = tick_times(ticks, realtime=False)
-        us = np.asarray(times) * 1e6
-        result["controller_tick_no_rt"] = {"p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
-                                           "max_us": float(us.max()), "ticks": ticks,
+                                               f"between ticks (not timed); {_TICK_ROUNDS} rounds, each a block with and "
+                                               "a block without real-time scheduling in alternating order (this host's "
+                                               "speed drifts by up to 2x over seconds: one block after the other would "
+                                               "compare two moments), percentiles over the pooled ticks"}
+        result["controller_tick_no_rt"] = {"p50_us": float(np.percentile(no_rt_us, 50)),
+                                           "p99_us": float(np.percentile(no_rt_us, 99)),
+                                           "max_us": float(no_rt_us.max()), "ticks": ticks,
                                            "method": "the same, SCHED_OTHER and Python's automatic collector"}
         timings["controller"] = time.monotonic() - t0
 
