@@ -116,8 +116,9 @@ def _vec3(name: str, value: Any) -> np.ndarray:
         raise GainSetError(f"{name} is not numeric") from None
     if arr.shape != (3,):
         raise GainSetError(f"{name} has {arr.size} entries, expected 3")
-    if not np.all(np.isfinite(arr)):
-        raise GainSetError(f"{name} is not finite: {arr.tolist()}")
+    a, b, c = values = arr.tolist()  # on Python floats: numpy's reductions cost ~3 us each on 3 values
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        raise GainSetError(f"{name} is not finite: {values}")
     return arr
 
 
@@ -200,8 +201,8 @@ def _arm_gains(where: str, arm: Arm, entry: Any, *, msg: Any, cfg: ControllerCon
     K = _vec3(f"{where} {arm.name} K", entry.K)
     D = _vec3(f"{where} {arm.name} D", entry.D)
     for name, vec, bounds in (("K", K, cfg.k_bounds), ("D", D, cfg.d_bounds)):
-        for i, v in enumerate(vec):
-            why = gain_violation(float(v), bounds)  # the database validator's own check
+        for i, v in enumerate(vec.tolist()):
+            why = gain_violation(v, bounds)  # the database validator's own check
             if why is not None:
                 raise GainSetError(f"{where}: {arm.name} {name}[{i}] = {why}")
     g_open, g_close = float(entry.gripper_open_rad), float(entry.gripper_close_rad)
@@ -234,9 +235,10 @@ def _rotational_gains(where: str, entry: Any) -> tuple[np.ndarray | None, np.nda
     """``K_rot`` / ``D_rot`` of an ``arm_gains_t``: all zero (or absent) = none; else every value finite and > 0."""
     k_rot = _vec3(f"{where} K_rot", getattr(entry, "K_rot", (0.0, 0.0, 0.0)))
     d_rot = _vec3(f"{where} D_rot", getattr(entry, "D_rot", (0.0, 0.0, 0.0)))
-    if not (np.any(k_rot != 0.0) or np.any(d_rot != 0.0)):
+    values = k_rot.tolist() + d_rot.tolist()  # finite (checked above); Python floats: cheaper than numpy on 6 values
+    if all(v == 0.0 for v in values):
         return None, None
-    if not (np.all(k_rot > 0.0) and np.all(d_rot > 0.0)):
+    if not all(v > 0.0 for v in values):
         raise GainSetError(f"{where} K_rot {k_rot.tolist()} / D_rot {d_rot.tolist()}: all six > 0, or all zero (none)")
     k_rot.flags.writeable = d_rot.flags.writeable = False
     return k_rot, d_rot

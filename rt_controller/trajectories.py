@@ -269,18 +269,23 @@ def plan(
     Returns:
         The plan; arms the task does not move hold their start position.
     """
-    start = np.asarray(start, dtype=float)
-    wp, grip = start.copy(), np.asarray(gripper_start, dtype=float).copy()
+    # On Python floats (the same one addition per value as numpy's, so the same bits), arrays at the
+    # end: numpy's per-call cost on 3 values made this ~75 us of the task's first tick.
+    base: list[list[float]] = np.asarray(start, dtype=float).reshape(2, 3).tolist()
+    g_open = np.asarray(gripper_open, dtype=float).tolist()
+    g_close = np.asarray(gripper_close, dtype=float).tolist()
+    wp, grip = [row[:] for row in base], np.asarray(gripper_start, dtype=float).reshape(2).tolist()
     x_from, x_to, g_from, g_to = [], [], [], []
     for seg in traj.segments:
-        x_from.append(wp.copy())
-        g_from.append(grip.copy())
+        x_from.append([row[:] for row in wp])
+        g_from.append(grip[:])
         for arm, off in seg.offset.items():
-            wp[arm] = start[arm] + np.asarray(off)
+            b = base[arm]
+            wp[arm] = [b[0] + off[0], b[1] + off[1], b[2] + off[2]]
         for arm, g in seg.gripper.items():
-            grip[arm] = gripper_open[arm] if g == "open" else gripper_close[arm]
-        x_to.append(wp.copy())
-        g_to.append(grip.copy())
+            grip[arm] = g_open[arm] if g == "open" else g_close[arm]
+        x_to.append([row[:] for row in wp])
+        g_to.append(grip[:])
     duration = np.array([seg.duration * time_scale for seg in traj.segments])
     return TaskPlan(traj, np.cumsum(duration), duration, np.array(x_from), np.array(x_to), np.array(g_from),
                     np.array(g_to))

@@ -84,3 +84,27 @@ def test_grasp_phases_use_the_gain_sets_gripper_targets() -> None:
     assert at("place_single", 100.0).gripper[Arm.RIGHT] == pytest.approx(G_OPEN[Arm.RIGHT])
     done = at("dual_placement", 100.0).gripper
     np.testing.assert_allclose(done, G_OPEN)
+
+
+@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+def test_plan_end_points_are_the_start_plus_each_offset_exactly(name: str) -> None:
+    # Every segment's end is start + offset for the arms it moves (one float addition, the same bits
+    # as numpy's), where the segment before ended for the others; the grippers are the gain set's
+    # open / close targets from the segment that sets them on; durations scale.
+    from rt_controller.trajectories import plan
+
+    rng = np.random.default_rng(7)
+    traj = TRAJECTORIES[name]
+    start, g0 = rng.uniform(-1.0, 1.0, (2, 3)), rng.uniform(0.0, 1.0, 2)
+    p = plan(traj, start=start, gripper_start=g0, gripper_open=G_OPEN, gripper_close=G_CLOSE, time_scale=1.7)
+    x, g = start.copy(), g0.copy()
+    for k, seg in enumerate(traj.segments):
+        assert p.x_from[k].tobytes() == x.tobytes() and p.g_from[k].tobytes() == g.tobytes()
+        for arm, off in seg.offset.items():
+            x[arm] = start[arm] + np.asarray(off)
+        for arm, how in seg.gripper.items():
+            g[arm] = G_OPEN[arm] if how == "open" else G_CLOSE[arm]
+        assert p.x_to[k].tobytes() == x.tobytes() and p.g_to[k].tobytes() == g.tobytes()
+        assert p.duration[k] == seg.duration * 1.7
+    assert p.t_end.tobytes() == np.cumsum(p.duration).tobytes()
+    assert p.x_from.dtype == p.x_to.dtype == p.g_from.dtype == p.g_to.dtype == np.float64
