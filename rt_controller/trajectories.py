@@ -271,10 +271,10 @@ def plan(
     """
     # On Python floats (the same one addition per value as numpy's, so the same bits), arrays at the
     # end: numpy's per-call cost on 3 values made this ~75 us of the task's first tick.
-    base: list[list[float]] = np.asarray(start, dtype=float).reshape(2, 3).tolist()
+    base: list[list[float]] = np.asarray(start, dtype=float).tolist()
     g_open = np.asarray(gripper_open, dtype=float).tolist()
     g_close = np.asarray(gripper_close, dtype=float).tolist()
-    wp, grip = [row[:] for row in base], np.asarray(gripper_start, dtype=float).reshape(2).tolist()
+    wp, grip = [row[:] for row in base], np.asarray(gripper_start, dtype=float).tolist()
     x_from, x_to, g_from, g_to = [], [], [], []
     for seg in traj.segments:
         x_from.append([row[:] for row in wp])
