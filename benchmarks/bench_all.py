@@ -8,7 +8,9 @@ Figures (how each is measured: see the module of each part and ``"method"`` in t
   step, two arms, dual_placement with gain switches, in this process) run as the controller
   process runs it by default (SCHED_FIFO where permitted, collector frozen, collection between
   ticks); ``controller_tick_no_rt`` the same without; the two in three rounds of alternating
-  order (``controller_tick.rounds`` has each round's figures);
+  order (``controller_tick.rounds`` has each round's figures); ``controller_tick.phase_medians``:
+  the real-time ticks' median per phase of the repeated sequence, its p50 / p99 over the phases
+  (what the code costs per tick without the ticks the host slowed down once; not the target figure);
 * ``loop_period_jitter_us_p99``, ``state_to_command_latency_us_p50`` / ``_p99``:
   :func:`bench_loop.realtime_loop` (``python -m rt_controller`` real-time, state-triggered +
   ``python -m sim_bridge --scene follow_surface --seed 0 --camera-hz 0`` real time, kernel
@@ -53,7 +55,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(HERE))
 
-from bench_controller import tick_times  # noqa: E402
+from bench_controller import SEQUENCE_PERIOD, phase_medians, tick_times  # noqa: E402
 from bench_loop import child_env, lockstep_loop, private_url, realtime_loop  # noqa: E402
 from bench_memory import demo_peak_rss  # noqa: E402
 from bench_perception import sim_frames, simcnn_tree_times  # noqa: E402
@@ -193,9 +195,10 @@ def _clean(x: Any) -> Any:
 _TICK_ROUNDS = 3
 
 
-def _interleaved_ticks(ticks: int) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+def _interleaved_ticks(ticks: int) -> tuple[list[np.ndarray], list[np.ndarray], list[dict[str, Any]]]:
     """[us] tick times with and without real-time scheduling, ``ticks`` of each, measured in
-    :data:`_TICK_ROUNDS` rounds of one block each in alternating order, and each round's p50 / p99."""
+    :data:`_TICK_ROUNDS` rounds of one block each in alternating order (one array per block), and
+    each round's p50 / p99."""
     per = max(1, ticks // _TICK_ROUNDS)
     pooled: dict[bool, list[np.ndarray]] = {True: [], False: []}
     rounds: list[dict[str, Any]] = []
@@ -209,7 +212,22 @@ def _interleaved_ticks(ticks: int) -> tuple[np.ndarray, np.ndarray, list[dict[st
             row["rt" if realtime else "no_rt"] = {"p50_us": float(np.percentile(us, 50)),
                                                   "p99_us": float(np.percentile(us, 99)), "ticks": len(us)}
         rounds.append(row)
-    return np.concatenate(pooled[True]), np.concatenate(pooled[False]), rounds
+    return pooled[True], pooled[False], rounds
+
+
+def _phase_figures(blocks: list[np.ndarray]) -> dict[str, Any]:
+    """The tick's cost with this host's one-off slow ticks filtered out: the median of each phase of
+    the repeated sequence over its repeats (:func:`bench_controller.phase_medians`), and the
+    percentiles over the phases."""
+    medians, counts = phase_medians(blocks)
+    slowest = np.argsort(-medians)[:5]
+    return {"p50_us": float(np.percentile(medians, 50)), "p99_us": float(np.percentile(medians, 99)),
+            "max_us": float(medians.max()), "phases": len(medians), "repeats_per_phase_min": int(counts.min()),
+            "slowest_phase_medians_us": [round(float(medians[i]), 1) for i in slowest],
+            "method": f"the pooled real-time ticks grouped by phase of the {SEQUENCE_PERIOD}-tick sequence (the same "
+                      "inputs, the same work each repeat); per phase the median over its repeats; percentiles over "
+                      "the phases. Not the target figure: what the code costs per tick without the ticks this "
+                      "shared host slowed down once (a guide for comparing code on a noisy host)"}
 
 
 def _table(r: dict[str, Any]) -> str:
@@ -226,6 +244,10 @@ def _table(r: dict[str, Any]) -> str:
         nr = r["controller_tick_no_rt"]
         rows.insert(1, ("  controller tick without real-time scheduling",
                         f"p50 {nr['p50_us']:.1f} us   p99 {nr['p99_us']:.1f} us"))
+    pm = r.get("controller_tick", {}).get("phase_medians")
+    if pm:
+        rows.insert(1, ("  the same, median per tick of the sequence's repeats",
+                        f"p50 {pm['p50_us']:.1f} us   p99 {pm['p99_us']:.1f} us"))
     lat = r.get("realtime_loop", {}).get("state_to_command_latency_us", {})
     if lat.get("states_received"):
         rows.append(("  real time: states used by a tick / waited > 10 ms",
@@ -309,12 +331,13 @@ def main(argv: list[str] | None = None) -> int:
         log(f"controller tick compute ({ticks} ticks, with and without real-time scheduling, interleaved)",
             "controller")
         t0 = time.monotonic()
-        rt_us, no_rt_us, rounds = _interleaved_ticks(ticks)
+        rt_blocks, no_rt_blocks, rounds = _interleaved_ticks(ticks)
+        rt_us, no_rt_us = np.concatenate(rt_blocks), np.concatenate(no_rt_blocks)
         fifo_ok = _fifo_permitted()
         result["controller_tick_us_p50"] = float(np.percentile(rt_us, 50))
         result["controller_tick_us_p99"] = float(np.percentile(rt_us, 99))
         result["controller_tick"] = {"ticks": ticks, "max_us": float(rt_us.max()), "sched_fifo": fifo_ok,
-                                     "rounds": rounds,
+                                     "rounds": rounds, "phase_medians": _phase_figures(rt_blocks),
                                      "method": "Controller.step in this process, two arms, dual_placement + gain switches, "
                                                "kinematic FakeRobot, 50 warm-up ticks skipped; as the controller process "
                                                "runs it: SCHED_FIFO 50 (where permitted), gc frozen + disabled, gc.collect(0) "

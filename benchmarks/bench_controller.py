@@ -28,6 +28,31 @@ from rt_controller.controller import Controller, TickInputs
 from rt_controller.fake_robot import FakeRobot
 from rt_controller.testing import arm_gains, gain_set, task_command
 
+#: The sequence :func:`tick_times` runs repeats every this many ticks (a gain set at phase 1, START at 3,
+#: a mid-segment gain set at 60), and its first ``WARMUP_TICKS`` ticks are not timed.
+SEQUENCE_PERIOD = 500
+WARMUP_TICKS = 50
+
+
+def phase_medians(blocks: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The median time of each phase of the repeated sequence over the blocks' repeats, and the number
+    of samples of each (phases with none are left out).
+
+    Each block is one :func:`tick_times` run (its i-th time is tick ``WARMUP_TICKS + i``). A phase's
+    ticks do the same work in every repeat, so the median over repeats keeps what the code costs at
+    that phase (a gain-set tick, a transition tick) and drops a tick the host slowed down once.
+
+    Returns:
+        (medians, counts), one entry per phase that has samples, in phase order.
+    """
+    by_phase: list[list[float]] = [[] for _ in range(SEQUENCE_PERIOD)]
+    for block in blocks:
+        for i, t in enumerate(np.asarray(block, dtype=np.float64)):
+            by_phase[(WARMUP_TICKS + i) % SEQUENCE_PERIOD].append(float(t))
+    medians = [float(np.median(v)) for v in by_phase if v]
+    counts = [len(v) for v in by_phase if v]
+    return np.asarray(medians), np.asarray(counts)
+
 
 def _percentiles(samples: list[float]) -> str:
     us = np.asarray(samples) * 1e6
@@ -79,9 +104,9 @@ def _tick_times(ticks: int, collect_between: bool) -> tuple[list[float], dict[st
     times: list[float] = []
     gc.collect()
     out = None
-    for tick in range(ticks + 50):
+    for tick in range(ticks + WARMUP_TICKS):
         gains, tasks = [], []
-        phase = tick % 500
+        phase = tick % SEQUENCE_PERIOD
         if phase == 1:
             seq += 1
             gains = [gain_set(seq, soft if seq % 2 else stiff, trajectory="dual_placement")]
@@ -95,7 +120,7 @@ def _tick_times(ticks: int, collect_between: bool) -> tuple[list[float], dict[st
         t0 = time.perf_counter()
         out = controller.step(tick, inputs)
         dt = time.perf_counter() - t0
-        if tick >= 50:  # skip warm-up
+        if tick >= WARMUP_TICKS:  # skip warm-up
             times.append(dt)
         if out.command is not None:
             robot.apply(out.command)

@@ -46,5 +46,7 @@ def test_quick_bench_writes_every_figure(tmp_path: Path) -> None:
     for key in ("cpu_model", "cores", "load_average_start", "python", "numpy", "mujoco", "torch", "date"):
         assert machine.get(key) is not None, key
     assert len(machine["load_average_start"]) == 3
+    phases = result["controller_tick"]["phase_medians"]
+    assert phases["phases"] > 0 and all(_finite(phases[k]) for k in ("p50_us", "p99_us", "max_us"))
     # The table is printed too.
     assert "controller tick compute" in proc.stdout and "peak RSS" in proc.stdout
