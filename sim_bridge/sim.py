@@ -24,7 +24,7 @@ import numpy as np
 from g1_description import GRIPPER_JOINT, TCP_SITE, WRIST_BODY
 from g1_description import gripper as grip
 from g1_description.joint_command import JointCommand
-from g1_description.motor_law import gripper_torque, motor_torque, slew
+from g1_description.motor_law import gripper_target, gripper_torque, motor_torque, slew
 from g1_description.robot import CONTROL_PERIOD_S, DEFAULT_HOLD_KD, DEFAULT_HOLD_KP
 from lcm_types import contact_t, object_pose_t, robot_state_t, sim_ground_truth_t
 from lcm_types.joints import ARM_JOINT_NAMES, NUM_ARM_JOINTS, Arm
@@ -170,7 +170,7 @@ class G1Sim:
         q, dq = d.qpos[self._arm_qadr], d.qvel[self._arm_dadr]
         tau = motor_torque(q, dq, c.q_des, c.dq_des, c.kp, c.kd, c.tau_ff, self._tau_limit)
         gq, gdq = d.qpos[self._grip_qadr], d.qvel[self._grip_dadr]
-        self._grip_setpoint = slew(self._grip_setpoint, np.clip(c.gripper_q_des, 0.0, grip.GRIPPER_Q_MAX),
+        self._grip_setpoint = slew(self._grip_setpoint, gripper_target(c.gripper_q_des, grip.GRIPPER_Q_MAX),
                                    grip.GRIPPER_MAX_SPEED * m.opt.timestep)
         tau_g = gripper_torque(gq, gdq, self._grip_setpoint, c.gripper_effort_max, grip.GRIPPER_KP, grip.GRIPPER_KD,
                                grip.GRIPPER_EFFORT_MAX)
@@ -231,23 +231,31 @@ class G1Sim:
     def contact_records(self, only_geoms: set[int] | None = None) -> list[ContactRecord]:
         """Every active contact resolved to entities (optionally only those touching ``only_geoms``)."""
         m, d = self.model, self.data
-        out = []
+        out: list[ContactRecord] = []
+        if d.ncon == 0:
+            return out
+        # The contact list's fields as arrays over the active contacts (one binding call each, not a
+        # struct wrapper per contact: this runs on every physics step), read only for the kept ones.
+        contacts = d.contact
+        pairs = contacts.geom.tolist()
+        keep = [i for i, (g1, g2) in enumerate(pairs)
+                if only_geoms is None or g1 in only_geoms or g2 in only_geoms]
+        if not keep:
+            return out
+        efc, frames, positions = contacts.efc_address, contacts.frame, contacts.pos
         f6 = np.zeros(6)
-        for i in range(d.ncon):
-            con = d.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if only_geoms is not None and g1 not in only_geoms and g2 not in only_geoms:
+        for i in keep:
+            if efc[i] < 0:
                 continue
-            if con.efc_address < 0:
-                continue
+            g1, g2 = pairs[i]
             mujoco.mj_contactForce(m, d, i, f6)
-            frame = con.frame.reshape(3, 3)
+            frame = frames[i].reshape(3, 3)
             # mj_contactForce gives the force of geom1 on geom2 in the contact frame (normal along
             # frame row 0, pointing from geom1 to geom2); side a = geom2 here.
             f_world = frame.T @ f6[:3]
             b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
             out.append(ContactRecord(self._entity_of_body[b2], self._entity_of_body[b1], b2, b1, f_world,
-                                     float(f6[0]), con.pos.copy()))
+                                     float(f6[0]), positions[i].copy()))
         return out
 
     def _check_egg(self) -> None:

@@ -37,3 +37,22 @@ def test_resting_object_is_pushed_up_by_the_table() -> None:
     assert abs(on_table.force[2] - mass * 9.81) < 0.05 * mass * 9.81
     assert gt.hand_contact_force == [0.0, 0.0]
     assert {o.name for o in gt.objects} == {o.name for o in sim.variation.objects}
+
+
+def test_contacts_filtered_by_geoms_are_exactly_the_unfiltered_ones_touching_them() -> None:
+    sim = G1Sim("grasp_rigid", 0)
+    for _ in range(10):
+        sim.advance()
+    everything = sim.contact_records()
+    assert len(everything) >= 2  # the objects rest on the table
+    target = sim.variation.target
+    geoms = set(sim._object_geoms[target])
+    body = sim.model.body(target).id
+    kept = sim.contact_records(geoms)
+    want = [r for r in everything if body in (r.body_a, r.body_b)]
+    assert kept and len(kept) < len(everything)
+    assert [(r.entity_a, r.entity_b, r.body_a, r.body_b, r.normal_force) for r in kept] == \
+        [(r.entity_a, r.entity_b, r.body_a, r.body_b, r.normal_force) for r in want]
+    for a, b in zip(kept, want, strict=True):
+        assert a.force_on_a.tobytes() == b.force_on_a.tobytes() and a.position.tobytes() == b.position.tobytes()
+    assert sim.contact_records(set()) == []

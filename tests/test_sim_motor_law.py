@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from g1_description.joint_command import JointCommand
-from g1_description.motor_law import gripper_torque, motor_torque
+from g1_description.motor_law import gripper_target, gripper_torque, motor_torque, slew
 from lcm_types.joints import ArmJoint
 from sim_bridge.errors import SimBridgeError
 from sim_bridge.sim import G1Sim
@@ -19,6 +19,26 @@ def test_motor_law_formula_and_clipping() -> None:
     np.testing.assert_allclose(tau, [0.5 + 10 * 0.2 + 2 * -0.5, 5.0])
     tau_g = gripper_torque(np.zeros(2), np.zeros(2), np.array([1.0, -1.0]), np.array([0.5, 9.0]), 20.0, 0.3, 2.0)
     assert tau_g.tolist() == [0.5, -2.0]
+
+
+def test_motor_law_is_np_clip_of_the_formula_bit_for_bit() -> None:
+    """The laws clip with np.clip's ufunc directly: the same values as np.clip, bit for bit, at and
+    beyond the limits, for signed zeros and NaN."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        q, dq, q_des, dq_des = (rng.normal(0, 2, 14) for _ in range(4))
+        kp, kd, tau_ff, lim = rng.uniform(0, 300, 14), rng.uniform(0, 5, 14), rng.normal(0, 20, 14), rng.uniform(1, 50, 14)
+        q[:2], tau_ff[2], kp[3] = np.nan, -0.0, 0.0
+        want = np.clip(tau_ff + kp * (q_des - q) + kd * (dq_des - dq), -lim, lim)
+        assert motor_torque(q, dq, q_des, dq_des, kp, kd, tau_ff, lim).tobytes() == want.tobytes()
+        sp, target, step = rng.normal(0, 1, 2), rng.normal(0, 1, 2), float(rng.uniform(0, 0.1))
+        assert slew(sp, target, step).tobytes() == (sp + np.clip(target - sp, -step, step)).tobytes()
+        jaws = np.array([rng.uniform(-1, 2), np.nan, -0.0, 0.0, 5.0])
+        assert gripper_target(jaws, 1.2).tobytes() == np.clip(jaws, 0.0, 1.2).tobytes()
+        effort = rng.uniform(-1, 10, 2)
+        lim_g = np.clip(effort, 0.0, 4.0)
+        want_g = np.clip(30.0 * (target - sp) - 0.4 * dq[:2], -lim_g, lim_g)
+        assert gripper_torque(sp, dq[:2], target, effort, 30.0, 0.4, 4.0).tobytes() == want_g.tobytes()
 
 
 def test_sim_applies_the_motor_law_every_physics_step() -> None:
