@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from g1_description.joint_command import JointCommand
+from g1_description.motor_law import clip as _clip_values
 from g1_description.robot import NUM_ARM_JOINTS, per_arm
 from lcm_types.joints import ARM_JOINT_NAMES
 
@@ -153,6 +154,8 @@ class SanitiseResult:
 
 def first_non_finite_field(cmd: JointCommand) -> str:
     """The first non-finite value of ``cmd`` as "field[i] (joint) is nan", or ``""``."""
+    if cmd.all_finite():
+        return ""
     for name in ("q_des", "dq_des", "kp", "kd", "tau_ff"):
         arr = getattr(cmd, name)
         bad = np.flatnonzero(~np.isfinite(arr))
@@ -188,7 +191,7 @@ def sanitise(cmd: JointCommand, q_des_prev: np.ndarray, limits: ArmLimits, gripp
     clamped: list[str] = []
 
     def clip(name: str, value: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float) -> np.ndarray:
-        out = np.clip(value, lo, hi)
+        out = _clip_values(value, lo, hi)
         if not np.array_equal(out, value):
             clamped.append(name)
         return out

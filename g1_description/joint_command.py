@@ -5,6 +5,7 @@ runner; its values are checked by :mod:`g1_description.command_checks` (sanitise
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,12 +87,26 @@ class JointCommand:
                             tau_ff=self.tau_ff, gripper_q_des=self.gripper_q_des,
                             gripper_effort_max=self.gripper_effort_max, seq=self.seq)
 
+    def all_finite(self) -> bool:
+        """Every value of every field is finite.
+
+        One sum per field decides the common case (a NaN or an infinity makes the sum non-finite,
+        so a finite sum proves the field finite); a field whose sum is not finite (a NaN or an
+        infinity, or finite values whose sum overflows) is checked element by element.
+        """
+        for name in _ARM_FIELDS + _GRIPPER_FIELDS:
+            arr = getattr(self, name)
+            if not math.isfinite(float(np.add.reduce(arr))) and not bool(np.isfinite(arr).all()):
+                return False
+        return True
+
     def unfit_reason(self) -> str:
         """Why the motor law may not be given this command (a non-finite value, a negative gain or
         effort), naming the field; ``""`` when it may."""
+        finite = self.all_finite()
         for name in _ARM_FIELDS + _GRIPPER_FIELDS:
             arr = getattr(self, name)
-            if not np.all(np.isfinite(arr)):
+            if not finite and not np.all(np.isfinite(arr)):
                 return f"JointCommand.{name}: non-finite value in {arr.tolist()}"
             if name in _NON_NEGATIVE and np.any(arr < 0.0):
                 return f"JointCommand.{name}: negative gain/effort {arr.tolist()}"

@@ -16,7 +16,10 @@ try:  # np.clip's own ufunc: the same arithmetic without np.clip's Python argume
 except ImportError:  # pragma: no cover - another numpy layout
     _clip = np.clip
 
-__all__ = ["gripper_target", "gripper_torque", "motor_torque", "slew"]
+#: ``np.clip(a, lo, hi)``'s values, bit for bit (its ufunc), for the other per-command checks too.
+clip = _clip
+
+__all__ = ["clip", "gripper_target", "gripper_torque", "motor_torque", "slew"]
 
 
 def motor_torque(  # noqa: PLR0917 - the arguments are the terms of the motor law, in order

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from g1_description.command_checks import first_non_finite_field
 from g1_description.joint_command import JointCommand, JointCommandError
 from lcm_types import joint_command_t
 
@@ -48,3 +49,25 @@ def test_hold_and_held_keep_targets_with_zero_velocity() -> None:
     moving = JointCommand.from_lcm(_msg())
     held = moving.held()
     assert np.array_equal(held.q_des, moving.q_des) and np.all(held.dq_des == 0.0) and held.seq == moving.seq
+
+
+@pytest.mark.parametrize("field", ["q_des", "dq_des", "kp", "kd", "tau_ff", "gripper_q_des", "gripper_effort_max"])
+def test_all_finite_and_the_sanitisers_first_non_finite_value_agree_with_an_elementwise_check(field: str) -> None:
+    """The one-sum-per-field shortcut: a NaN or an infinity anywhere is found (and named by the
+    sanitiser), finite values whose sum overflows are still finite."""
+    for value in (math.nan, math.inf, -math.inf, 1e308):
+        msg = _msg()
+        arr = list(getattr(msg, field))
+        arr[-1] = value
+        if value == 1e308:
+            arr[0] = 1e308  # finite, but the sum overflows to inf
+        setattr(msg, field, arr)
+        cmd = JointCommand.from_lcm(msg)
+        finite = math.isfinite(value)
+        assert cmd.all_finite() is finite
+        reason = first_non_finite_field(cmd)
+        assert (reason == "") is finite
+        if not finite:
+            assert reason.startswith(f"{field}[{len(arr) - 1}]")
+            assert cmd.unfit_reason().startswith(f"JointCommand.{field}: non-finite")
+    assert JointCommand.from_lcm(_msg()).all_finite() and first_non_finite_field(JointCommand.from_lcm(_msg())) == ""
