@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # np.clip's own ufunc: the same arithmetic without np.clip's Python argument handling (~3 us a call here)
-    from numpy._core.umath import clip as _clip  # type: ignore[attr-defined]  # a ufunc the stubs do not list
+# ``np.clip(a, lo, hi)``'s values, bit for bit: its own ufunc, without np.clip's Python argument
+# handling (~3 us a call here); the per-command checks use it too.
+try:
+    from numpy._core.umath import clip  # type: ignore[attr-defined]  # a ufunc the stubs do not list
 except ImportError:  # pragma: no cover - another numpy layout
-    _clip = np.clip
-
-#: ``np.clip(a, lo, hi)``'s values, bit for bit (its ufunc), for the other per-command checks too.
-clip = _clip
+    clip = np.clip
 
 __all__ = ["clip", "gripper_target", "gripper_torque", "motor_torque", "slew"]
 
@@ -45,17 +44,17 @@ def motor_torque(  # noqa: PLR0917 - the arguments are the terms of the motor la
         [N m] motor torques, shape (n,).
     """
     tau = tau_ff + kp * (q_des - q) + kd * (dq_des - dq)
-    return _clip(tau, -tau_limit, tau_limit)
+    return clip(tau, -tau_limit, tau_limit)
 
 
 def slew(setpoint: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:
     """Move ``setpoint`` toward ``target`` by at most ``max_step`` per element (same units)."""
-    return setpoint + _clip(target - setpoint, -max_step, max_step)
+    return setpoint + clip(target - setpoint, -max_step, max_step)
 
 
 def gripper_target(q_des: np.ndarray, q_max: float) -> np.ndarray:
     """The gripper servo's target: the commanded jaw positions clipped to ``[0, q_max]`` [rad]."""
-    return _clip(q_des, 0.0, q_max)
+    return clip(q_des, 0.0, q_max)
 
 
 def gripper_torque(  # noqa: PLR0917 - same shape as motor_torque
@@ -76,5 +75,5 @@ def gripper_torque(  # noqa: PLR0917 - same shape as motor_torque
         kp, kd: [N m/rad], [N m s/rad] servo gains.
         effort_limit: [N m] actuator limit that no command can exceed.
     """
-    limit = _clip(effort_max, 0.0, effort_limit)
-    return _clip(kp * (q_des - q) - kd * dq, -limit, limit)
+    limit = clip(effort_max, 0.0, effort_limit)
+    return clip(kp * (q_des - q) - kd * dq, -limit, limit)

@@ -37,10 +37,8 @@ def sample_plan(p: TaskPlan, t: float) -> RefSample:
     the tools that only read the task table do not import numba."""
     x, v, a, g = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty(2)
     index, progress = segment_sample(p.t_end, p.duration, p.x_from, p.x_to, p.g_from, p.g_to, float(t), x, v, a, g)
-    n = len(p.t_end)
-    if index >= n:
-        zeros = np.zeros((2, 3))
-        return RefSample(p.x_to[-1].copy(), zeros, zeros.copy(), p.g_to[-1].copy(), n, 1.0, True)
+    if index >= len(p.t_end):  # the plan is over: the definition's own end sample
+        return p.sample(t)
     return RefSample(x=x, v=v, a=a, gripper=g, segment_index=int(index), progress=progress, done=False)
 
 

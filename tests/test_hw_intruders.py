@@ -31,12 +31,15 @@ def test_second_state_publisher_after_start_up_triggers_the_emergency_ramp(procs
     # emergency before the spoof is sent, and the scenario says nothing about a second publisher: it
     # then runs once more with fresh processes (a stale emergency in the retry fails the test).
     attempts = [procs, Procs(tmp_path / "retry")]
+    ran = False
     try:
-        for attempt, p in enumerate(attempts):
-            if _second_publisher_scenario(p) or attempt == 1:
+        for p in attempts:
+            ran = _second_publisher_scenario(p)
+            if ran:
                 break
     finally:
         attempts[1].close()
+    assert ran, "the bridge took an emergency before the spoof was sent, in both attempts (see bridge.log)"
     weights = np.array([r["weight"] for r in p.records()])
     assert weights[-1] == 0.0
 
