@@ -39,6 +39,9 @@ from sim_bridge.torque_sensing import TorqueSensing
 __all__ = ["RELEASE_MARGIN_RAD", "G1Sim"]
 
 RELEASE_MARGIN_RAD: Final = 0.1  # [rad] a held object's weld goes once the gripper opens this much past it
+_ARMS: Final = tuple(Arm)  # iterating the enum class itself costs ~1 us a loop (these loops run every physics step)
+_HAND: Final = {Arm.LEFT: "left_hand", Arm.RIGHT: "right_hand"}  # an arm's hand entity
+_HANDS: Final = frozenset(_HAND.values())
 
 
 class G1Sim:
@@ -73,7 +76,8 @@ class G1Sim:
         egg = self._object_bodies.get("egg")
         self._egg_body: int | None = egg
         self._egg_geoms = set(np.flatnonzero(m.geom_bodyid == egg).tolist()) if egg is not None else set()
-        geom_entity = [self._entity_of_body[int(b)] for b in m.geom_bodyid]
+        self._geom_body: list[int] = m.geom_bodyid.tolist()  # body of each geom, as Python ints (read per contact)
+        geom_entity = [self._entity_of_body[b] for b in self._geom_body]
         self._hand_geoms = {g for g, e in enumerate(geom_entity) if e in ("left_hand", "right_hand")}
         self._object_geoms = {name: {g for g, e in enumerate(geom_entity) if e == name} for name in self._object_bodies}
         self.reset()
@@ -238,11 +242,14 @@ class G1Sim:
         # struct wrapper per contact: this runs on every physics step), read only for the kept ones.
         contacts = d.contact
         pairs = contacts.geom.tolist()
-        keep = [i for i, (g1, g2) in enumerate(pairs)
-                if only_geoms is None or g1 in only_geoms or g2 in only_geoms]
-        if not keep:
-            return out
-        efc, frames, positions = contacts.efc_address, contacts.frame, contacts.pos
+        if only_geoms is None:
+            keep: list[int] | range = range(len(pairs))
+        else:
+            keep = [i for i, (g1, g2) in enumerate(pairs) if g1 in only_geoms or g2 in only_geoms]
+            if not keep:
+                return out
+        efc, frames, positions = contacts.efc_address.tolist(), contacts.frame, contacts.pos
+        body, entity = self._geom_body, self._entity_of_body
         f6 = np.zeros(6)
         for i in keep:
             if efc[i] < 0:
@@ -253,9 +260,8 @@ class G1Sim:
             # mj_contactForce gives the force of geom1 on geom2 in the contact frame (normal along
             # frame row 0, pointing from geom1 to geom2); side a = geom2 here.
             f_world = frame.T @ f6[:3]
-            b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
-            out.append(ContactRecord(self._entity_of_body[b2], self._entity_of_body[b1], b2, b1, f_world,
-                                     float(f6[0]), positions[i].copy()))
+            b1, b2 = body[g1], body[g2]
+            out.append(ContactRecord(entity[b2], entity[b1], b2, b1, f_world, float(f6[0]), positions[i].copy()))
         return out
 
     def _check_egg(self) -> None:
@@ -288,21 +294,37 @@ class G1Sim:
         """
         held: dict[Arm, str] = {arm: self.variation.held_by(arm).name for arm in self._welds}  # type: ignore[union-attr]
         records = self.contact_records() if records is None else records
-        for arm in Arm:
+        # One pass over the contacts: the hand's bodies touching each (entity, hand), and what touches the table.
+        touching: dict[tuple[str, str], set[int]] = {}
+        on_table: set[str] = set()
+        for r in records:
+            a, b = r.entity_a, r.entity_b
+            if a == "table":
+                on_table.add(b)
+            elif b == "table":
+                on_table.add(a)
+            if a in _HANDS:
+                touching.setdefault((b, a), set()).add(r.body_a)
+            elif b in _HANDS:
+                touching.setdefault((a, b), set()).add(r.body_b)
+        for arm in _ARMS:
             if arm in held:
                 continue
-            hand = "left_hand" if arm == Arm.LEFT else "right_hand"
-            for name in self._object_bodies:
-                touching = {r.body_b if r.entity_a == name else r.body_a for r in records
-                            if {r.entity_a, r.entity_b} == {name, hand}}
-                on_table = any({r.entity_a, r.entity_b} == {name, "table"} for r in records)
-                if len(touching) >= 2 and not on_table:
+            hand = _HAND[arm]
+            for name in self._object_bodies:  # the last object that qualifies, as the scene lists them
+                if len(touching.get((name, hand), ())) >= 2 and name not in on_table:
                     held[arm] = name
         return held
 
-    def scene_description(self, records: list[ContactRecord] | None = None) -> SceneDescription:
-        """The scene description the scene-oracle perception backend reads (:mod:`lcm_types.scene_description`)."""
-        held = self.holding(records)
+    def scene_description(self, records: list[ContactRecord] | None = None, *,
+                          held: dict[Arm, str] | None = None) -> SceneDescription:
+        """The scene description the scene-oracle perception backend reads (:mod:`lcm_types.scene_description`).
+
+        Args:
+            records: this instant's :meth:`contact_records` when the caller has them already.
+            held: :meth:`holding`'s answer at this instant when the caller has it.
+        """
+        held = self.holding(records) if held is None else held
         objects = []
         for o in self.variation.objects:
             p = self.object_position(o.name)
@@ -336,8 +358,8 @@ class G1Sim:
         records = self.contact_records() if records is None else records
         held = self.holding(records) if held is None else held
         out = np.zeros((2, 3))
-        for arm in Arm:
-            mine = {"left_hand" if arm == Arm.LEFT else "right_hand"}
+        for arm in _ARMS:
+            mine = {_HAND[arm]}
             if arm in held:
                 mine.add(held[arm])
                 out[arm] += m.body_subtreemass[self._object_bodies[held[arm]]] * m.opt.gravity
@@ -352,13 +374,14 @@ class G1Sim:
         """The ``sim_ground_truth_t`` of the current state (``state_seq`` left 0 for the caller)."""
         d = self.data
         records = self.contact_records()
+        held = self.holding(records)
         agg = aggregate_contacts(records)
         msg = sim_ground_truth_t()
         msg.utime = round(d.time * 1e6)
         msg.state_seq = 0
         msg.scene = self.variation.scene
         msg.seed = self.variation.seed
-        external = self.hand_external_forces(records) if self._hand_force_mean is None else self._hand_force_mean
+        external = self.hand_external_forces(records, held=held) if self._hand_force_mean is None else self._hand_force_mean
         msg.hand_external_force = external.ravel().tolist()
         msg.hand_contact_force = np.linalg.norm(external, axis=1).tolist()
         msg.contacts = []
@@ -382,7 +405,7 @@ class G1Sim:
         msg.egg_peak_force = float(self.egg_peak_force)
         msg.egg_break_force = float(EGG_BREAK_FORCE_N)
         msg.object_lifted = self.object_lifted()
-        msg.scene_description = self.scene_description(records).to_json()
+        msg.scene_description = self.scene_description(records, held=held).to_json()
         return msg
 
 

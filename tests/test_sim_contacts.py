@@ -56,3 +56,49 @@ def test_contacts_filtered_by_geoms_are_exactly_the_unfiltered_ones_touching_the
     for a, b in zip(kept, want, strict=True):
         assert a.force_on_a.tobytes() == b.force_on_a.tobytes() and a.position.tobytes() == b.position.tobytes()
     assert sim.contact_records(set()) == []
+
+
+def _holding_by_definition(sim: G1Sim, records: list[ContactRecord]) -> dict:
+    """What :meth:`G1Sim.holding` is defined to answer, object by object (the welded object, else the
+    last free object in scene order that both jaws of the hand touch and that is off the table)."""
+    from lcm_types.joints import Arm
+
+    held = {arm: sim.variation.held_by(arm).name for arm in sim._welds}
+    for arm in Arm:
+        if arm in held:
+            continue
+        hand = "left_hand" if arm == Arm.LEFT else "right_hand"
+        for name in sim._object_bodies:
+            touching = {r.body_b if r.entity_a == name else r.body_a for r in records
+                        if {r.entity_a, r.entity_b} == {name, hand}}
+            on_table = any({r.entity_a, r.entity_b} == {name, "table"} for r in records)
+            if len(touching) >= 2 and not on_table:
+                held[arm] = name
+    return held
+
+
+def test_holding_answers_as_defined_on_random_contact_sets() -> None:
+    rng = np.random.default_rng(7)
+    for scene in ("grasp_rigid", "dual_placement"):  # no weld at the start / both arms welded
+        sim = G1Sim(scene, 0)
+        entities = [*sim._object_bodies, "left_hand", "right_hand", "table", "robot", "floor"]
+        answers = set()
+        for _ in range(400):
+            records = []
+            for _ in range(int(rng.integers(0, 9))):
+                if rng.random() < 0.6:  # mostly a hand on an object (either side first): grasps happen
+                    a, b = rng.permutation([rng.choice(entities[:-5]), rng.choice(["left_hand", "right_hand"])])
+                else:
+                    a, b = rng.choice(entities, size=2)
+                records.append(_rec(str(a), str(b), (int(rng.integers(0, 3)), int(rng.integers(0, 3))), [0.0, 0.0, 1.0], 1.0))
+            got = sim.holding(records)
+            assert got == _holding_by_definition(sim, records)
+            answers.add(tuple(sorted(got.items())))
+        # the draws reach held and not-held answers for each hand that is not welded
+        assert len(answers) >= (1 if len(sim._welds) == 2 else 4), answers
+    # and on a real instant's contacts
+    sim = G1Sim("grasp_rigid", 0)
+    for _ in range(10):
+        sim.advance()
+    records = sim.contact_records()
+    assert sim.holding(records) == _holding_by_definition(sim, records) == sim.holding()
