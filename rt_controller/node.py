@@ -42,6 +42,8 @@ import secrets
 import signal
 import threading
 import time
+from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import lcm
@@ -59,7 +61,7 @@ from lcm_types.stop_flag import StopFlag
 from rt_controller.controller import Controller, TickInputs, TickOutput
 from rt_controller.input_gate import STATE_SEQ_WINDOW
 
-__all__ = ["CacheWarmer", "ControllerNode", "NodeStats"]
+__all__ = ["WARM_HISTORY", "WARM_MARGIN_S", "CacheWarmer", "ControllerNode", "NodeStats", "warm_lead"]
 
 log = logging.getLogger("rt_controller")
 
@@ -94,6 +96,12 @@ class CacheWarmer:
     and state are never touched, so what the node sends (and a replay) is unchanged; the cost is
     one extra tick of CPU per period.
 
+    A warm-up runs on cold caches and takes longer than the tick it prepares (1.3 ms p50 against
+    0.7 ms on the AMD host in a slow spell, 2026-12-17), and a state that arrives during it waits
+    until it ends: with a fixed 1.5 ms lead that was most states there (state -> command p50 2.0 ms
+    with the warm-up, 1.5 ms without it). So the node starts it :func:`warm_lead` ahead (the
+    slowest of the last warm-ups plus a margin), and not at all while anything is queued on the bus.
+
     Args:
         shadow: a controller built like the real one (its own model: nothing is shared).
     """
@@ -102,6 +110,7 @@ class CacheWarmer:
         self.shadow = shadow
         self._due: tuple[int, TickInputs] | None = None
         self.warm_ups = 0
+        self.durations: deque[float] = deque(maxlen=WARM_HISTORY)  # [s] the last warm-ups' wall times
 
     def remember(self, tick: int, inputs: TickInputs) -> None:
         """Keep what the real tick got (copied: the node reuses nothing, but the shadow must not alias it)."""
@@ -114,12 +123,32 @@ class CacheWarmer:
         return self._due is not None
 
     def warm(self) -> None:
-        """Run the remembered tick on the shadow."""
+        """Run the remembered tick on the shadow (its wall time goes into :attr:`durations`)."""
         if self._due is not None:
             tick, inputs = self._due
             self._due = None
+            t0 = time.perf_counter()
             self.shadow.step(tick, inputs)
+            self.durations.append(time.perf_counter() - t0)
             self.warm_ups += 1
+
+    def lead(self, minimum_s: float, period_s: float) -> float:
+        """[s] how long before the next state to start the warm-up (:func:`warm_lead` of the last ones)."""
+        return warm_lead(minimum_s, self.durations, period_s)
+
+
+#: Warm-ups whose wall time sets the next lead, and the margin over the slowest of them [s].
+WARM_HISTORY = 16
+WARM_MARGIN_S = 0.0003
+
+
+def warm_lead(minimum_s: float, recent_s: Iterable[float], period_s: float, margin_s: float = WARM_MARGIN_S) -> float:
+    """[s] The lead of a cache warm-up before the state it prepares for: ``minimum_s``, or the slowest
+    of the ``recent_s`` warm-ups plus ``margin_s`` when that is longer, so that a warm-up ends before
+    the state arrives; at most a quarter period (a warm-up much earlier than that warms nothing).
+    Not finite or negative times are ignored."""
+    slowest = max((t for t in recent_s if math.isfinite(t) and t >= 0.0), default=None)
+    return min(minimum_s if slowest is None else max(minimum_s, slowest + margin_s), 0.25 * period_s)
 
 
 class ControllerNode:
@@ -208,14 +237,15 @@ class ControllerNode:
         self._last_tick_t = time.monotonic()
         t0 = time.perf_counter()
         out = self.controller.step(tick, inputs)
+        compute_s = time.perf_counter() - t0
+        if out.command is not None:  # first: the robot side waits for it, the bookkeeping does not
+            self.lc.publish(channels.JOINT_COMMAND, encode(channels.JOINT_COMMAND, out.command))
         if self.warmer is not None:
             self.warmer.remember(tick, inputs)
         if self.controller.state is not None:  # follow the controller's stream (a restart re-based it)
             self._trigger_seq = int(self.controller.state.seq)
-        self.stats.compute_s.append(time.perf_counter() - t0)
+        self.stats.compute_s.append(compute_s)
         del self.stats.compute_s[:-1000]
-        if out.command is not None:
-            self.lc.publish(channels.JOINT_COMMAND, encode(channels.JOINT_COMMAND, out.command))
         out.status.overrun_count = self.stats.overruns
         out.status.run_id = self.run_id
         self.lc.publish(channels.CONTROLLER_STATUS, encode(channels.CONTROLLER_STATUS, out.status))
@@ -317,7 +347,7 @@ class ControllerNode:
         earliest = expected - (1.0 - self.min_spacing) * self.period
         watchdog = expected + self.watchdog_grace * self.period
         spin_from, spin_to = expected - self.spin_s, expected + self.spin_s
-        warm_at = expected - self.warm_lead_s
+        warm_at = expected - (self.warmer.lead(self.warm_lead_s, self.period) if self.warmer is not None else 0.0)
         while not self.stop_event.is_set():
             now = time.monotonic()
             if self._state_ready and now >= earliest:
@@ -326,6 +356,8 @@ class ControllerNode:
                 return False
             if self.warmer is not None and self.warmer.due and not self._state_ready:
                 if now >= warm_at:
+                    if self._handle(0) > 0:  # serve what is queued first: a state must not wait for a warm-up
+                        continue
                     self.warmer.warm()  # the caches, just before the state
                     continue
                 spin_from = min(spin_from, warm_at)  # wake for the warm-up

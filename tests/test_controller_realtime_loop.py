@@ -21,10 +21,11 @@ import pytest
 from lcm_types import channels, controller_status_t, joint_command_t, robot_state_t
 from lcm_types.bus import open_lcm
 from lcm_types.codec import decode, encode
+from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from rt_controller.controller import Controller, TickInputs
 from rt_controller.fake_robot import FakeRobot
-from rt_controller.node import CacheWarmer, ControllerNode
+from rt_controller.node import WARM_MARGIN_S, CacheWarmer, ControllerNode, warm_lead
 from rt_controller.testing import arm_gains, gain_set
 
 pytestmark = [pytest.mark.lcm_bus]
@@ -180,6 +181,45 @@ def test_the_cache_warmer_changes_nothing_the_controller_computes() -> None:
             assert encode(channels.JOINT_COMMAND, out_plain.command) == encode(channels.JOINT_COMMAND, out_warm.command)
             robot.apply(out_plain.command)
     assert warmer.warm_ups == 59
+
+
+def test_warm_lead_covers_the_slowest_recent_warm_up_within_a_quarter_period() -> None:
+    period = 0.02
+    assert warm_lead(0.0015, [], period) == 0.0015  # no warm-up yet: the configured lead
+    assert warm_lead(0.0015, [0.0004, 0.0006], period) == 0.0015  # fast ones: the configured lead stands
+    assert warm_lead(0.0015, [0.0013, 0.0021, 0.0009], period) == pytest.approx(0.0021 + WARM_MARGIN_S)
+    assert warm_lead(0.0015, [0.012], period) == 0.25 * period  # never more than a quarter period
+    assert warm_lead(0.009, [], period) == 0.25 * period
+    assert warm_lead(0.0015, [float("nan"), float("inf"), -1.0, 0.0018], period) == pytest.approx(0.0018 + WARM_MARGIN_S)
+
+
+def test_warmer_records_its_wall_times() -> None:
+    robot, warmer = FakeRobot(), CacheWarmer(Controller())
+    for tick in range(3):
+        warmer.remember(tick, TickInputs(states=[encode(channels.ROBOT_STATE, robot.state())]))
+        warmer.warm()
+    assert warmer.warm_ups == 3 and len(warmer.durations) == 3 and all(t > 0.0 for t in warmer.durations)
+    assert warmer.lead(0.0, 0.02) == pytest.approx(min(max(warmer.durations) + WARM_MARGIN_S, 0.005))
+
+
+@pytest.mark.parametrize("queued", [True, False])
+def test_a_queued_state_is_served_before_a_due_warm_up(queued: bool) -> None:
+    # The warm-up is due (its lead is the whole wait) and, in one case, a state already sits in the
+    # node's socket: the state must start the tick at once, not wait behind a warm-up (~1.4 ms on the
+    # slower host, where a fixed lead made most states wait for one).
+    node = ControllerNode(Controller(), open_lcm(), rate_hz=50.0, warmer=CacheWarmer(Controller()), warm_lead_s=0.009)
+    warmer = node.warmer
+    assert warmer is not None
+    robot, peer = FakeRobot(), _Peer()
+    warmer.remember(0, TickInputs(states=[encode(channels.ROBOT_STATE, robot.state())]))
+    if queued:
+        peer.lc.publish(channels.ROBOT_STATE, encode(channels.ROBOT_STATE, robot.state()))
+        time.sleep(0.05)  # in the node's socket, not yet handled
+    loop = DeadlineLoop(node.period)
+    loop.start()  # the next state is due now: the warm-up's time has come
+    triggered = node._wait_for_trigger(loop)
+    assert triggered is queued
+    assert warmer.warm_ups == (0 if queued else 1)  # with nothing queued the warm-up runs, then the watchdog
 
 
 def test_realtime_config_validates_and_off_changes_nothing() -> None:
