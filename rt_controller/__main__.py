@@ -27,8 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ticks", type=int, default=None, help="stop after this many ticks (tests)")
     parser.add_argument("--url", default=None, help="LCM URL (default $LCM_DEFAULT_URL)")
     parser.add_argument("--warm-up-us", type=float, default=1500.0,
-                        help="[us] real time: run a shadow tick this long before each state is due, to bring the "
-                             "controller back into the CPU caches (0 = off; see rt_controller.node.CacheWarmer)")
+                        help="[us] real time: run a shadow tick at least this long before each state is due, to "
+                             "bring the controller back into the CPU caches; longer when the last warm-ups were "
+                             "slower, at most a quarter period (0 = off; see rt_controller.node.CacheWarmer)")
     add_realtime_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s rt_controller %(levelname)s %(message)s")
