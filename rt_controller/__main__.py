@@ -63,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     stats = node.run(max_ticks=args.ticks)
     log.info("stopped after %d ticks, %d overruns, %d watchdog ticks%s", stats.ticks, stats.overruns,
              stats.watchdog_ticks, f"; deadline loop: {node.loop.stats.summary()}" if node.loop else "")
+    if stats.compute_s:
+        log.info("%s%s", stats.compute_summary(),
+                 f"; {warmer.summary(node.warm_lead_s, node.period)}" if warmer is not None and not args.lockstep else "")
     return 0
 
 

@@ -84,6 +84,15 @@ class NodeStats:
     receive_errors: int = 0
     compute_s: list[float] = field(default_factory=list)
 
+    def compute_summary(self) -> str:
+        """One line for the exit log: p50 / p99 / max of the last ticks' step times ("" before any tick)."""
+        if not self.compute_s:
+            return ""
+        us = sorted(t * 1e6 for t in self.compute_s)
+        n = len(us)
+        return (f"tick compute p50 {us[(n - 1) // 2]:.0f} us p99 {us[min(n - 1, math.ceil(0.99 * n) - 1)]:.0f} us "
+                f"max {us[-1]:.0f} us (last {n} ticks)")
+
 
 class CacheWarmer:
     """A second controller, fed each tick's inputs one tick late, stepped just before the next state is due.
@@ -131,6 +140,12 @@ class CacheWarmer:
             self.shadow.step(tick, inputs)
             self.durations.append(time.perf_counter() - t0)
             self.warm_ups += 1
+
+    def summary(self, minimum_s: float, period_s: float) -> str:
+        """One line for the exit log: warm-ups run, the last ones' slowest wall time, the lead now."""
+        slowest = max(self.durations, default=0.0)
+        return (f"{self.warm_ups} cache warm-ups, slowest of the last {len(self.durations)} {slowest * 1e3:.2f} ms, "
+                f"lead {self.lead(minimum_s, period_s) * 1e3:.2f} ms")
 
     def lead(self, minimum_s: float, period_s: float) -> float:
         """[s] how long before the next state to start the warm-up (:func:`warm_lead` of the last ones)."""

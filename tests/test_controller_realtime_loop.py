@@ -25,7 +25,7 @@ from lcm_types.deadline_loop import DeadlineLoop
 from lcm_types.realtime import GcBetweenTicks, RealtimeConfig, apply_realtime, handle_until
 from rt_controller.controller import Controller, TickInputs
 from rt_controller.fake_robot import FakeRobot
-from rt_controller.node import WARM_MARGIN_S, CacheWarmer, ControllerNode, warm_lead
+from rt_controller.node import WARM_MARGIN_S, CacheWarmer, ControllerNode, NodeStats, warm_lead
 from rt_controller.testing import arm_gains, gain_set
 
 pytestmark = [pytest.mark.lcm_bus]
@@ -200,6 +200,19 @@ def test_warmer_records_its_wall_times() -> None:
         warmer.warm()
     assert warmer.warm_ups == 3 and len(warmer.durations) == 3 and all(t > 0.0 for t in warmer.durations)
     assert warmer.lead(0.0, 0.02) == pytest.approx(min(max(warmer.durations) + WARM_MARGIN_S, 0.005))
+
+
+def test_exit_summaries_report_the_ticks_and_the_warm_ups() -> None:
+    assert NodeStats().compute_summary() == ""
+    stats = NodeStats(compute_s=[k * 1e-6 for k in range(100, 0, -1)])  # 1..100 us, in any order
+    assert stats.compute_summary() == "tick compute p50 50 us p99 99 us max 100 us (last 100 ticks)"
+    robot, warmer = FakeRobot(), CacheWarmer(Controller())
+    assert warmer.summary(0.0015, 0.02) == "0 cache warm-ups, slowest of the last 0 0.00 ms, lead 1.50 ms"
+    warmer.remember(0, TickInputs(states=[encode(channels.ROBOT_STATE, robot.state())]))
+    warmer.warm()
+    slowest = warmer.durations[0]
+    assert warmer.summary(0.0, 0.02) == (f"1 cache warm-ups, slowest of the last 1 {slowest * 1e3:.2f} ms, "
+                                         f"lead {min(slowest + WARM_MARGIN_S, 0.005) * 1e3:.2f} ms")
 
 
 @pytest.mark.parametrize("queued", [True, False])
