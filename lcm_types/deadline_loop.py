@@ -32,10 +32,20 @@ from typing import Any
 
 from lcm_types.realtime import handle_until
 
-__all__ = ["DRAIN_MAX", "DeadlineLoop", "LoopStats"]
+__all__ = ["DRAIN_MAX", "DeadlineLoop", "LoopStats", "p50_p99_max_us"]
 
 _KEEP = 2000  # lateness samples kept
 DRAIN_MAX = 64  # messages a late wait still handles (already received; a flood cannot hold the loop)
+
+
+def p50_p99_max_us(samples_s: list[float]) -> dict[str, float]:
+    """p50 / p99 / max [us] of ``samples_s`` [s] for an exit log: the sample at rank ``int(q n)`` of
+    the sorted ones (NaN when empty)."""
+    if not samples_s:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    xs = sorted(samples_s)
+    pick = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))] * 1e6  # noqa: E731
+    return {"p50": pick(0.5), "p99": pick(0.99), "max": xs[-1] * 1e6}
 
 
 @dataclass
@@ -56,11 +66,7 @@ class LoopStats:
 
     def lateness_us(self) -> dict[str, float]:
         """p50 / p99 / max of the kept wake-up lateness [us] (NaN when empty)."""
-        if not self.lateness_s:
-            return {"p50": math.nan, "p99": math.nan, "max": math.nan}
-        xs = sorted(self.lateness_s)
-        pick = lambda q: xs[min(len(xs) - 1, int(q * len(xs)))] * 1e6  # noqa: E731
-        return {"p50": pick(0.5), "p99": pick(0.99), "max": xs[-1] * 1e6}
+        return p50_p99_max_us(self.lateness_s)
 
     def summary(self) -> str:
         """One line for the node's exit log."""

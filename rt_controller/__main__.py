@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
              stats.watchdog_ticks, f"; deadline loop: {node.loop.stats.summary()}" if node.loop else "")
     if stats.compute_s:
         log.info("%s%s", stats.compute_summary(),
-                 f"; {warmer.summary(node.warm_lead_s, node.period)}" if warmer is not None and not args.lockstep else "")
+                 f"; {warmer.summary(node.warm_lead_s, node.period)}" if warmer is not None else "")
     return 0
 
 

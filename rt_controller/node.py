@@ -52,7 +52,7 @@ from g1_description.robot import CONTROL_RATE_HZ
 from lcm_types import channels, controller_status_t, robot_state_t
 from lcm_types.bus import subscribe_input
 from lcm_types.codec import decode, encode, type_for_fingerprint
-from lcm_types.deadline_loop import DeadlineLoop
+from lcm_types.deadline_loop import DeadlineLoop, p50_p99_max_us
 from lcm_types.errors import ContractError
 from lcm_types.publisher_watch import state_plausibility
 from lcm_types.ready import announce_ready
@@ -88,10 +88,9 @@ class NodeStats:
         """One line for the exit log: p50 / p99 / max of the last ticks' step times ("" before any tick)."""
         if not self.compute_s:
             return ""
-        us = sorted(t * 1e6 for t in self.compute_s)
-        n = len(us)
-        return (f"tick compute p50 {us[(n - 1) // 2]:.0f} us p99 {us[min(n - 1, math.ceil(0.99 * n) - 1)]:.0f} us "
-                f"max {us[-1]:.0f} us (last {n} ticks)")
+        us = p50_p99_max_us(self.compute_s)  # the deadline loop's own rule for its wake-up lateness
+        return (f"tick compute p50 {us['p50']:.0f} us p99 {us['p99']:.0f} us max {us['max']:.0f} us "
+                f"(last {len(self.compute_s)} ticks)")
 
 
 class CacheWarmer:

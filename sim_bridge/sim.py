@@ -78,7 +78,7 @@ class G1Sim:
         self._egg_geoms = set(np.flatnonzero(m.geom_bodyid == egg).tolist()) if egg is not None else set()
         self._geom_body: list[int] = m.geom_bodyid.tolist()  # body of each geom, as Python ints (read per contact)
         geom_entity = [self._entity_of_body[b] for b in self._geom_body]
-        self._hand_geoms = {g for g, e in enumerate(geom_entity) if e in ("left_hand", "right_hand")}
+        self._hand_geoms = {g for g, e in enumerate(geom_entity) if e in _HANDS}
         self._object_geoms = {name: {g for g, e in enumerate(geom_entity) if e == name} for name in self._object_bodies}
         self.reset()
 
@@ -86,7 +86,7 @@ class G1Sim:
     def _entities(self) -> list[str]:
         m = self.model
         names = []
-        hand_root = {m.body(WRIST_BODY[a]).id: ("left_hand" if a == Arm.LEFT else "right_hand") for a in Arm}
+        hand_root = {m.body(WRIST_BODY[a]).id: _HAND[a] for a in Arm}
         object_names = {o.name for o in self.variation.objects}
         for b in range(m.nbody):
             name = m.body(b).name

@@ -205,7 +205,8 @@ def test_warmer_records_its_wall_times() -> None:
 def test_exit_summaries_report_the_ticks_and_the_warm_ups() -> None:
     assert NodeStats().compute_summary() == ""
     stats = NodeStats(compute_s=[k * 1e-6 for k in range(100, 0, -1)])  # 1..100 us, in any order
-    assert stats.compute_summary() == "tick compute p50 50 us p99 99 us max 100 us (last 100 ticks)"
+    # the deadline loop's percentile rule (the sample at rank int(q n)): p50 51, p99 100
+    assert stats.compute_summary() == "tick compute p50 51 us p99 100 us max 100 us (last 100 ticks)"
     robot, warmer = FakeRobot(), CacheWarmer(Controller())
     assert warmer.summary(0.0015, 0.02) == "0 cache warm-ups, slowest of the last 0 0.00 ms, lead 1.50 ms"
     warmer.remember(0, TickInputs(states=[encode(channels.ROBOT_STATE, robot.state())]))
