@@ -104,6 +104,14 @@ class ControllerConfig:
         connect_reach_residual: [m] a START is refused when the IK, following the connecting move from
             the last command, misses one of its points by more than this (well below
             ``ik_fail_residual``: the task never starts into an IK failure).
+        object_uncertainty_max: [m] a START whose object estimate (``task_command_t.objects``) expects
+            a horizontal error above this is refused: too uncertain to lay a contact task out from.
+        object_shift_max: [m] a START whose object lies farther than this (horizontally) from where the
+            task was tuned with it, relative to the task anchor, is refused (outside the placements the
+            tasks were validated on).
+        object_region_lo: [m] lower corner of the box an object's footprint centre must lie in (the
+            table top in front of the robot, world frame): an object outside it is off the table.
+        object_region_hi: [m] upper corner of that box.
         allow_default_gains_start: let a task start on the controller's default gains when no
             retrieved gain set was ever accepted (off: a task needs a retrieved gain set).
         accept_interpolated: accept an ``interpolated`` gain set (gains blended by retrieval for an
@@ -176,6 +184,10 @@ class ControllerConfig:
     connect_tolerance: float = 0.005
     connect_distance_max: float = 0.45
     connect_reach_residual: float = 0.01
+    object_uncertainty_max: float = 0.02
+    object_shift_max: float = 0.12
+    object_region_lo: Vec3 = (0.18, -0.45, 0.60)
+    object_region_hi: Vec3 = (0.62, 0.45, 0.85)
     allow_default_gains_start: bool = False
     accept_interpolated: bool = False
     impedance_mode: str = "force"
@@ -215,6 +227,10 @@ class ControllerConfig:
                 raise ConfigError(f"{name}: ({lo:g}, {hi:g}) widens the contract's bounds ({c_lo:g}, {c_hi:g}) "
                                   "(runtime.gain_bounds); a config may only narrow them")
             object.__setattr__(self, name, (lo, hi))
+        for name in ("object_region_lo", "object_region_hi"):
+            object.__setattr__(self, name, _vec3(name, getattr(self, name)))
+        if any(lo >= hi for lo, hi in zip(self.object_region_lo, self.object_region_hi, strict=True)):
+            raise ConfigError("object_region: every lo must be < hi")
         for name in ("workspace_lo", "workspace_hi"):
             value = getattr(self, name)
             if len(value) != 2:
@@ -232,6 +248,7 @@ class ControllerConfig:
             "force_scale", "force_max_default_n", "force_backoff_speed", "force_hold_s", "wrench_damping",
             "wrench_friction_v_s", "rot_inertia", "rot_scale", "rot_max_angle", "connect_speed_max",
             "connect_accel_max", "connect_tolerance", "connect_distance_max", "connect_reach_residual",
+            "object_uncertainty_max", "object_shift_max",
         )
         for name in positive:
             value = getattr(self, name)

@@ -213,7 +213,8 @@ def connect_refusal(plan: ConnectPlan, *, workspace_lo: np.ndarray, workspace_hi
 
 
 def path_unreachable(ik: DlsIk, plan: ConnectPlan, arms: Sequence[int], *, q_seed: np.ndarray,
-                     R_world: np.ndarray, q_rest: np.ndarray, residual_max_m: float) -> str | None:
+                     R_world: np.ndarray, q_rest: np.ndarray, residual_max_m: float,
+                     what: str = "the connecting move to the task anchor") -> str | None:
     """Follow the connecting move with the IK, as the controller would; why it cannot (``None``: it can).
 
     From ``q_seed`` the IK is warm-started along every leg at points :data:`REACH_STEP_M` apart (the
@@ -230,6 +231,7 @@ def path_unreachable(ik: DlsIk, plan: ConnectPlan, arms: Sequence[int], *, q_see
         R_world: hand orientation targets, shape (2, 3, 3), world-from-TCP (the orientation reference).
         q_rest: [rad] the IK's rest posture, shape (14,).
         residual_max_m: [m] the largest admissible position residual (``connect_reach_residual``).
+        what: the path, in words, for the reason (a task laid out from its object is checked this way too).
     """
     rows = list(arms)
     q = np.asarray(q_seed, dtype=float)
@@ -246,9 +248,9 @@ def path_unreachable(ik: DlsIk, plan: ConnectPlan, arms: Sequence[int], *, q_see
                 if not result.ok or worst <= converged:
                     break
             if not result.ok:
-                return "the IK cannot follow the connecting move to the task anchor (non-finite solution)"
+                return f"the IK cannot follow {what} (non-finite solution)"
             if worst > residual_max_m:
                 arm = rows[int(np.argmax(result.pos_residual[rows]))]
-                return (f"the task anchor is out of reach from here: the IK misses the connecting move's point "
-                        f"{np.round(x[arm], 3).tolist()} m (arm {arm}) by {worst * 100:.1f} cm")
+                return (f"out of reach: the IK misses {what} at {np.round(x[arm], 3).tolist()} m (arm {arm}) "
+                        f"by {worst * 100:.1f} cm")
     return None

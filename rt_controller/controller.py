@@ -86,6 +86,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -102,6 +103,7 @@ from rt_controller.impedance import virtual_force
 from rt_controller.input_stage import InputStage, OutOfDistribution, StateVerdict
 from rt_controller.joint_targets import JointTargets, clip_gripper
 from rt_controller.model import ArmModel
+from rt_controller.object_layout import object_anchor, task_legs, waypoint_outside
 from rt_controller.rotational import RotationalImpedance
 from rt_controller.safety import first_non_finite
 from rt_controller.task_runner import RunMode, TaskRunner, start_refusal
@@ -374,7 +376,7 @@ class Controller:
                                    candidate=gains.candidate, allow_default=self.cfg.allow_default_gains_start)
             connect: ConnectPlan | None = None
             if reason is None:
-                connect, reason = self._connect(TRAJECTORIES[msg.trajectory])
+                connect, reason = self._connect(TRAJECTORIES[msg.trajectory], msg.objects[:max(0, int(msg.num_objects))])
             if reason is not None or connect is None:  # refused: the stored seq does not advance
                 self.log.reject(tick, f"task command {msg.seq} START {clip_text(repr(msg.trajectory), 80)} "
                                       f"refused: {reason}")
@@ -382,21 +384,36 @@ class Controller:
                 self.inputs.accept_task(request)
                 self._start_task(tick, TRAJECTORIES[msg.trajectory], connect)
 
-    def _connect(self, traj: TaskTrajectory) -> tuple[ConnectPlan, str | None]:
-        """The START's connecting move from the held hands to the task anchor, and why it may not run
-        (``None``: it may). Planned once per START (:mod:`rt_controller.connect`): no move within
-        ``connect_tolerance`` of the anchor; else it must stay in the workspace box, within
-        ``connect_distance_max``, and the IK must follow it from the last command."""
+    def _connect(self, traj: TaskTrajectory, objects: Sequence[Any] = ()) -> tuple[ConnectPlan, str | None]:
+        """The START's connecting move from the held hands to the task's anchor, and why it may not run
+        (``None``: it may). Planned once per START (:mod:`rt_controller.connect`): the anchor is the
+        latched one, or laid out from the START's object estimates (:mod:`rt_controller.object_layout`);
+        no move within ``connect_tolerance`` of it; else the move must stay in the workspace box, within
+        ``connect_distance_max``, and the IK must follow it from the last command. A task laid out from
+        its objects must, besides, keep every waypoint in the box and within the IK's reach."""
         cfg, runner, joints = self.cfg, self.runner, self.joints
         arms = [int(arm) for arm in traj.arms]
-        plan = plan_connect(runner.x_hold, runner.x_anchor_world, arms, speed_max_mps=cfg.connect_speed_max,
+        anchor, reason = object_anchor(traj, objects, runner.x_anchor_world, uncertainty_max_m=cfg.object_uncertainty_max,
+                                       shift_max_m=cfg.object_shift_max, region_lo=cfg.object_region_lo,
+                                       region_hi=cfg.object_region_hi)
+        plan = plan_connect(runner.x_hold, anchor, arms, speed_max_mps=cfg.connect_speed_max,
                             accel_max_mps2=cfg.connect_accel_max, tolerance_m=cfg.connect_tolerance,
                             dt_s=cfg.dt_nominal)
-        if not plan.legs:
-            return plan, None
-        reason = connect_refusal(plan, workspace_lo=self.compliance.ws_lo, workspace_hi=self.compliance.ws_hi,
-                                 distance_max_m=cfg.connect_distance_max)
-        if reason is None:
+        if reason is not None:
+            return plan, reason
+        if plan.legs:
+            reason = connect_refusal(plan, workspace_lo=self.compliance.ws_lo, workspace_hi=self.compliance.ws_hi,
+                                     distance_max_m=cfg.connect_distance_max)
+        if reason is None and objects:
+            legs = task_legs(traj, plan.x_task_start_world)
+            reason = waypoint_outside(legs, arms, self.compliance.ws_lo, self.compliance.ws_hi)
+            if reason is None:  # the connecting move and the whole task, as the IK will follow them
+                reason = path_unreachable(joints.ik, ConnectPlan((*plan.legs, *legs), plan.x_task_start_world,
+                                                                 plan.distance_m), arms, q_seed=joints.last(),
+                                          R_world=runner.R_ref, q_rest=joints.q_rest,
+                                          residual_max_m=cfg.connect_reach_residual,
+                                          what="the task laid out from its object")
+        elif reason is None and plan.legs:
             reason = path_unreachable(joints.ik, plan, arms, q_seed=joints.last(), R_world=runner.R_ref,
                                       q_rest=joints.q_rest, residual_max_m=cfg.connect_reach_residual)
         return plan, reason

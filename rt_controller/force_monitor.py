@@ -75,8 +75,13 @@ class ForceMonitor:
 
     def retare(self) -> None:
         """Tare again on the current estimate (the end of a connecting move: at rest at the task anchor,
-        where a START from there would have tared); the limits and any back-off stay."""
-        self.F_tare = self.F_ext.copy()
+        where a START from there would have tared); the limits and any back-off stay. An arm whose
+        estimate is then more than twice the dead band from its tare is in contact (the connecting move
+        brushed an object), not biased: it keeps the START's tare, or the contact's force would be
+        taken for zero and its end would drive the model off by as much."""
+        moved = np.linalg.norm(self.F_ext - self.F_tare, axis=1)
+        keep = moved > 2.0 * self.cfg.force_deadband_n
+        self.F_tare = np.where(keep[:, None], self.F_tare, self.F_ext)
 
     def update(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, jac: np.ndarray, *, task_running: bool) -> None:
         """Update F_ext from the measured state; advance the force limit (during a task).

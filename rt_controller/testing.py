@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from lcm_types import arm_gains_t, gain_set_t, task_command_t
+from lcm_types import arm_gains_t, gain_set_t, object_estimate_t, task_command_t
 from lcm_types.joints import Arm
 
-__all__ = ["arm_gains", "gain_set", "interpolated_gain_set", "task_command"]
+__all__ = ["arm_gains", "gain_set", "interpolated_gain_set", "object_estimate", "task_command"]
 
 
 def arm_gains(arm: Arm | int = Arm.RIGHT, K: Sequence[float] = (3.0, 3.0, 3.0), D: Sequence[float] = (2.0, 2.0, 2.0),
@@ -60,10 +60,24 @@ def interpolated_gain_set(seq: int, arms: Sequence[arm_gains_t] | None = None, *
 
 
 def task_command(seq: int, trajectory: str = "follow_surface", *, start: bool = True,
-                 gain_set_seq: int = -1) -> task_command_t:
-    """A START (or STOP) task command."""
+                 gain_set_seq: int = -1, objects: Sequence[object_estimate_t] = ()) -> task_command_t:
+    """A START (or STOP) task command, with the object estimates the task is laid out from."""
     m = task_command_t()
     m.utime, m.seq = 1000 + seq, seq
     m.command = task_command_t.COMMAND_START if start else task_command_t.COMMAND_STOP
     m.trajectory, m.gain_set_seq = trajectory, gain_set_seq
+    m.objects = list(objects)
+    m.num_objects = len(m.objects)
+    return m
+
+
+def object_estimate(arm: int, position: Sequence[float], *, uncertainty: float = 0.005, obj: str = "",
+                    role: str = "target") -> object_estimate_t:
+    """An object estimate as perception publishes it (no pixel, full confidence, method "test")."""
+    m = object_estimate_t()
+    m.arm, m.role, m.object = int(arm), role, obj
+    m.position = [float(v) for v in position]
+    m.top_height = float("nan")
+    m.pixel = [-1.0, -1.0]
+    m.confidence, m.uncertainty, m.method, m.is_oracle = 1.0, float(uncertainty), "test", False
     return m

@@ -6,7 +6,9 @@ the **task anchor** (the hand pose latched when the controller first seeds, i.e.
 pose the offsets were tuned from; :mod:`rt_controller.connect`). A START from anywhere else (after
 a STOP, a hold or a finished task) first runs a connecting move to the anchor (segments named
 ``"connect"``, prepended by :func:`plan`); from within a few mm of it the task is laid out from the
-held pose itself, as it always was. Between
+held pose itself, as it always was. A START that carries the task's object positions
+(``task_command_t.objects``) moves the anchor so that each offset keeps its tuned relation to the
+object (``TaskTrajectory.object_at``, :mod:`rt_controller.object_layout`). Between
 consecutive waypoints the reference follows a minimum-jerk profile (zero velocity and acceleration at both ends), so every
 segment end is a rest point: these ends are the **task boundaries** at which a pending gain set
 may be applied. Grasp phases set the gripper to the gain set's "open" / "close" target, also along
@@ -17,7 +19,7 @@ a minimum-jerk profile. :data:`TRAJECTORIES` is keyed on the catalogue's
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Final, Literal
 
 import numpy as np
@@ -51,11 +53,20 @@ class Segment:
 
 @dataclass(frozen=True)
 class TaskTrajectory:
-    """A task: the arms it moves and its segments, in order."""
+    """A task: the arms it moves and its segments, in order.
+
+    ``object_at``: per arm, where the object that arm's segments act on (the grasped object, the
+    surface followed, pressed or poked, the plate placed onto) stood, relative to the task anchor,
+    when the offsets were tuned [m] world axes: its footprint centre (x, y at its centre, z the table
+    top under it). A START that says where the object is (``task_command_t.objects``) lays the arm's
+    segments out from the anchor ``object − object_at`` (:mod:`rt_controller.object_layout`): the
+    offsets keep their tuned relation to the object wherever it stands.
+    """
 
     name: TrajectoryName
     arms: tuple[Arm, ...]
     segments: tuple[Segment, ...]
+    object_at: dict[Arm, tuple[float, float, float]] = field(default_factory=dict)
 
     def duration(self, time_scale: float = 1.0) -> float:
         """[s] Total duration."""
@@ -117,10 +128,23 @@ _R = (Arm.RIGHT,)
 # closing jaws instead (lane 0.025: grasp_fragile seeds 3, 4, 6, 7, the egg 1.6-2.3 cm toward +y of
 # the lane, failed). Measured in force mode with scripts/force_rows.py, seeds 0-9: at 0.030
 # grasp_fragile 0-9 and grasp_rigid 0-5, 8, 9 lift; grasp_rigid 7 (cup 0.8 cm toward -y of the lane)
-# does not, and seed 6's bottle spawns intersecting the right wrist. One open-loop lane cannot cover
-# the slot's ±1.5 cm for both a 6 cm cup and the egg: the lasting fix is a lane on the perceived
-# object position.
+# does not, and seed 6's bottle spawns intersecting the right wrist. (Those seeds placed the object
+# up to 1.5 cm from the slot with the lane fixed; a START with the object's perceived position lays
+# the lane out from it: ``object_at``.)
 _GRASP_LANE_Y: Final = 0.030
+# [m] The hand start the offsets were tuned from (the task anchor at the scenes' nominal arm pose,
+# sim_bridge.scenes.NOMINAL_ARM_Q) and the table top: ``object_at`` is each tuned object position
+# (its footprint centre, sim_bridge.scenes.SCENES) minus this.
+_TUNED_ANCHOR: Final = {Arm.LEFT: (0.4207, 0.1742, 0.8777), Arm.RIGHT: (0.4207, -0.1742, 0.8777)}
+_TABLE_Z: Final = 0.72
+
+
+def _at(arm: Arm, x: float, y: float) -> dict[Arm, tuple[float, float, float]]:
+    """``object_at`` of an object tuned at world (x, y) on the table, for ``arm``."""
+    a = _TUNED_ANCHOR[arm]
+    return {arm: (round(x - a[0], 4), round(y - a[1], 4), round(_TABLE_Z - a[2], 4))}
+
+
 # Offsets fit the sim scenes (sim_bridge.scenes): the hands start ~16 cm above the table at
 # (0.42, ±0.17, 0.88) m (the scenes' posture jitter keeps that point), pointing forward and 0.3 rad
 # down; the task objects sit at x ≈ 0.28–0.36 m, y ≈ ±0.15 m (±1.5 cm), i.e. ~0.1 m behind and
@@ -148,7 +172,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("action", 4.0, right=(-0.08, -0.005, -0.093)),
             _seg("lift", 1.5, right=(-0.08, -0.005, -0.05)),
             _seg("retreat", 2.0, right=_ZERO),
-        )),
+        ), _at(Arm.RIGHT, 0.34, -0.14)),
         # (2) press the held massage ball onto the cushion (gripper closed throughout).
         TaskTrajectory(TrajectoryName.APPLY_PRESSURE, _R, (
             _seg("approach", 2.5, right=(-0.12, 0.025, -0.04), grip_right="close"),
@@ -156,7 +180,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("action", 3.0, right=(-0.12, 0.025, -0.10)),
             _seg("release", 1.5, right=(-0.12, 0.025, -0.04)),
             _seg("retreat", 2.5, right=_ZERO),
-        )),
+        ), _at(Arm.RIGHT, 0.30, -0.15)),
         # (3) bimanual placement: sauce bottle (left, taller) and egg (right) onto the plates, then
         # let go; the lift and retreat are slow (the right arm's K 2, D 1 is the least damped). The
         # left hand backs off the 19 cm bottle, closes its jaws and passes beside it (inside, -y):
@@ -164,14 +188,14 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         TaskTrajectory(TrajectoryName.DUAL_PLACEMENT, (Arm.LEFT, Arm.RIGHT), (
             _seg("approach", 2.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03), grip_right="close",
                  grip_left="close"),
-            _seg("contact", 2.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068)),
-            _seg("release", 1.0, right=(-0.11, 0.0, -0.125), left=(-0.11, 0.0, -0.068), grip_right="open",
+            _seg("contact", 2.0, right=(-0.11, 0.0, -0.121), left=(-0.11, 0.0, -0.068)),
+            _seg("release", 1.0, right=(-0.11, 0.0, -0.121), left=(-0.11, 0.0, -0.068), grip_right="open",
                  grip_left="open"),
             _seg("lift", 3.0, right=(-0.11, 0.0, -0.05), left=(-0.17, 0.0, -0.03), grip_left="close"),
             _seg("clear", 1.5, right=(-0.11, 0.0, -0.05), left=(-0.17, -0.065, -0.03)),
             _seg("retreat", 3.5, right=_ZERO, left=(-0.02, -0.065, -0.03)),
             _seg("return", 2.0, right=_ZERO, left=_ZERO, grip_left="open"),
-        )),
+        ), {**_at(Arm.LEFT, 0.31, 0.18), **_at(Arm.RIGHT, 0.31, -0.18)}),
         # (4) poke the tomato with the held fork: the tine tips are 0.116 m ahead of and 0.031 m
         # below the TCP, so the hand goes 0.177 m back to put them over the tomato, then ~1 cm into it.
         TaskTrajectory(TrajectoryName.TOOL_POKE, _R, (
@@ -180,7 +204,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("action", 1.5, right=(-0.177, 0.04, -0.08)),
             _seg("withdraw", 1.5, right=(-0.177, 0.04, -0.04)),
             _seg("retreat", 3.0, right=_ZERO),
-        )),
+        ), _at(Arm.RIGHT, 0.36, -0.15)),
         # (5) grasp a tabletop object from behind (the hand points forward) and lift it; ends holding
         # it up. The jaws stay closed (narrow) while the hand goes up, out (-y) and back past the
         # objects (a sauce bottle is 19 cm tall) and only open behind them: wide open, the moving jaw
@@ -195,7 +219,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("grasp", 1.5, right=(-0.13, _GRASP_LANE_Y, -0.128), grip_right="close"),
             _seg("lift", 3.0, right=(-0.13, _GRASP_LANE_Y, -0.028)),
             _seg("hold", 1.0, right=(-0.13, _GRASP_LANE_Y, -0.028)),
-        )),
+        ), _at(Arm.RIGHT, 0.29, -0.14)),
         # (6) place the held ball on the plate and withdraw.
         TaskTrajectory(TrajectoryName.PLACE_SINGLE, _R, (
             _seg("approach", 2.5, right=(-0.12, 0.045, -0.05), grip_right="close"),
@@ -203,7 +227,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("release", 1.0, right=(-0.12, 0.045, -0.115), grip_right="open"),
             _seg("lift", 1.5, right=(-0.12, 0.045, -0.05)),
             _seg("retreat", 2.0, right=_ZERO),
-        )),
+        ), _at(Arm.RIGHT, 0.30, -0.13)),
     )
 }
 
