@@ -7,6 +7,7 @@ __all__ = [
     "BackendUnavailableError",
     "FrameError",
     "PerceptionError",
+    "PointingError",
     "QuestionTreeError",
 ]
 
@@ -42,3 +43,15 @@ class BackendError(PerceptionError):
 
 class BackendUnavailableError(PerceptionError):
     """A backend cannot start here (no CUDA GPU, no weights, missing package). Raised at start, never mid-task."""
+
+
+class PointingError(PerceptionError):
+    """A pointing answer is not exactly one well-formed point element (or the model answered in prose).
+
+    Attributes:
+        reason: what is wrong with the answer (also the message).
+    """
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+        super().__init__(reason)

@@ -10,6 +10,7 @@ ends the walk with the label ``"unknown"`` and a reason: the tree never guesses.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -18,7 +19,9 @@ from lcm_types import qa_step_t, task_label_t
 from perception.answer_parsing import Answer
 from perception.backends.base import Backend, BackendAnswer, Observation
 from perception.errors import BackendError
+from perception.localise import Localisation, ObjectEstimate
 from perception.tree import UNKNOWN, ChoiceNode, Leaf, Question, QuestionNode, QuestionTree
+from runtime.text_limits import clip_text
 
 __all__ = ["InferenceResult", "QaStep", "infer_task"]
 
@@ -72,6 +75,8 @@ class InferenceResult:
         backend: backend name; is_oracle: the backend read ground truth, not the image.
         tree_version: the tree file's version.
         image_utime: [us] camera utime, -1 for an image file; image_seq: camera seq, -1 for a file.
+        objects: where the leaf's objects are (:mod:`perception.localise`; empty for "unknown").
+        localisation_reason: why an object of the leaf has no estimate ("" when each has one).
     """
 
     label: str
@@ -85,6 +90,8 @@ class InferenceResult:
     tree_version: str
     image_utime: int
     image_seq: int
+    objects: tuple[ObjectEstimate, ...] = ()
+    localisation_reason: str = ""
 
     def to_message(self, seq: int, utime: int | None = None) -> task_label_t:
         """The ``task_label_t`` to publish on TASK_LABEL.
@@ -107,17 +114,33 @@ class InferenceResult:
         msg.num_steps = len(self.trace)
         msg.trace = [s.to_message() for s in self.trace]
         msg.inference_ms = float(self.inference_ms)
+        msg.localisation_reason = clip_text(self.localisation_reason)
+        msg.objects = [o.to_message() for o in self.objects]
+        msg.num_objects = len(msg.objects)
         return msg
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (answers as "yes"/"no"/"unknown")."""
         out = asdict(self)
         out["trace"] = [{**asdict(s), "answer": s.answer.name.lower()} for s in self.trace]
+        out["objects"] = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(o).items()}
+                          for o in self.objects]  # JSON has no NaN (an unmeasured top height)
         return out
 
 
 def _step(q: Question, a: BackendAnswer) -> QaStep:
     return QaStep(q.id, q.text, a.raw_text, a.answer, a.probability, a.elapsed_ms)
+
+
+def _localise(backend: Backend, observation: Observation, leaf: Leaf) -> Localisation:
+    """The backend's object positions for ``leaf``; a failure keeps the label and says why."""
+    try:
+        where = backend.locate(observation, leaf)
+    except (BackendError, ValueError) as exc:  # the label stands; the positions are missing, and why
+        where = Localisation((), f"localisation failed: {exc}")
+    if where.reason:
+        _log.warning("leaf %s: %s", leaf.id, where.reason)
+    return where
 
 
 def infer_task(tree: QuestionTree, backend: Backend, observation: Observation) -> InferenceResult:
@@ -171,9 +194,11 @@ def infer_task(tree: QuestionTree, backend: Backend, observation: Observation) -
         node_id = yes[0].then if yes else node.none
         if node_id == UNKNOWN and not yes:
             reason = f"no option of {node.id!r} answered yes"
-    inference_ms = (time.perf_counter() - t0) * 1e3
     if leaf is None:
+        inference_ms = (time.perf_counter() - t0) * 1e3
         return InferenceResult(UNKNOWN, "", None, reason, tuple(trace), inference_ms, backend.name, backend.is_oracle,
                                tree.version, observation.utime, observation.seq)
+    where = _localise(backend, observation, leaf)
+    inference_ms = (time.perf_counter() - t0) * 1e3
     return InferenceResult(leaf.label, leaf.id, leaf.task_id, "", tuple(trace), inference_ms, backend.name, backend.is_oracle,
-                           tree.version, observation.utime, observation.seq)
+                           tree.version, observation.utime, observation.seq, where.estimates, where.reason)

@@ -1,4 +1,4 @@
-"""The perception process: HEAD_CAMERA_RGB (+ SIM_GROUND_TRUTH for the oracle) in, TASK_LABEL out.
+"""The perception process: HEAD_CAMERA_RGB + HEAD_CAMERA_DEPTH (+ SIM_GROUND_TRUTH for the oracle) in, TASK_LABEL out.
 
 Threads: the LCM handlers run on the caller's thread (:meth:`PerceptionNode.run` spins
 ``handle_timeout``) and only decode, check and hand a frame over; the question tree runs on one
@@ -10,8 +10,13 @@ Ground truth (oracle only): the latest ``scene_description`` per ``(scene, seed)
 is answered with the description of its own ``scene``/``scene_seed`` (the sim sets both), or the
 latest one when the frame names no scene. A frame with no matching description is skipped.
 
-Bad messages (wrong type on a channel, truncated, bad image, bad scene JSON) are logged and
-skipped; the process keeps running.
+Depth: the latest few ``depth_image_t`` are kept by the colour ``seq`` they are aligned to; a frame
+is localised (:mod:`perception.localise`) with its own depth frame, waited for up to
+``depth_wait_s`` (the camera may send it just after the colour). Without one the label is still
+published, with no object positions and the reason in ``localisation_reason``.
+
+Bad messages (wrong type on a channel, truncated, bad image, bad scene JSON, a malformed depth
+frame) are logged and skipped; the process keeps running.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from perception.backends.base import Backend, Observation
 from perception.camera_frame import frame_to_image
 from perception.errors import PerceptionError
 from perception.infer import InferenceResult, infer_task
+from perception.localise import CameraView
 from perception.tree import QuestionTree
 from runtime.scene_description import SceneDescription
 from runtime.stop_flag import StopFlag, StopRequest
@@ -40,6 +46,7 @@ __all__ = ["NodeStats", "PerceptionNode"]
 
 _log = logging.getLogger(__name__)
 _rl = RateLimitedLog(_log)  # bad input is logged at most once a second per kind, with a count
+_DEPTH_KEEP = 8  # depth frames kept (by the colour seq they align to)
 
 
 @dataclass
@@ -66,7 +73,8 @@ class PerceptionNode:
         min_interval_s: [s] drop frames arriving sooner than this after the last accepted one.
     """
 
-    def __init__(self, lc: Any, tree: QuestionTree, backend: Backend, *, once: bool = False, min_interval_s: float = 0.0) -> None:
+    def __init__(self, lc: Any, tree: QuestionTree, backend: Backend, *, once: bool = False, min_interval_s: float = 0.0,
+                 depth_wait_s: float = 1.0) -> None:
         self.lc = lc
         self.tree = tree
         self.backend = backend
@@ -81,7 +89,11 @@ class PerceptionNode:
         self._truth_lock = threading.Lock()
         self._last_accept = -float("inf")
         self._seq = 0
-        self._subs = [lc.subscribe(channels.HEAD_CAMERA_RGB, self._on_camera)]
+        self.depth_wait_s = float(depth_wait_s)
+        self._depth: dict[int, CameraView] = {}
+        self._depth_cond = threading.Condition()
+        self._subs = [lc.subscribe(channels.HEAD_CAMERA_RGB, self._on_camera),
+                      lc.subscribe(channels.HEAD_CAMERA_DEPTH, self._on_depth)]
         if backend.is_oracle:
             self._subs.append(lc.subscribe(channels.SIM_GROUND_TRUTH, self._on_truth))
         self._worker = threading.Thread(target=self._work, name="perception-worker", daemon=True)
@@ -108,6 +120,26 @@ class PerceptionNode:
         self._busy.set()
         self._last_accept = now
         self._frames.put_nowait(msg)
+
+    def _on_depth(self, channel: str, data: bytes) -> None:
+        try:
+            msg = decode(channels.HEAD_CAMERA_DEPTH, data)
+            view = CameraView.from_depth_message(msg)
+        except (ContractError, ValueError) as exc:
+            self.stats.messages_rejected += 1
+            _rl.warning("rejected depth", "REJECTED %s: %s", channel, exc)
+            return
+        with self._depth_cond:
+            self._depth[int(msg.color_seq)] = view
+            while len(self._depth) > _DEPTH_KEEP:  # bounded: the oldest go first
+                self._depth.pop(next(iter(self._depth)))
+            self._depth_cond.notify_all()
+
+    def _camera_for(self, frame: camera_image_t) -> CameraView | None:
+        """The depth frame aligned to ``frame`` (waited for up to ``depth_wait_s``), or None."""
+        with self._depth_cond:
+            self._depth_cond.wait_for(lambda: int(frame.seq) in self._depth, timeout=self.depth_wait_s)
+            return self._depth.get(int(frame.seq))
 
     def _on_truth(self, channel: str, data: bytes) -> None:
         try:
@@ -159,7 +191,12 @@ class PerceptionNode:
                 _log.warning("frame %d skipped: no SIM_GROUND_TRUTH scene description yet for scene %r seed %d",
                              frame.seq, frame.scene, frame.scene_seed)
                 return
-        result = infer_task(self.tree, self.backend, Observation(image, scene, int(frame.utime), int(frame.seq)))
+        camera = self._camera_for(frame)
+        if camera is not None and (camera.width, camera.height) != image.size:
+            _rl.warning("depth size", "depth frame for %d is %dx%d, the colour %dx%d: not used", frame.seq,
+                        camera.width, camera.height, *image.size)
+            camera = None
+        result = infer_task(self.tree, self.backend, Observation(image, scene, int(frame.utime), int(frame.seq), camera))
         self._seq += 1
         msg = result.to_message(self._seq)
         self.lc.publish(channels.TASK_LABEL, encode(channels.TASK_LABEL, msg))

@@ -35,6 +35,7 @@ __all__ = [
     "ChoiceNode",
     "ChoiceOption",
     "Leaf",
+    "Locate",
     "Node",
     "Question",
     "QuestionNode",
@@ -53,7 +54,7 @@ _TOP_OPTIONAL = {"comment", "answer_instruction"}
 _NODE_KEYS = {
     "question": ({"id", "kind", "question", "predicate", "yes", "no"}, {"comment"}),
     "choice": ({"id", "kind", "options", "none"}, {"comment"}),
-    "leaf": ({"id", "kind", "label", "task_id"}, {"comment"}),
+    "leaf": ({"id", "kind", "label", "task_id"}, {"comment", "locate"}),
 }
 _OPTION_KEYS = {"id", "question", "predicate", "then"}
 
@@ -96,12 +97,30 @@ class ChoiceNode:
 
 
 @dataclass(frozen=True)
+class Locate:
+    """One object a leaf's task is laid out from: the ``arm`` (0 left, 1 right) whose segments act on
+    it, its ``object`` kind (e.g. ``"plate"``), and ``side`` (``"left"`` / ``"right"``: of several
+    objects of that kind, the one farthest to that side; ``""``: the only one)."""
+
+    arm: int
+    object: str
+    side: str = ""
+
+    @property
+    def words(self) -> str:
+        """The object in words, e.g. ``"curved surface"`` (what a VLM is asked to point at)."""
+        return self.object.replace("_", " ")
+
+
+@dataclass(frozen=True)
 class Leaf:
-    """A task label (what retrieval embeds) and the task id it is meant to retrieve (tests only)."""
+    """A task label (what retrieval embeds), the task id it is meant to retrieve (tests only), and
+    the objects its task is laid out from (:class:`Locate`, at most one per arm)."""
 
     id: str
     label: str
     task_id: str
+    locate: tuple[Locate, ...] = ()
 
 
 Node = QuestionNode | ChoiceNode | Leaf
@@ -204,7 +223,32 @@ def _node(file: str, index: int, raw: Any) -> Node:
             qid = _string(file, opt_where, opt, "id")
             options.append(ChoiceOption(_question(file, opt_where, opt, qid), _string(file, opt_where, opt, "then")))
         return ChoiceNode(node_id, tuple(options), _string(file, node_id, raw, "none"))
-    return Leaf(node_id, _string(file, node_id, raw, "label"), _string(file, node_id, raw, "task_id"))
+    return Leaf(node_id, _string(file, node_id, raw, "label"), _string(file, node_id, raw, "task_id"),
+                _locate(file, node_id, raw.get("locate", [])))
+
+
+_ARMS: Final = {"left": 0, "right": 1}
+_LOCATE_KEYS: Final = {"arm", "object"}
+
+
+def _locate(file: str, where: str, raw: Any) -> tuple[Locate, ...]:
+    if not isinstance(raw, list) or len(raw) > len(_ARMS):
+        raise QuestionTreeError(file, where, f"'locate' must be a list of at most {len(_ARMS)} objects (one per arm)")
+    out: list[Locate] = []
+    for j, item in enumerate(raw):
+        at = f"{where}.locate[{j}]"
+        _keys(file, at, item, _LOCATE_KEYS, {"side", "comment"})
+        arm, obj, side = item["arm"], item["object"], item.get("side", "")
+        if arm not in _ARMS:
+            raise QuestionTreeError(file, at, f"'arm' must be one of {sorted(_ARMS)}, got {arm!r}")
+        if not isinstance(obj, str) or not obj or not obj.replace("_", "").isalnum():
+            raise QuestionTreeError(file, at, f"'object' must be an object kind (letters, digits, _), got {obj!r}")
+        if side not in ("", *_ARMS):
+            raise QuestionTreeError(file, at, f"'side' must be 'left', 'right' or absent, got {side!r}")
+        if any(o.arm == _ARMS[arm] for o in out):
+            raise QuestionTreeError(file, at, f"two objects for the {arm} arm")
+        out.append(Locate(_ARMS[arm], obj, side))
+    return tuple(out)
 
 
 def _targets(node: Node) -> list[str]:

@@ -85,6 +85,7 @@ class SceneDescription:
         task, description: the scene's texts ("" when not given).
         target: kind of the task's target object ("" when none).
         egg_broken: the scene's egg has broken.
+        table_top_z: [m] world z of the table top the objects stand on (NaN when not given).
     """
 
     scene: str
@@ -94,6 +95,7 @@ class SceneDescription:
     description: str = ""
     target: str = ""
     egg_broken: bool = False
+    table_top_z: float = math.nan
 
     def held_name(self, hand: str) -> str | None:
         """Name of the object ``hand`` (``"left"``/``"right"``) holds, or None."""
@@ -109,9 +111,12 @@ class SceneDescription:
 
     def to_json(self) -> str:
         """The JSON string (keys sorted) that :meth:`from_json` reads back to an equal value."""
-        doc = {"scene": self.scene, "seed": self.seed, "task": self.task, "description": self.description,
-               "target": self.target, "objects": [o.to_dict() for o in self.objects],
-               "hands": {hand: self.held_name(hand) for hand in HANDS}, "egg_broken": self.egg_broken}
+        doc: dict[str, Any] = {"scene": self.scene, "seed": self.seed, "task": self.task,
+                               "description": self.description, "target": self.target,
+                               "objects": [o.to_dict() for o in self.objects],
+                               "hands": {hand: self.held_name(hand) for hand in HANDS}, "egg_broken": self.egg_broken}
+        if math.isfinite(self.table_top_z):
+            doc["table_top_z"] = self.table_top_z
         return json.dumps(doc, sort_keys=True)
 
     @staticmethod
@@ -149,7 +154,12 @@ class SceneDescription:
         egg_broken = doc.get("egg_broken", False)
         if not isinstance(egg_broken, bool):
             raise _fail(f"'egg_broken' must be true, false or absent, got {egg_broken!r}")
-        return SceneDescription(scene, seed, objects, egg_broken=egg_broken, **texts)
+        table_z = doc.get("table_top_z")
+        if table_z is not None and (isinstance(table_z, bool) or not isinstance(table_z, int | float)
+                                    or not math.isfinite(float(table_z))):
+            raise _fail(f"'table_top_z' must be a finite number (m) or absent, got {table_z!r}")
+        return SceneDescription(scene, seed, objects, egg_broken=egg_broken,
+                                table_top_z=math.nan if table_z is None else float(table_z), **texts)
 
 
 def _fail(problem: str) -> SceneDescriptionError:

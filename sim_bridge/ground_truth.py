@@ -23,7 +23,7 @@ from lcm_types.joints import Arm
 from runtime.scene_description import SceneDescription, SceneObject
 from sim_bridge.contacts import ContactRecord, aggregate_contacts, max_normal_force_on
 from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
-from sim_bridge.scenes import LIFT_HEIGHT_M, SceneVariation
+from sim_bridge.scenes import LIFT_HEIGHT_M, TABLE_TOP_Z, SceneVariation
 
 __all__ = ["GroundTruth"]
 
@@ -211,7 +211,7 @@ class GroundTruth:
                                        spec.category if spec else "distractor"))
         var = self.variation
         return SceneDescription(var.template.name, var.seed, tuple(objects), var.task, var.description, var.target,
-                                self.egg_broken)
+                                self.egg_broken, TABLE_TOP_Z)
 
     def hand_external_forces(self, records: list[ContactRecord] | None = None, *,
                              held: dict[Arm, str] | None = None) -> np.ndarray:

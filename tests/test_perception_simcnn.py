@@ -3,7 +3,9 @@ the committed weights on a fixed validation batch, fine-tuning, and the batch CL
 
 Behaviour only: no wall-clock assertion. The fixed batch (``tests/data/simcnn_batch``: 192x144
 head-camera renders of seeds 3000-3001 of every scene, a range no training uses, with their
-ground-truth answers in the fine-tuning format) is what the committed model must get right.
+ground-truth answers in the fine-tuning format and, in ``keypoints.json``, the projected footprint
+centres of the task objects) is what the committed model must get right; its keypoints:
+``tests/test_localise.py``.
 """
 
 from __future__ import annotations

@@ -11,6 +11,8 @@ package raise :class:`BackendUnavailableError` at start with what to do, never m
 Molmo's remote processor builds one example at a time (``processor.process``), so
 :meth:`MolmoBackend.ask_batch` runs its questions one after the other (batched Molmo generation
 needs padded image crops that its remote code does not provide); each question is timed and logged.
+:meth:`MolmoBackend.point` asks Molmo to point to an object through the same generation path and
+parses its ``<point>`` answer (:mod:`perception.pointing`).
 """
 
 from __future__ import annotations
@@ -20,19 +22,24 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from perception.answer_parsing import parse_answer
 from perception.backends.base import NO_PROBABILITY, Backend, BackendAnswer, Observation
 from perception.backends.local_vlm import question_prompt
 from perception.backends.token_probability import yes_no_token_ids, yes_probability
 from perception.errors import BackendError, BackendUnavailableError
+from perception.pointing import PointAnswer, parse_points, point_prompt
 from perception.tree import Question
+
+if TYPE_CHECKING:
+    from PIL import Image
 
 __all__ = [
     "MOLMO_NAME",
     "MOLMO_PATH_ENV",
     "MOLMO_REPO",
+    "POINT_MAX_NEW_TOKENS",
     "MolmoBackend",
     "check_cuda",
     "molmo_load_kwargs",
@@ -42,6 +49,7 @@ __all__ = [
 MOLMO_REPO: Final = "cyan2k/molmo-7B-O-bnb-4bit"
 MOLMO_PATH_ENV: Final = "HVLM_MOLMO_PATH"
 MOLMO_NAME: Final = "molmo-7b-o-bnb-4bit"
+POINT_MAX_NEW_TOKENS: Final = 48  # generation length of a pointing answer (a <point> element; a few <points>)
 _STOP: Final = "<|endoftext|>"
 _log = logging.getLogger(__name__)
 
@@ -146,6 +154,7 @@ class MolmoBackend(Backend):
         compute_dtype: ``"float16"`` or ``"bfloat16"``.
         device: CUDA device.
         max_new_tokens: generation length (a one-word answer needs few).
+        point_max_new_tokens: generation length of :meth:`point` (a ``<point>`` element needs more).
 
     Raises:
         BackendUnavailableError: at construction, naming every problem found (GPU, weights, packages).
@@ -154,7 +163,7 @@ class MolmoBackend(Backend):
     name = MOLMO_NAME
 
     def __init__(self, source: str | None = None, *, allow_hub: bool = False, compute_dtype: str = "float16",
-                 device: str = "cuda:0", max_new_tokens: int = 8) -> None:
+                 device: str = "cuda:0", max_new_tokens: int = 8, point_max_new_tokens: int = POINT_MAX_NEW_TOKENS) -> None:
         problems: list[str] = []
         resolved: tuple[str, bool] | None = None
         gpu = ""
@@ -182,6 +191,8 @@ class MolmoBackend(Backend):
         self.model = AutoModelForCausalLM.from_pretrained(where, local_files_only=local_only, **kwargs).eval()
         self._generation = GenerationConfig(max_new_tokens=int(max_new_tokens), stop_strings=_STOP, do_sample=False,
                                             output_scores=True, return_dict_in_generate=True)
+        self._point_generation = GenerationConfig(max_new_tokens=int(point_max_new_tokens), stop_strings=_STOP,
+                                                  do_sample=False, return_dict_in_generate=True)
         self.device = device
         self.dtype = kwargs["dtype"]
         self.yes_ids, self.no_ids = yes_no_token_ids(self.processor.tokenizer)
@@ -195,25 +206,56 @@ class MolmoBackend(Backend):
         """
         if observation.image is None:
             raise BackendError(f"{self.name}: needs an image")
+        t0 = time.perf_counter()
+        raw, out = self._generate(observation.image, question_prompt(question, instruction), self._generation)
+        scores = getattr(out, "scores", None)
+        p = yes_probability(scores[0][0], self.yes_ids, self.no_ids) if scores else NO_PROBABILITY
+        return BackendAnswer(parse_answer(raw), raw, p, (time.perf_counter() - t0) * 1e3)
+
+    def point(self, image: Image.Image, object_words: str) -> PointAnswer:
+        """Ask Molmo to point to an object ("Point to the {object}.") and parse its ``<point>`` answer.
+
+        Args:
+            image: the camera image.
+            object_words: what to point to, e.g. ``"red cup"`` (sanitised by :func:`point_prompt`).
+
+        Returns:
+            The point(s), percentages of the image width and height (:func:`perception.pointing.to_pixel`).
+
+        Raises:
+            ValueError: no object words are left after sanitising.
+            BackendError: Molmo's processor/generation failed.
+            PointingError: the answer is not exactly one well-formed point element (e.g. a prose
+                refusal such as "There are no cups in the image.").
+        """
+        raw, _ = self._generate(image, point_prompt(object_words), self._point_generation)
+        return parse_points(raw)
+
+    def _generate(self, image: Image.Image, prompt: str, generation: Any) -> tuple[str, Any]:
+        """Run one prompt about one image through Molmo (its processor adds the "User: ... Assistant:" turn).
+
+        Returns:
+            The new tokens decoded, and ``generate_from_batch``'s output (for its scores).
+
+        Raises:
+            BackendError: Molmo's processor/generation failed.
+        """
         import torch
 
-        t0 = time.perf_counter()
         try:
-            image = observation.image.convert("RGB")
-            raw_inputs = self.processor.process(images=[image], text=question_prompt(question, instruction))
+            rgb = image.convert("RGB")
+            raw_inputs = self.processor.process(images=[rgb], text=prompt)
             inputs = {k: v.to(self.device).unsqueeze(0) for k, v in raw_inputs.items()}
             if "images" in inputs:
                 inputs["images"] = inputs["images"].to(self.dtype)
             autocast = torch.autocast("cuda", dtype=self.dtype) if self.device.startswith("cuda") else contextlib.nullcontext()
             with torch.inference_mode(), autocast:
-                out = self.model.generate_from_batch(inputs, self._generation, tokenizer=self.processor.tokenizer)
+                out = self.model.generate_from_batch(inputs, generation, tokenizer=self.processor.tokenizer)
         except (RuntimeError, ValueError, TypeError, KeyError) as exc:
             raise BackendError(f"{self.name}: generation failed: {exc}") from exc
         sequences = out.sequences if hasattr(out, "sequences") else out
         raw = self.processor.tokenizer.decode(sequences[0, inputs["input_ids"].shape[1]:], skip_special_tokens=True)
-        scores = getattr(out, "scores", None)
-        p = yes_probability(scores[0][0], self.yes_ids, self.no_ids) if scores else NO_PROBABILITY
-        return BackendAnswer(parse_answer(raw), raw, p, (time.perf_counter() - t0) * 1e3)
+        return raw, out
 
     def close(self) -> None:
         """Free the GPU memory held by the model."""

@@ -53,11 +53,12 @@ def _render(scenes: list[str], seeds: list[int], cache: Path, *, workers: int, w
 
 
 def _arrays(items: list[Any], qids: list[str]) -> Any:
-    from perception.simcnn.dataset import answer_arrays, load_image_array
+    from perception.simcnn.dataset import answer_arrays, keypoint_array, load_image_array
     from perception.simcnn.train import ArraySet
 
     target, mask = answer_arrays(items, qids)
-    return ArraySet(load_image_array(items), target, mask)
+    labelled = any(it.keypoints is not None for it in items)
+    return ArraySet(load_image_array(items), target, mask, keypoint_array(items) if labelled else None)
 
 
 def _evaluation(model: Any, items: list[Any], data: Any, qids: list[str], band: Any, *, seeds: str, note: str) -> dict[str, Any]:
@@ -86,13 +87,18 @@ def _print_summary(title: str, ev: dict[str, Any]) -> None:
 
 def _card(model_hash: str, weights: Path, qids: list[str], tree_version: str, band: Any, *, training: dict[str, Any],
           validation: dict[str, Any]) -> dict[str, Any]:
-    from perception.simcnn.network import SimCnn
     from perception.simcnn.preprocess import INPUT_HEIGHT, INPUT_WIDTH
+    from perception.simcnn.weights import load_weights
 
-    n_params = sum(p.numel() for p in SimCnn(len(qids)).parameters())
+    loaded = load_weights(weights)
+    n_params = sum(p.numel() for p in loaded.model.parameters())
+    head = (f" + a keypoint head ({loaded.model.num_keypoints} keypoints: the footprint centre of each arm's task "
+            f"object, stride-4 heat map + offsets)" if loaded.model.num_keypoints else "")
     return {"content_hash": model_hash, "weights_file": weights.name, "weights_bytes": weights.stat().st_size,
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-            "network": f"5 conv blocks (3x3 conv, batch norm, ReLU) + 3x4 average pool + 2 linear layers, {n_params} parameters",
+            "network": f"5 conv blocks (3x3 conv, batch norm, ReLU) + 3x4 average pool + 2 linear layers{head}, "
+                       f"{n_params} parameters",
+            "keypoint_error_px": dict(loaded.keypoint_error_px),
             "input_size": [INPUT_WIDTH, INPUT_HEIGHT], "question_ids": qids, "tree_version": tree_version,
             "band": [band.low, band.high], "training": training, "validation": validation}
 
@@ -146,7 +152,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
                              note="validation: model selection on these seeds")
     _print_summary("validation", validation)
     weights = args.out / "simcnn.pt"
-    model_hash = save_weights(result.model, qids, tree.version, weights)
+    best = result.history[result.best_epoch - 1] if result.history else {}
+    kp_err = {key: float(best[f"val_keypoint_error_px_{key}"]) for key in ("median", "p95")
+              if f"val_keypoint_error_px_{key}" in best}
+    model_hash = save_weights(result.model, qids, tree.version, weights, keypoint_error_px=kp_err)
     training = {"command": "python -m perception.simcnn train " + " ".join(sys.argv[2:] if args.argv is None else args.argv),
                 "scenes": scenes, "train_seeds": str(args.train_seeds), "val_seeds": str(args.val_seeds),
                 "train_images": len(train_items), "val_images": len(val_items), "sim_fingerprint": sim_fingerprint(),

@@ -37,6 +37,7 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "LabelledImage",
     "answer_arrays",
+    "keypoint_array",
     "load_image_array",
     "load_labelled_folder",
     "render_sim_dataset",
@@ -45,6 +46,7 @@ __all__ = [
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 _SIM_SOURCES = ("scenes.py", "scene_model.py", "objects.py", "camera.py", "sim.py")
+_LABEL_VERSION = "keypoints-1"  # what the side files hold (part of the fingerprint: a new label kind re-renders)
 _SETTLE_PERIODS = 10  # 10 x 20 ms, as make eval's retrieval check (the sim bridge's first frame is at t = 0)
 
 
@@ -56,17 +58,21 @@ class LabelledImage:
         path: the image file.
         answers: question id -> True (yes) / False (no); questions not in it are unlabelled.
         scene, seed: where a sim render came from (None for a user's image).
+        keypoints: per arm (0 left, 1 right), the pixel (u, v) at the network input size of the
+            footprint centre of the object that arm's task acts on; an arm without one is absent;
+            None: not labelled (a user's image).
     """
 
     path: Path
     answers: dict[str, bool]
     scene: str | None = None
     seed: int | None = None
+    keypoints: dict[int, tuple[float, float]] | None = None
 
 
 def sim_fingerprint() -> str:
     """12 hex digits of the SHA-256 of the sim sources that decide what a render looks like."""
-    h = hashlib.sha256()
+    h = hashlib.sha256(_LABEL_VERSION.encode())
     pkg = resources.files("sim_bridge")
     for name in _SIM_SOURCES:
         h.update(name.encode())
@@ -78,7 +84,8 @@ def _render_one(job: tuple[str, int, str]) -> tuple[str, int, str]:
     """Worker: render ``(scene, seed)`` into ``out_dir`` (PNG + JSON side file); returns the job."""
     scene, seed, out_dir = job
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from perception.simcnn.labels import scene_answers
+    from perception.localise import CameraView
+    from perception.simcnn.labels import scene_answers, scene_keypoints
     from perception.tree import load_question_tree
     from runtime.scene_description import SceneDescription
     from sim_bridge.camera import HeadCamera
@@ -90,16 +97,20 @@ def _render_one(job: tuple[str, int, str]) -> tuple[str, int, str]:
     cam = HeadCamera(sim.model, 640, 480)
     try:
         rgb = cam.render(sim.data)
+        view = CameraView(cam.width, cam.height, cam.intrinsics, *cam.optical_pose(sim.data))
     finally:
         cam.close()
     desc = sim.truth.message().scene_description
-    answers = scene_answers(load_question_tree(), SceneDescription.from_json(desc))
+    tree = load_question_tree()
+    scene_desc = SceneDescription.from_json(desc)
+    answers = scene_answers(tree, scene_desc)
     folder = Path(out_dir) / scene
     folder.mkdir(parents=True, exist_ok=True)
     png = folder / f"seed{seed}.png"
     resize_image(Image.fromarray(rgb)).save(png)
     tmp = png.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"scene": scene, "seed": seed, "answers": answers, "scene_description": json.loads(desc)}))
+    tmp.write_text(json.dumps({"scene": scene, "seed": seed, "answers": answers, "scene_description": json.loads(desc),
+                               "keypoints": scene_keypoints(tree, scene_desc, view)}))
     tmp.replace(png.with_suffix(".json"))  # the side file appears last: a half-written pair is never "cached"
     return job
 
@@ -137,8 +148,9 @@ def render_sim_dataset(scenes: Sequence[str], seeds: Sequence[int], cache_dir: P
     items = []
     for scene, seed, _ in jobs:
         side = json.loads((out / scene / f"seed{seed}.json").read_text())
+        kps = {int(arm): (float(uv[0]), float(uv[1])) for arm, uv in side.get("keypoints", {}).items()}
         items.append(LabelledImage(out / scene / f"seed{seed}.png", {k: bool(v) for k, v in side["answers"].items()},
-                                   scene, seed))
+                                   scene, seed, kps))
     return items
 
 
@@ -194,6 +206,16 @@ def load_image_array(items: Sequence[LabelledImage]) -> np.ndarray:
                 out[i] = np.asarray(resize_image(img))
         except OSError as exc:
             raise PerceptionError(f"cannot read image {it.path}: {exc}") from None
+    return out
+
+
+def keypoint_array(items: Sequence[LabelledImage], arms: int = 2) -> np.ndarray:
+    """Keypoint targets, float32 of shape (N, arms, 2) at the network input size; NaN where an image has none."""
+    out = np.full((len(items), arms, 2), np.nan, np.float32)
+    for i, it in enumerate(items):
+        for arm, uv in (it.keypoints or {}).items():
+            if 0 <= arm < arms:
+                out[i, arm] = uv
     return out
 
 

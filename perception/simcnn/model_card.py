@@ -57,6 +57,9 @@ def write_card(folder: Path, card: dict[str, Any]) -> None:
              f"* input: head-camera RGB resized to {card['input_size'][0]}x{card['input_size'][1]} px; "
              f"outputs: p(yes) for {len(card['question_ids'])} questions of question tree `{card['tree_version']}`",
              f"* uncertainty band: p(yes) in ({card['band'][0]}, {card['band'][1]}) is answered UNKNOWN",
+             *([f"* keypoints: validation pixel error at the 192x144 input, median "
+                f"{card['keypoint_error_px']['median']:.2f} px, p95 {card['keypoint_error_px']['p95']:.2f} px "
+                "(a pixel there is about 5 mm on the table)"] if card.get("keypoint_error_px") else []),
              f"* data: sim renders (fingerprint `{t['sim_fingerprint']}`) of scenes {', '.join(t['scenes'])}",
              f"* training seeds {t['train_seeds']} ({t['train_images']} images), validation seeds {t['val_seeds']} "
              f"({t['val_images']} images); seeds 0-999 (make eval, Table 1, tests) are never used",

@@ -21,8 +21,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812 - torch's own convention
 
-from perception.simcnn.augment import augment_batch, normalise_batch
-from perception.simcnn.network import SimCnn
+from perception.simcnn.augment import augment_batch_with_shift, normalise_batch
+from perception.simcnn.network import KEYPOINT_STRIDE, SimCnn, decode_keypoints
 
 __all__ = ["ArraySet", "TrainConfig", "TrainResult", "train_model"]
 
@@ -35,11 +35,14 @@ class ArraySet:
         images: uint8 (N, H, W, 3), already at the network input size.
         target: float32 (N, Q), 1 = yes.
         mask: float32 (N, Q), 1 = the answer is known (counts in the loss).
+        keypoints: float32 (N, K, 2) keypoint pixels (u, v) at the input size, NaN where an image has
+            none; None: no keypoint labels.
     """
 
     images: np.ndarray
     target: np.ndarray
     mask: np.ndarray
+    keypoints: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.images)
@@ -47,6 +50,9 @@ class ArraySet:
             raise ValueError(f"images must be uint8 (N, H, W, 3), got {self.images.dtype} {self.images.shape}")
         if self.target.shape != self.mask.shape or len(self.target) != n:
             raise ValueError(f"target {self.target.shape} and mask {self.mask.shape} must both be ({n}, Q)")
+        if self.keypoints is not None and (self.keypoints.ndim != 3 or len(self.keypoints) != n
+                                           or self.keypoints.shape[2] != 2):
+            raise ValueError(f"keypoints must be ({n}, K, 2), got {self.keypoints.shape}")
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,8 @@ class TrainConfig:
         max_shift_px: [px] augmentation shift.
         max_pos_weight: cap of the per-question positive weight (rare yes answers weigh more).
         threads: torch intra-op threads (None: torch's default).
+        keypoint_weight: weight of the keypoint loss (heat-map cross-entropy + 2 x offset L1, in cells)
+            against the question loss.
     """
 
     epochs: int = 30
@@ -72,6 +80,7 @@ class TrainConfig:
     max_shift_px: int = 8
     max_pos_weight: float = 4.0
     threads: int | None = None
+    keypoint_weight: float = 0.2
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0:
@@ -93,19 +102,54 @@ def _masked_loss(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
     return (loss * mask).sum() / mask.sum().clamp(min=1.0)
 
 
-def _evaluate(model: SimCnn, data: ArraySet, pos_weight: torch.Tensor) -> tuple[float, float]:
-    """(mean masked loss, fraction of labelled answers right at 0.5) on ``data``."""
+def _keypoint_loss(kmap: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
+    """Heat-map cross-entropy at the target cell + 2 x L1 of the sub-cell offset there, mean over the
+    labelled keypoints (0 when none); ``keypoints`` (N, K, 2) input pixels, NaN where unlabelled."""
+    n, c, h, w = kmap.shape
+    k = c // 3
+    g = (keypoints + 0.5) / KEYPOINT_STRIDE  # continuous cell coordinates
+    cell = torch.floor(g)
+    ok = torch.isfinite(g).all(-1) & (cell[..., 0] >= 0) & (cell[..., 0] < w) & (cell[..., 1] >= 0) & (cell[..., 1] < h)
+    if not bool(ok.any()):
+        return kmap.sum() * 0.0
+    b, j = torch.nonzero(ok, as_tuple=True)
+    ix, iy = cell[b, j, 0].long(), cell[b, j, 1].long()
+    heat = kmap[b, j].reshape(len(b), h * w)
+    ce = F.cross_entropy(heat, iy * w + ix)
+    off = kmap[:, k:].reshape(n, k, 2, h, w)[b, j, :, iy, ix]
+    l1 = (off - (g[b, j] - cell[b, j])).abs().sum(-1).mean()
+    return ce + 2.0 * l1
+
+
+def _evaluate(model: SimCnn, data: ArraySet, pos_weight: torch.Tensor,
+              keypoint_weight: float = 0.0) -> tuple[float, float, dict[str, float]]:
+    """(mean masked loss (+ keypoint loss × weight), fraction of labelled answers right at 0.5,
+    keypoint pixel errors: median and p95 [input px]) on ``data``."""
     model.eval()
     losses, right, total = [], 0.0, 0.0
+    kp_losses, errors = [], []
     with torch.inference_mode():
         for i in range(0, len(data.images), 64):
             x = normalise_batch(torch.from_numpy(data.images[i:i + 64]))
             t, m = torch.from_numpy(data.target[i:i + 64]), torch.from_numpy(data.mask[i:i + 64])
-            logits = model(x)
+            logits, kmap = model.forward_all(x)
             losses.append(float(_masked_loss(logits, t, m, pos_weight)) * float(m.sum()))
             right += float((((logits > 0).float() == t).float() * m).sum())
             total += float(m.sum())
-    return sum(losses) / max(total, 1.0), right / max(total, 1.0)
+            if kmap is not None and data.keypoints is not None:
+                kp = torch.from_numpy(data.keypoints[i:i + 64])
+                kp_losses.append(float(_keypoint_loss(kmap, kp)) * len(kp))
+                uv, _ = decode_keypoints(kmap, model.num_keypoints)
+                err = torch.linalg.norm(uv - kp, dim=-1)
+                errors.extend(err[torch.isfinite(err)].tolist())
+    loss = sum(losses) / max(total, 1.0)
+    kp_stats: dict[str, float] = {}
+    if kp_losses:
+        loss += keypoint_weight * sum(kp_losses) / len(data.images)
+        if errors:
+            kp_stats = {"val_keypoint_error_px_median": float(np.median(errors)),
+                        "val_keypoint_error_px_p95": float(np.percentile(errors, 95))}
+    return loss, right / max(total, 1.0), kp_stats
 
 
 def _pos_weight(train: ArraySet, max_pos_weight: float) -> torch.Tensor:
@@ -124,15 +168,37 @@ def _lr_at(lr: float, steps_per_epoch: int, total_steps: int, step: int) -> floa
 
 
 def _train_step(model: SimCnn, opt: torch.optim.Optimizer, train: ArraySet, idx: np.ndarray, gen: torch.Generator,
-                *, pos_weight: torch.Tensor, max_shift_px: int) -> float:
+                *, pos_weight: torch.Tensor, max_shift_px: int, keypoint_weight: float = 0.0) -> float:
     """One optimiser step on the batch ``idx`` (augmented with ``gen``); returns its loss."""
-    x = augment_batch(torch.from_numpy(train.images[idx]), gen, max_shift_px=max_shift_px)
+    x, shift = augment_batch_with_shift(torch.from_numpy(train.images[idx]), gen, max_shift_px=max_shift_px)
     t, m = torch.from_numpy(train.target[idx]), torch.from_numpy(train.mask[idx])
-    loss = _masked_loss(model(x), t, m, pos_weight)
+    logits, kmap = model.forward_all(x)
+    loss = _masked_loss(logits, t, m, pos_weight)
+    if kmap is not None and train.keypoints is not None and keypoint_weight > 0:
+        kp = torch.from_numpy(train.keypoints[idx]) + shift[:, None, :]
+        loss = loss + keypoint_weight * _keypoint_loss(kmap, kp)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()
     return float(loss.detach())
+
+
+def _initial_model(train: ArraySet, init: SimCnn | None) -> SimCnn:
+    """A fresh network for ``train`` or a copy of ``init``, with a keypoint head when ``train`` has keypoints.
+
+    Raises:
+        ValueError: ``init`` answers another number of questions.
+    """
+    q = train.target.shape[1]
+    k = 0 if train.keypoints is None else train.keypoints.shape[1]
+    model = copy.deepcopy(init) if init is not None else SimCnn(q, num_keypoints=k)
+    if k and model.num_keypoints != k:  # a model without the head (or another K): add it, keep the rest
+        grown = SimCnn(q, hidden=model.hidden, num_keypoints=k)
+        grown.load_state_dict(model.state_dict(), strict=False)
+        model = grown
+    if model.num_questions != q:
+        raise ValueError(f"the model has {model.num_questions} outputs, the data {q} questions")
+    return model
 
 
 def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = None, init: SimCnn | None = None,
@@ -155,10 +221,7 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
-    q = train.target.shape[1]
-    model = copy.deepcopy(init) if init is not None else SimCnn(q)
-    if model.num_questions != q:
-        raise ValueError(f"the model has {model.num_questions} outputs, the data {q} questions")
+    model = _initial_model(train, init)
     pos_weight = _pos_weight(train, config.max_pos_weight)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps_per_epoch = math.ceil(len(train.images) / config.batch_size)
@@ -179,7 +242,8 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
                 continue
             for g in opt.param_groups:
                 g["lr"] = lr_at(step)
-            loss = _train_step(model, opt, train, idx, gen, pos_weight=pos_weight, max_shift_px=config.max_shift_px)
+            loss = _train_step(model, opt, train, idx, gen, pos_weight=pos_weight, max_shift_px=config.max_shift_px,
+                               keypoint_weight=config.keypoint_weight)
             step += 1
             total_loss += loss * len(idx)
             bar.set_postfix(loss=f"{loss:.3f}")
@@ -187,8 +251,12 @@ def train_model(train: ArraySet, config: TrainConfig, *, val: ArraySet | None = 
                                "seconds": time.monotonic() - t_start}
         line = f"epoch {epoch:3d}/{config.epochs}: train loss {row['train_loss']:.4f}"
         if val is not None:
-            row["val_loss"], row["val_answer_accuracy"] = _evaluate(model, val, pos_weight)
+            row["val_loss"], row["val_answer_accuracy"], kp_stats = _evaluate(model, val, pos_weight, config.keypoint_weight)
+            row.update(kp_stats)
             line += f", val loss {row['val_loss']:.4f}, val answers right {100 * row['val_answer_accuracy']:.2f} %"
+            if kp_stats:
+                line += (f", keypoints {kp_stats['val_keypoint_error_px_median']:.2f} / "
+                         f"{kp_stats['val_keypoint_error_px_p95']:.2f} px (median / p95)")
             if row["val_loss"] < best_loss:
                 best_loss, best_state, result.best_epoch = row["val_loss"], copy.deepcopy(model.state_dict()), epoch
                 line += " *"

@@ -3,7 +3,9 @@
 One ``torch.save`` dict (loaded with ``weights_only=True``: no pickled code runs)::
 
     {"format": "hvlm.simcnn", "format_version": 1, "question_ids": [...], "tree_version": "...",
-     "input_size": [192, 144], "hidden": 128, "state_dict": {...}}
+     "input_size": [192, 144], "hidden": 128, "num_keypoints": 2, "state_dict": {...}}
+
+(``num_keypoints`` 0 or absent: no keypoint head, the model localises nothing.)
 
 The content hash (first 12 hex digits of the file's SHA-256) names the model in
 ``task_label_t.backend`` (``simcnn:<hash>``) and in the model card.
@@ -13,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, Final
@@ -41,6 +43,8 @@ class LoadedModel:
         tree_version: the question tree it was trained against.
         content_hash: 12 hex digits of the file's SHA-256.
         path: where it came from.
+        keypoint_error_px: the keypoint head's validation pixel errors at the input size
+            (``"median"``, ``"p95"``), empty when unknown.
     """
 
     model: SimCnn
@@ -48,6 +52,7 @@ class LoadedModel:
     tree_version: str
     content_hash: str
     path: Path
+    keypoint_error_px: dict[str, float] = field(default_factory=dict)
 
 
 def content_hash(data: bytes) -> str:
@@ -55,11 +60,14 @@ def content_hash(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()[:12]
 
 
-def save_weights(model: SimCnn, question_ids: list[str], tree_version: str, path: Path) -> str:
-    """Write ``model`` to ``path``; returns the content hash of the file written."""
+def save_weights(model: SimCnn, question_ids: list[str], tree_version: str, path: Path, *,
+                 keypoint_error_px: dict[str, float] | None = None) -> str:
+    """Write ``model`` to ``path`` (with its keypoint validation errors, when given); returns the
+    content hash of the file written."""
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "question_ids": list(question_ids),
            "tree_version": tree_version, "input_size": [INPUT_WIDTH, INPUT_HEIGHT], "hidden": model.hidden,
+           "num_keypoints": model.num_keypoints, "keypoint_error_px": dict(keypoint_error_px or {}),
            "state_dict": state}
     buf = io.BytesIO()
     torch.save(doc, buf)
@@ -94,10 +102,11 @@ def load_weights(path: Path = DEFAULT_WEIGHTS) -> LoadedModel:
         raise BackendUnavailableError(f"simcnn: {path} was trained at input size {doc.get('input_size')}, "
                                       f"this code feeds {[INPUT_WIDTH, INPUT_HEIGHT]}")
     qids = tuple(str(q) for q in doc["question_ids"])
-    model = SimCnn(len(qids), hidden=int(doc["hidden"]))
+    model = SimCnn(len(qids), hidden=int(doc["hidden"]), num_keypoints=int(doc.get("num_keypoints", 0)))
     try:
         model.load_state_dict(doc["state_dict"])
     except RuntimeError as exc:
         raise BackendUnavailableError(f"simcnn: {path}: parameters do not fit the network: {exc}") from None
     model.eval()
-    return LoadedModel(model, qids, str(doc["tree_version"]), content_hash(data), path)
+    errors = {str(k): float(v) for k, v in dict(doc.get("keypoint_error_px", {})).items()}
+    return LoadedModel(model, qids, str(doc["tree_version"]), content_hash(data), path, errors)
