@@ -56,6 +56,7 @@ class EpisodeResult:
     backend: str = ""
     is_oracle: bool = False
     trace: list[dict[str, Any]] = field(default_factory=list)
+    objects: dict[str, dict[str, Any]] = field(default_factory=dict)
     task_id: str = ""
     task_score: float = float("nan")
     trajectory: str = ""
@@ -147,6 +148,12 @@ def _print_label(label: Any, out: Any) -> None:
         print(f"  {i:2d}. {s.question:<70} -> {_ANSWER.get(s.answer, '?'):<7} p(yes)={p:<5} "
               f"{s.elapsed_ms:7.2f} ms  raw={s.raw_answer!r}", file=out)
     print(f"task label: {label.label!r}  ({label.inference_ms:.1f} ms)", file=out)
+    for o in label.objects[:max(0, int(label.num_objects))]:
+        print(f"  {ARM_NAMES[Arm(o.arm)] if o.arm in (0, 1) else o.arm:>5} arm's {o.object or 'object'}: "
+              f"{[round(v, 3) for v in o.position]} m (pixel {[round(v, 1) for v in o.pixel]}, "
+              f"±{o.uncertainty * 100:.1f} cm, {o.method})", file=out)
+    if label.localisation_reason:
+        print(f"  localisation: {label.localisation_reason}", file=out)
 
 
 def _print_gains(g: Any, out: Any) -> None:
@@ -160,12 +167,15 @@ def _print_gains(g: Any, out: Any) -> None:
               f"effort {a.gripper_effort_max_nm:.2f} N m", file=out)
 
 
-def _start_task(lc: Any, ls: _Listener, g: Any, timeout_s: float) -> None:
-    """Start the task with exactly this gain set; repeat the command until the controller runs it."""
+def _start_task(lc: Any, ls: _Listener, g: Any, timeout_s: float, objects: Any = ()) -> None:
+    """Start the task with exactly this gain set, laid out from ``objects`` (the label's object
+    estimates); repeat the command until the controller runs it."""
     _wait(lc, lambda: ls.status is not None and ls.status.mode == controller_status_t.MODE_IDLE, timeout_s,
           "the controller to be IDLE (CONTROLLER_STATUS)")
     cmd = task_command_t()
     cmd.command, cmd.trajectory, cmd.gain_set_seq = task_command_t.COMMAND_START, g.trajectory, g.seq
+    cmd.objects = list(objects)[:2]
+    cmd.num_objects = len(cmd.objects)
     cmd.seq = int(time.time() * 1e6)
     ls.recording = True
     started = time.monotonic()
@@ -205,7 +215,7 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
         res.success_reason = "no task run: out-of-distribution / default gain set"
         return res
     n_segments = _n_segments(g.trajectory)  # before the task starts: nothing to import while it runs
-    _start_task(lc, ls, g, timeout_s)
+    _start_task(lc, ls, g, timeout_s, objects=label.objects[:max(0, int(label.num_objects))])
     res.ran = True
     used = {a.arm for a in g.arms}
     _follow_task(lc, ls, res, g.trajectory, used, n_segments=n_segments, task_timeout_s=task_timeout_s, progress=progress,
@@ -224,6 +234,9 @@ def run_episode(scene: str, timeout_s: float = 300.0, task_timeout_s: float = 12
 
 def _take_label(res: EpisodeResult, label: Any) -> None:
     res.label, res.backend, res.is_oracle = label.label, label.backend, bool(label.is_oracle)
+    res.objects = {ARM_NAMES[Arm(o.arm)]: {"object": o.object, "position": list(o.position), "pixel": list(o.pixel),
+                                           "uncertainty_m": o.uncertainty, "method": o.method}
+                   for o in label.objects[:max(0, int(label.num_objects))] if o.arm in (0, 1)}
     res.trace = [{"question": s.question, "raw_answer": s.raw_answer, "answer": _ANSWER.get(s.answer, "?"),
                   "probability": s.probability, "elapsed_ms": s.elapsed_ms} for s in label.trace]
 

@@ -44,7 +44,8 @@ from launcher.demo import demo_stack
 from launcher.supervisor import run_stack
 from lcm_types.joints import Arm
 from lcm_types.tasks import TaskId
-from runtime.cli_args import non_negative_int
+from perception.simcnn.seeds import parse_seed_range
+from runtime.cli_args import non_negative_int, positive_int
 from runtime.scene_description import SceneDescription
 
 __all__ = ["MIN_PIPELINE_ACCURACY", "PAPER_TABLE1", "expected_grippers", "retrieval_passes", "run_retrieval_eval", "run_table1",
@@ -437,9 +438,21 @@ def main(argv: list[str] | None = None) -> int:
                         help="controller impedance mode for Table 1 (default: the controller's default, force)")
     parser.add_argument("--k-sweep-seeds", type=non_negative_int, default=3,
                         help="seeds of the apply_pressure K_z sweep (0: none)")
+    parser.add_argument("--placement-sweep", action="store_true",
+                        help="only the placement sweep: every task scene at each of --seeds through the whole chain, "
+                             "in process per row, on Ray; prints (with --json) one JSON object")
+    parser.add_argument("--seeds", type=parse_seed_range, default=parse_seed_range("500:502"), metavar="A:B",
+                        help="placement sweep seeds A..B-1, for --placement-sweep and the full run's small sweep "
+                             "(default 500:502)")
+    parser.add_argument("--address", default=None, help="placement sweep: a Ray cluster's address (default: local)")
+    parser.add_argument("--num-cpus", type=positive_int, default=2, help="placement sweep: local Ray workers")
+    parser.add_argument("--json", action="store_true", help="placement sweep: print the JSON object on stdout")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if args.placement_sweep:
+        return _placement_main(args)
     from sim_bridge.scenes import OOD_SCENES, ood_scene_names, scene_names
 
     scenes = [s for s in (args.scenes or scene_names()) if s not in OOD_SCENES]
@@ -466,13 +479,54 @@ def main(argv: list[str] | None = None) -> int:
     if args.k_sweep_seeds > 0:
         print(f"K sweep: apply_pressure K_z {K_SWEEP_K_Z} x {args.k_sweep_seeds} seeds x 2 modes (in process)", file=log)
         meta["k_sweep"] = run_k_sweep(list(range(args.k_sweep_seeds)), log=log)
+    meta["placement"] = _placement_section(args, scenes, log)
     write_report(args.out, rows, retrieval, episodes, meta)
     n_ok = sum(r["success"] for r in rows)
     print(f"Table 1: {n_ok}/{len(rows)} rows succeeded; retrieval {retrieval['correct']}/{retrieval['total']} "
           f"({retrieval['backend']}: task scenes {retrieval['task_correct']}/{retrieval['task_total']}, ood_* -> default "
-          f"{retrieval['ood_default']}/{retrieval['ood_total']}); wrote {args.out / 'eval.json'}, {args.out / 'eval.md'}",
-          file=log)
+          f"{retrieval['ood_default']}/{retrieval['ood_total']}); placement sweep {meta['placement']['success']}/"
+          f"{meta['placement']['rows']}; wrote {args.out / 'eval.json'}, {args.out / 'eval.md'}, "
+          f"{args.out / 'placement.md'}", file=log)
     return 0 if n_ok == len(rows) and retrieval_passes(retrieval) else 1
+
+
+def _placement_section(args: argparse.Namespace, scenes: list[str], log: Any) -> dict[str, Any]:
+    """A full run's small placement sweep: results/placement.{json,md,png}; returns its summary."""
+    from launcher.placement import run_sweep, to_json_doc
+    from launcher.placement import write_report as write_placement
+
+    print(f"Placement sweep: {len(scenes)} scenes x seeds {args.seeds} ({args.backend}, in process, Ray)", file=log)
+    rows = run_sweep(scenes, args.seeds.seeds(), args.backend, num_cpus=args.num_cpus, progress=not args.no_progress)
+    doc = to_json_doc(rows, backend=rows[0].backend if rows else args.backend, seeds=str(args.seeds))
+    write_placement(args.out, doc)
+    summary: dict[str, Any] = doc["summary"]
+    return summary
+
+
+def _placement_main(args: argparse.Namespace) -> int:
+    """``--placement-sweep``: the rows on Ray, one JSON object (``--json``) or a summary line per task."""
+    from launcher.placement import run_sweep, to_json_doc
+    from sim_bridge.scenes import OOD_SCENES, scene_names
+
+    scenes = [s for s in (args.scenes or scene_names()) if s not in OOD_SCENES]
+    seeds = args.seeds.seeds()
+    rows = run_sweep(scenes, seeds, args.backend, address=args.address, num_cpus=args.num_cpus,
+                     progress=not args.no_progress)
+    doc = to_json_doc(rows, backend=rows[0].backend if rows else args.backend, seeds=f"{seeds[0]}:{seeds[-1] + 1}")
+    if args.json:
+        print(json.dumps(doc, indent=1))
+    else:
+        s = doc["summary"]
+        for task, t in s["per_task"].items():
+            print(f"  {task:<17} {t['success']}/{t['total']}")
+        for r in rows:
+            if not r.success:
+                print(f"  FAIL {r.task} seed {r.seed}: {r.reason} (error {r.localisation_error_cm} cm)")
+        print(f"placement sweep {doc['backend']}: {s['success']}/{s['rows']} rows ({100 * s['success_rate']:.1f} %, "
+              f"Wilson 95 % {100 * s['success_rate_wilson95'][0]:.1f}-{100 * s['success_rate_wilson95'][1]:.1f} %); "
+              f"localisation median {s['localisation_error_cm_median']} cm, p95 {s['localisation_error_cm_p95']} cm; "
+              f"wrong task {s['wrong_task']}, unknown {s['unknown']}")
+    return 0
 
 
 def retrieval_passes(retrieval: dict[str, Any]) -> bool:

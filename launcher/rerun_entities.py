@@ -290,7 +290,18 @@ def label_rows(label: Any, log_time_s: float, tick: int) -> list[Row]:
     why = f" ({label.unknown_reason})" if label.unknown_reason else ""
     rows.append(Row("perception/trace", rr.TextLog(f"label: {label.label!r}{why}{oracle}", level="INFO"), log_time_s, tick))
     lines += ["", f"**label** {label.label}{why}", f"({label.inference_ms:.1f} ms, tree {label.question_tree_version})"]
+    objects = list(label.objects[:max(0, int(label.num_objects))])
+    for o in objects:
+        lines.append(f"- {arm_name(o.arm)} arm's {o.object or 'object'}: {_vec(o.position)} m, pixel {_vec(o.pixel)}, "
+                     f"±{o.uncertainty * 100:.1f} cm ({o.method})")
+    if label.localisation_reason:
+        lines.append(f"- localisation: {label.localisation_reason}")
     rows.append(Row("perception/label", rr.TextDocument("\n".join(lines), media_type="text/markdown"), log_time_s, tick))
+    if objects:  # where perception put them, in the 3-D view beside the hands
+        rows.append(Row("world/objects", rr.Points3D([list(o.position) for o in objects], radii=0.012,
+                                                      colors=[(230, 60, 200)] * len(objects),
+                                                      labels=[f"{arm_name(o.arm)}: {o.object}" for o in objects]),
+                        log_time_s, tick))
     return rows
 
 
@@ -307,6 +318,9 @@ def task_command_row(cmd: Any, log_time_s: float, tick: int) -> Row:
     """A ``task_command_t``."""
     what = {task_command_t.COMMAND_START: "START", task_command_t.COMMAND_STOP: "STOP"}.get(cmd.command, "?")
     text = f"{what} {cmd.trajectory!r} with gain set {cmd.gain_set_seq} (command seq {cmd.seq})" if what == "START" else what
+    if what == "START" and cmd.num_objects > 0:
+        text += " laid out from " + ", ".join(f"{arm_name(o.arm)} {o.object or 'object'} at {_vec(o.position)}"
+                                              for o in cmd.objects[:max(0, int(cmd.num_objects))])
     return Row("events/task_command", rr.TextLog(text, level="INFO"), log_time_s, tick)
 
 

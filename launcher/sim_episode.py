@@ -11,7 +11,10 @@ perception/retrieval (the gain set is given), and the controller sees exactly on
 No bus, no clock, no retrieval model: the gain set is built straight from the impedance and
 gripper database files (the entry whose id is the scene's task id, and for each arm with
 ``gripper: "retrieve"`` the gripper entry of the object that arm holds, else of the scene's
-target), i.e. what a correct retrieval would publish. The loop is the sim bridge's lockstep loop:
+target), i.e. what a correct retrieval would publish. The START carries the task's object positions
+from the simulator's ground truth (:func:`ground_truth_objects`, flagged as the oracle's) unless the
+caller gives others (perception's, :mod:`launcher.placement`) or none (the tuned anchor). The loop
+is the sim bridge's lockstep loop:
 
     state_k, ground truth_k = sim.read_state(), sim.truth.message()     (same instant, seq k)
     out_k = controller.step(k, state_k [+ gain set at k = 0] [+ START at k = start_tick])
@@ -25,15 +28,17 @@ from (as ``launcher.episode`` pairs them by ``state_seq``). :func:`run_task_epis
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from g1_description.joint_command import JointCommand
 from launcher.success import Outcome, Sample, judge
-from lcm_types import arm_gains_t, controller_status_t, gain_set_t, sim_ground_truth_t
+from lcm_types import arm_gains_t, controller_status_t, gain_set_t, object_estimate_t, sim_ground_truth_t
 from lcm_types.joints import Arm
 from retrieval.database import load_gripper_db, load_impedance_db
 from rt_controller.config import ControllerConfig
@@ -43,7 +48,7 @@ from rt_controller.testing import task_command
 from sim_bridge.sim import G1Sim
 from sim_bridge.torque_sensing import TorqueSensing
 
-__all__ = ["EpisodeRecord", "TickRecord", "database_gain_set", "run_task_episode"]
+__all__ = ["EpisodeRecord", "TickRecord", "database_gain_set", "ground_truth_objects", "run_task_episode"]
 
 _RUNNING = controller_status_t.MODE_RUNNING
 _HOLDS = (controller_status_t.MODE_HOLD_FAULT, controller_status_t.MODE_HOLD_STALE)
@@ -135,6 +140,7 @@ class EpisodeRecord:
     egg_peak_force_n: float = 0.0
     sim_time_s: float = 0.0
     wall_s: float = 0.0
+    objects: list[object_estimate_t] = field(default_factory=list)
 
     def peak_pair_force(self, a: str, b: str) -> float:
         """[N] Peak summed normal force between entities ``a`` and ``b`` (prefix on ``b``) while running."""
@@ -146,10 +152,36 @@ class EpisodeRecord:
         return peak
 
 
+def ground_truth_objects(sim: G1Sim) -> list[object_estimate_t]:
+    """The object estimates of ``sim``'s task from the simulator's ground truth (the scene oracle's
+    :meth:`~perception.backends.oracle.SceneOracleBackend.locate`, flagged ``is_oracle``): what the START
+    of an in-process episode carries by default, so a task is laid out from where its objects are
+    without perception in the loop (perception's own positions: :mod:`launcher.placement`)."""
+    from perception.backends.base import Observation
+    from perception.simcnn.labels import oracle_leaf
+    from perception.tree import load_question_tree
+    from runtime.scene_description import SceneDescription
+
+    desc = SceneDescription.from_json(sim.truth.message().scene_description)
+    leaf = oracle_leaf(load_question_tree(), desc)
+    if leaf is None:
+        return []
+    return [e.to_message() for e in _oracle().locate(Observation(None, desc), leaf).estimates]
+
+
+@functools.cache
+def _oracle() -> Any:
+    from perception.backends.oracle import SceneOracleBackend
+
+    return SceneOracleBackend()
+
+
 def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, *,
                      cfg: ControllerConfig | None = None, settle_ticks: int = 10, tail_ticks: int = 10,
                      max_ticks: int = 2000, adjust: Callable[[gain_set_t], None] | None = None,
-                     sensing: TorqueSensing | None = None) -> EpisodeRecord:
+                     sensing: TorqueSensing | None = None,
+                     objects: Sequence[object_estimate_t] | Callable[[G1Sim], Sequence[object_estimate_t]] | None = None,
+                     ) -> EpisodeRecord:
     """Run the task of ``scene`` (seed ``seed``) with the controller in the loop and judge it.
 
     Args:
@@ -163,6 +195,9 @@ def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, 
         adjust: called on the gain set (after it is built for the scene's variation) to change it in
             place, e.g. a tuning trial's gains.
         sensing: the simulator's joint friction and tau_est noise (default: on, TorqueSensing()).
+        objects: the object estimates the START carries (the task is laid out from them), or a
+            function of the simulator (called at the START) that returns them; None (the default):
+            :func:`ground_truth_objects`; empty: laid out from the task anchor, as tuned.
 
     Returns:
         The record (``outcome`` is the launcher's success rule over the RUNNING ticks).
@@ -177,13 +212,18 @@ def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, 
     start_tick = settle_ticks
     started = False
     end_tick: int | None = None
+    estimates: Sequence[object_estimate_t] = ()
     for k in range(max_ticks):
+        if k == start_tick:
+            source = ground_truth_objects if objects is None else objects
+            estimates = source(sim) if callable(source) else source
+            rec.objects = list(estimates)
         state = sim.read_state()
         state.seq = k
         gt = sim.truth.message()
         gt.state_seq = k
         inputs = TickInputs(states=[state.encode()], gain_sets=[gs.encode()] if k == 0 else [],
-                            task_commands=[task_command(1, gs.trajectory, gain_set_seq=gs.seq).encode()]
+                            task_commands=[task_command(1, gs.trajectory, gain_set_seq=gs.seq, objects=estimates).encode()]
                             if k == start_tick else [])
         out = ctrl.step(k, inputs)
         st = out.status
@@ -206,6 +246,13 @@ def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, 
     rec.ran = started and not rec.faults
     rec.outcome = judge(scene, rec.samples) if rec.ran else Outcome(
         False, f"task did not run to its end: faults {rec.faults}, rejections {rec.rejections}")
+    _measure(rec, sim, gs)
+    rec.wall_s = time.perf_counter() - wall0
+    return rec
+
+
+def _measure(rec: EpisodeRecord, sim: G1Sim, gs: gain_set_t) -> None:
+    """The record's per-arm |e_z|, peak hand forces, the egg's peak force and the sim time."""
     names = {Arm.LEFT: "left", Arm.RIGHT: "right"}
     running_ticks = [t for t in rec.ticks if t.status.mode == _RUNNING and t.status.task == gs.trajectory]
     moving = {Arm(a.arm) for a in gs.arms}
@@ -218,5 +265,3 @@ def run_task_episode(scene: str, seed: int, gain_set: gain_set_t | None = None, 
                                                 default=0.0)
     rec.egg_peak_force_n = float(sim.truth.egg_peak_force)
     rec.sim_time_s = float(sim.data.time)
-    rec.wall_s = time.perf_counter() - wall0
-    return rec

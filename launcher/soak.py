@@ -354,10 +354,12 @@ class _Bus:
         for fd in ready:
             fds[fd].handle_timeout(0)
 
-    def publish_command(self, command: int, trajectory: str = "", gain_set_seq: int = -1) -> None:
+    def publish_command(self, command: int, trajectory: str = "", gain_set_seq: int = -1, objects: Any = ()) -> None:
         cmd = task_command_t()
         cmd.utime = cmd.seq = int(time.time() * 1e6)
         cmd.command, cmd.trajectory, cmd.gain_set_seq = command, trajectory, gain_set_seq
+        cmd.objects = list(objects)[:2]
+        cmd.num_objects = len(cmd.objects)
         self.ground.publish(channels.TASK_COMMAND, encode(channels.TASK_COMMAND, cmd))
 
     @property
@@ -534,6 +536,13 @@ class Soak:
         mine = {int(lb.seq) for lb in self.bus.episode_labels()}
         return max(g.seq for g in self.bus.gains if g.trajectory == trajectory and int(g.label_seq) in mine)
 
+    def _objects_for(self, gain_seq: int) -> list[Any]:
+        """The object estimates of the label the gain set ``gain_seq`` answers (the START lays the task
+        out from them); none when that label is not at hand."""
+        label_seq = next((int(g.label_seq) for g in self.bus.gains if g.seq == gain_seq), None)
+        label = next((lb for lb in self.bus.episode_labels() if int(lb.seq) == label_seq), None)
+        return [] if label is None else list(label.objects[:max(0, int(label.num_objects))])
+
     def _start_task(self, trajectory: str, out: EpisodeOutcome) -> None:
         bus = self.bus
         bus.statuses.clear()
@@ -543,7 +552,8 @@ class Soak:
             if time.monotonic() > end:
                 raise _EpisodeError(f"the controller did not start {trajectory!r}: last rejection "
                                      f"{bus.status.last_rejection_reason!r}")
-            bus.publish_command(task_command_t.COMMAND_START, trajectory, self._newest_gain_seq(trajectory))
+            seq = self._newest_gain_seq(trajectory)
+            bus.publish_command(task_command_t.COMMAND_START, trajectory, seq, self._objects_for(seq))
             self._settle(0.2)
         out.ran = True
         self.sample_all()

@@ -79,15 +79,18 @@ _CAMERA_ANGLE_JITTER: Final = 0.05  # [rad] uniform +- on pitch and yaw
 
 @dataclass(frozen=True)
 class TableSlot:
-    """Where a task object goes: nominal xy [m] (world), uniform jitter [m], yaw jitter [rad].
+    """Where a task object goes: nominal xy [m] (world), its placement region, yaw jitter [rad].
 
-    ``alternatives``: other catalogue kinds the seed may put in this slot instead of ``obj``
-    (e.g. a rigid-grasp scene shows a cup or a sauce bottle), for more distinct images per task.
+    ``xy`` is where the task was tuned with the object; ``region`` the uniform placement region as
+    offsets from it, (x_lo, x_hi, y_lo, y_hi) [m] (where a person would put the object in front of
+    the robot, within the arm's reach). ``alternatives``:
+    other catalogue kinds the seed may put in this slot instead of ``obj`` (e.g. a rigid-grasp scene
+    shows a cup or a sauce bottle), for more distinct images per task.
     """
 
     obj: str
     xy: tuple[float, float]
-    jitter: float = 0.03
+    region: tuple[float, float, float, float] = (-0.065, -0.01, -0.06, 0.06)
     yaw_jitter: float = 0.3
     instance: str = ""  # body name when one scene holds two of the same object ("" = the kind)
     alternatives: tuple[str, ...] = ()
@@ -112,35 +115,49 @@ class SceneTemplate:
 
 
 _GRASP_XY: Final = (0.29, -0.14)  # [m] in front of the right shoulder, reachable with a level, forward hand
+# [m] The task objects' placement region, offsets (x_lo, x_hi, y_lo, y_hi) from the tuned position:
+# 5.5 cm in x by 12 cm in y (the tasks are laid out from the perceived objects). It lies behind the
+# tuned position: the hands start near the front of their reach with the tasks' fixed hand
+# orientation, and a task laid out from an object 1 cm farther forward than tuned, with 6-7 cm
+# sideways, is out of the IK's reach at the start pose or at its contact height (START refused). The
+# plates of the bimanual placement stay 1 cm less far out (toward the outside the arm reaches less),
+# at most 4 cm in (the left hand's retreat beside the bottle, 17 cm behind its anchor and 6.5 cm in,
+# meets the torso for a plate 4.6 cm in and 5 cm back) and at most 5 cm back.
+# The grasps' region is smaller, 4 cm by 10 cm: an object more than 5 cm behind the tuned spot meets
+# the forearm while the hand moves back over it (a 13 cm bottle is knocked over), and one more than
+# 4 cm toward the robot's midline is pushed aside (the hand lags 1-2 cm there at the grasp height).
+_REGION: Final = (-0.065, -0.01, -0.06, 0.06)
+_GRASP_REGION: Final = (-0.05, -0.01, -0.06, 0.04)
+_PLATE_REGION: Final = {"left": (-0.05, -0.01, -0.04, 0.05), "right": (-0.05, -0.01, -0.05, 0.04)}
 
 # One template per catalogue task id (lcm_types.tasks.TaskId), keyed on it.
 SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
     SceneTemplate(TaskId.FOLLOW_SURFACE, "follow an irregular curved surface with the right hand",
                   "a curved dome on the table in front of the right hand",
-                  (TableSlot("curved_surface", (0.34, -0.14), 0.02, 0.2),), target="curved_surface"),
+                  (TableSlot("curved_surface", (0.34, -0.14), _REGION, 0.2),), target="curved_surface"),
     SceneTemplate(TaskId.APPLY_PRESSURE, "press the massage ball held in the right hand onto the cushion",
                   "right hand holds a massage ball above a cushion",
-                  (TableSlot("cushion", (0.30, -0.15), 0.015, 0.3),), held=((Arm.RIGHT, "massage_ball"),), target="cushion"),
+                  (TableSlot("cushion", (0.30, -0.15), _REGION, 0.3),), held=((Arm.RIGHT, "massage_ball"),), target="cushion"),
     SceneTemplate(TaskId.DUAL_PLACEMENT, "place the sauce bottle (left hand) and the egg (right hand) on the plates",
                   "left hand holds a sauce bottle, right hand holds an egg, two plates on the table",
-                  (TableSlot("plate", (0.31, 0.18), 0.015, 0.0, "left_plate"),
-                   TableSlot("plate", (0.31, -0.18), 0.015, 0.0, "right_plate")),
+                  (TableSlot("plate", (0.31, 0.18), _PLATE_REGION["left"], 0.0, "left_plate"),
+                   TableSlot("plate", (0.31, -0.18), _PLATE_REGION["right"], 0.0, "right_plate")),
                   held=((Arm.LEFT, "sauce_bottle"), (Arm.RIGHT, "egg")), target="egg", max_distractors=1),
     SceneTemplate(TaskId.TOOL_POKE, "poke the tomato with the fork held in the right hand",
                   "right hand holds a fork above a tomato",
-                  (TableSlot("tomato", (0.36, -0.15), 0.015, 0.5),), held=((Arm.RIGHT, "fork"),), target="tomato"),
+                  (TableSlot("tomato", (0.36, -0.15), _REGION, 0.5),), held=((Arm.RIGHT, "fork"),), target="tomato"),
     SceneTemplate(TaskId.GRASP_RIGID, "grasp the {target} from the table and lift it", "a rigid {target} on the table",
-                  (TableSlot("cup", _GRASP_XY, 0.015, 3.1, alternatives=("sauce_bottle",)),), target="cup"),
+                  (TableSlot("cup", _GRASP_XY, _GRASP_REGION, 3.1, alternatives=("sauce_bottle",)),), target="cup"),
     SceneTemplate(TaskId.GRASP_SOFT, "grasp the {target} from the table and lift it without crushing it",
                   "a soft {target} on the table",
-                  (TableSlot("tomato", _GRASP_XY, 0.015, 0.5, alternatives=("banana",)),), target="tomato"),
+                  (TableSlot("tomato", _GRASP_XY, _GRASP_REGION, 0.5, alternatives=("banana",)),), target="tomato"),
     SceneTemplate(TaskId.GRASP_DEFORMABLE, "grasp the {target} from the table and lift it", "a squeezable {target} on the table",
-                  (TableSlot("sponge", _GRASP_XY, 0.015, 0.3, alternatives=("massage_ball",)),), target="sponge"),
+                  (TableSlot("sponge", _GRASP_XY, _GRASP_REGION, 0.3, alternatives=("massage_ball",)),), target="sponge"),
     SceneTemplate(TaskId.GRASP_FRAGILE, "grasp the egg from the table gently and lift it", "an egg on the table",
-                  (TableSlot("egg", _GRASP_XY, 0.015, 0.3),), target="egg"),
+                  (TableSlot("egg", _GRASP_XY, _GRASP_REGION, 0.3),), target="egg"),
     SceneTemplate(TaskId.PLACE_SINGLE, "place the tennis ball held in the right hand on the plate",
                   "right hand holds a tennis ball, a plate on the table",
-                  (TableSlot("plate", (0.30, -0.13), 0.015, 0.0),), held=((Arm.RIGHT, "tennis_ball"),), target="tennis_ball"),
+                  (TableSlot("plate", (0.30, -0.13), _REGION, 0.0),), held=((Arm.RIGHT, "tennis_ball"),), target="tennis_ball"),
 )}
 
 
@@ -371,8 +388,8 @@ def sample_variation(scene: str, seed: int) -> SceneVariation:
         if slot.obj == tpl.target:
             target = kind
         spec = CATALOGUE[kind]
-        x = slot.xy[0] + rng.uniform(-slot.jitter, slot.jitter)
-        y = slot.xy[1] + rng.uniform(-slot.jitter, slot.jitter)
+        x = slot.xy[0] + rng.uniform(slot.region[0], slot.region[1])
+        y = slot.xy[1] + rng.uniform(slot.region[2], slot.region[3])
         yaw = rng.uniform(-slot.yaw_jitter, slot.yaw_jitter)
         objects.append(PlacedObject(slot.instance or kind, kind, (x, y, TABLE_TOP_Z + spec.rest_height_m), yaw))
         taken.append((x, y, _footprint(kind)))
