@@ -426,8 +426,10 @@ class Controller:
         boundary = self.runner.advance(ref)
         if boundary.segment_ended:  # a task boundary
             self.gains.apply_pending()
-            if boundary.task_began:  # the connecting move is over: at rest at the anchor, tare as at a START
-                self.force.retare()
+            # the connecting move is over (at rest at the anchor, as at a START), or the hand rests in free
+            # space just before a contact (a pose near the contact's: the estimate's posture bias cancels there)
+            if boundary.task_began or boundary.tare:
+                self.force.retare(keep_in_contact=boundary.task_began and not boundary.tare)
                 self.rot.retare()
         if boundary.finished:
             self.joints.gripper_cmd = ref.gripper.copy()

@@ -73,14 +73,20 @@ class ForceMonitor:
         self.offset = np.zeros((2, 3))
         self.limited_ticks = np.zeros(2, dtype=np.int64)
 
-    def retare(self) -> None:
-        """Tare again on the current estimate (the end of a connecting move: at rest at the task anchor,
-        where a START from there would have tared); the limits and any back-off stay. An arm whose
-        estimate is then more than twice the dead band from its tare is in contact (the connecting move
-        brushed an object), not biased: it keeps the START's tare, or the contact's force would be
-        taken for zero and its end would drive the model off by as much."""
-        moved = np.linalg.norm(self.F_ext - self.F_tare, axis=1)
-        keep = moved > 2.0 * self.cfg.force_deadband_n
+    def retare(self, *, keep_in_contact: bool = False) -> None:
+        """Tare again on the current estimate; the limits and any back-off stay.
+
+        At a segment that ends at rest in free space just before a contact (``Segment.tare``) the
+        estimate is taken as zero. At the end of a connecting move (``keep_in_contact``: at rest at the
+        task anchor, where a START from there would have tared, but the move may have brushed an
+        object) an arm whose estimate is more than twice the dead band from its tare is in contact,
+        not biased: it keeps its tare (the contact's force taken for zero would drive the model off by
+        as much once it ends).
+        """
+        if not keep_in_contact:
+            self.F_tare = self.F_ext.copy()
+            return
+        keep = np.linalg.norm(self.F_ext - self.F_tare, axis=1) > 2.0 * self.cfg.force_deadband_n
         self.F_tare = np.where(keep[:, None], self.F_tare, self.F_ext)
 
     def update(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, jac: np.ndarray, *, task_running: bool) -> None:

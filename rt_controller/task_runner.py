@@ -65,11 +65,14 @@ class Boundary:
         finished: the task ended with this sample (the runner is idle at its end pose).
         task_began: the segment that began is the task's first after a connecting move (the hands
             are at rest at the anchor: the controller tares the force there, as at a START).
+        tare: the segment that ended is one whose end is a free-space rest just before a contact
+            (``Segment.tare``): the controller tares the force there too.
     """
 
     segment_ended: bool = False
     finished: bool = False
     task_began: bool = False
+    tare: bool = False
 
 
 _NO_BOUNDARY = Boundary()
@@ -177,8 +180,10 @@ class TaskRunner:
         if self.task is None:
             return _NO_BOUNDARY
         ended = ref.segment_index != self.segment_index
-        began = False
+        began = tare = False
         if ended:
+            done = ref.segment_index - 1 - self.n_connect  # the task segment that just ended (< 0: none)
+            tare = self.task is not None and 0 <= done < len(self.task.segments) and self.task.segments[done].tare
             self.segment_index = ref.segment_index
             began = self.connecting and ref.segment_index >= self.n_connect
             self.connecting = ref.segment_index < self.n_connect
@@ -186,8 +191,8 @@ class TaskRunner:
         if ref.done:
             self.x_hold = ref.x.copy()
             self._idle()
-            return Boundary(segment_ended=ended, finished=True, task_began=began)
-        return Boundary(segment_ended=ended, task_began=began) if ended else _NO_BOUNDARY
+            return Boundary(segment_ended=ended, finished=True, task_began=began, tare=tare)
+        return Boundary(segment_ended=ended, task_began=began, tare=tare) if ended else _NO_BOUNDARY
 
     @property
     def segment_name(self) -> str:

@@ -43,12 +43,16 @@ class Segment:
         duration: [s] nominal duration (scaled by ``trajectory_time_scale``).
         offset: per moving arm, end waypoint relative to the start pose, [m] world axes.
         gripper: per arm, gripper target reached at the segment end ("open"/"close"), or absent.
+        tare: the segment ends with the hands at rest in free space just before a contact: the
+            controller tares the force estimate there (its posture-dependent bias, several N across
+            the placement region, cancels at a pose close to the contact's).
     """
 
     name: str
     duration: float
     offset: dict[Arm, tuple[float, float, float]]
     gripper: dict[Arm, Literal["open", "close"]]
+    tare: bool = False
 
 
 @dataclass(frozen=True)
@@ -106,7 +110,8 @@ def min_jerk(tau: float) -> tuple[float, float, float]:
 
 
 def _seg(name: str, duration: float, *, right: tuple[float, float, float] | None = None,
-         left: tuple[float, float, float] | None = None, grip_right: Grip = None, grip_left: Grip = None) -> Segment:
+         left: tuple[float, float, float] | None = None, grip_right: Grip = None, grip_left: Grip = None,
+         tare: bool = False) -> Segment:
     offset: dict[Arm, tuple[float, float, float]] = {}
     grip: dict[Arm, Literal["open", "close"]] = {}
     for arm, off, g in ((Arm.RIGHT, right, grip_right), (Arm.LEFT, left, grip_left)):
@@ -114,7 +119,7 @@ def _seg(name: str, duration: float, *, right: tuple[float, float, float] | None
             offset[arm] = off
         if g is not None:
             grip[arm] = g
-    return Segment(name, duration, offset, grip)
+    return Segment(name, duration, offset, grip, tare)
 
 
 _R = (Arm.RIGHT,)
@@ -167,7 +172,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         # (1) follow the curved dome with the right hand: above it, onto it, 8 cm along its top
         # (y, its long axis; the open moving jaw, 7 cm inside the TCP, is what touches), back.
         TaskTrajectory(TrajectoryName.FOLLOW_SURFACE, _R, (
-            _seg("approach", 3.0, right=(-0.08, 0.075, -0.065)),
+            _seg("approach", 3.0, right=(-0.08, 0.075, -0.065), tare=True),
             _seg("contact", 2.5, right=(-0.08, 0.075, -0.093)),
             _seg("action", 4.0, right=(-0.08, -0.005, -0.093)),
             _seg("lift", 1.5, right=(-0.08, -0.005, -0.05)),
@@ -175,7 +180,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         ), _at(Arm.RIGHT, 0.34, -0.14)),
         # (2) press the held massage ball onto the cushion (gripper closed throughout).
         TaskTrajectory(TrajectoryName.APPLY_PRESSURE, _R, (
-            _seg("approach", 2.5, right=(-0.12, 0.025, -0.04), grip_right="close"),
+            _seg("approach", 2.5, right=(-0.12, 0.025, -0.04), grip_right="close", tare=True),
             _seg("contact", 1.5, right=(-0.12, 0.025, -0.075)),
             _seg("action", 3.0, right=(-0.12, 0.025, -0.10)),
             _seg("release", 1.5, right=(-0.12, 0.025, -0.04)),
@@ -187,7 +192,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         # going forward over or through it drags it over.
         TaskTrajectory(TrajectoryName.DUAL_PLACEMENT, (Arm.LEFT, Arm.RIGHT), (
             _seg("approach", 2.5, right=(-0.11, 0.0, -0.05), left=(-0.11, 0.0, -0.03), grip_right="close",
-                 grip_left="close"),
+                 grip_left="close", tare=True),
             _seg("contact", 2.0, right=(-0.11, 0.0, -0.121), left=(-0.11, 0.0, -0.068)),
             _seg("release", 1.0, right=(-0.11, 0.0, -0.121), left=(-0.11, 0.0, -0.068), grip_right="open",
                  grip_left="open"),
@@ -199,7 +204,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         # (4) poke the tomato with the held fork: the tine tips are 0.116 m ahead of and 0.031 m
         # below the TCP, so the hand goes 0.177 m back to put them over the tomato, then ~1 cm into it.
         TaskTrajectory(TrajectoryName.TOOL_POKE, _R, (
-            _seg("approach", 3.0, right=(-0.177, 0.04, -0.04), grip_right="close"),
+            _seg("approach", 3.0, right=(-0.177, 0.04, -0.04), grip_right="close", tare=True),
             _seg("contact", 2.0, right=(-0.177, 0.04, -0.065)),
             _seg("action", 1.5, right=(-0.177, 0.04, -0.08)),
             _seg("withdraw", 1.5, right=(-0.177, 0.04, -0.04)),
@@ -214,7 +219,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
             _seg("clear", 1.2, right=(0.0, -0.035, 0.03), grip_right="close"),
             _seg("pregrasp", 3.0, right=(-0.21, -0.035, 0.03)),
             _seg("align", 1.5, right=(-0.21, _GRASP_LANE_Y, 0.03), grip_right="open"),
-            _seg("descend", 3.0, right=(-0.21, _GRASP_LANE_Y, -0.098)),
+            _seg("descend", 3.0, right=(-0.21, _GRASP_LANE_Y, -0.098), tare=True),
             _seg("approach", 3.0, right=(-0.13, _GRASP_LANE_Y, -0.128)),
             _seg("grasp", 1.5, right=(-0.13, _GRASP_LANE_Y, -0.128), grip_right="close"),
             _seg("lift", 3.0, right=(-0.13, _GRASP_LANE_Y, -0.028)),
@@ -222,7 +227,7 @@ TRAJECTORIES: Final[dict[str, TaskTrajectory]] = {
         ), _at(Arm.RIGHT, 0.29, -0.14)),
         # (6) place the held ball on the plate and withdraw.
         TaskTrajectory(TrajectoryName.PLACE_SINGLE, _R, (
-            _seg("approach", 2.5, right=(-0.12, 0.045, -0.05), grip_right="close"),
+            _seg("approach", 2.5, right=(-0.12, 0.045, -0.05), grip_right="close", tare=True),
             _seg("contact", 2.0, right=(-0.12, 0.045, -0.115)),
             _seg("release", 1.0, right=(-0.12, 0.045, -0.115), grip_right="open"),
             _seg("lift", 1.5, right=(-0.12, 0.045, -0.05)),

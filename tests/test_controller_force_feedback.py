@@ -58,10 +58,13 @@ class PushRig:
         self.step(task_commands=[task_command(1, "follow_surface").encode()])
 
 
-def _x_cmd_after(model: ArmModel, mode: str, push: np.ndarray, ticks: int = 60,
+def _x_cmd_after(model: ArmModel, mode: str, push: np.ndarray, ticks: int = 60, after: int = 0,
                  **cfg: float) -> tuple[np.ndarray, list[TickOutput]]:
+    """Start follow_surface, run ``after`` ticks unpushed, then ``ticks`` with ``push`` on the right hand."""
     rig = PushRig(model, ControllerConfig(impedance_mode=mode, **cfg))
     rig.start()
+    for _ in range(after):
+        rig.step()
     rig.push = push
     outs = [rig.step() for _ in range(ticks)]
     return np.asarray(outs[-1].status.arms[Arm.RIGHT].x_cmd), outs
@@ -119,7 +122,8 @@ def test_force_mode_yields_to_a_push_and_paper_mode_does_not(model: ArmModel) ->
 def test_f_virt_is_the_model_spring_damper_force_in_both_modes(model: ArmModel) -> None:
     """F_virt = K e_c + D ė_c of the impedance model (e_c = x_ref − x_cmd), not of the measured error."""
     push = np.array([0.0, 0.0, 15.0])
-    _, outs = _x_cmd_after(model, "force", push, ticks=400)
+    # pushed from after the approach's end (3 s), where the force is tared again in free space
+    _, outs = _x_cmd_after(model, "force", push, ticks=400, after=160)
     a = outs[-1].status.arms[Arm.RIGHT]
     K, e_c = np.asarray(a.K), np.asarray(a.x_ref) - np.asarray(a.x_cmd)
     # Settled on the push (ω 1.7 rad/s, ζ 0.58: 8 s is many time constants): ė_c ≈ 0, and the
@@ -244,3 +248,20 @@ def test_switching_the_mode_between_tasks_needs_a_new_controller_and_keeps_the_e
         assert st.F_max > 0.0 and not st.force_limited
     with pytest.raises(ConfigError):
         ControllerConfig(impedance_mode="force", force_ref_weight=-1.0)
+
+
+def test_the_force_is_tared_again_where_a_segment_ends_at_rest_in_free_space(model: ArmModel) -> None:
+    """follow_surface's approach (3 s) ends at rest above the surface (Segment.tare): a force that
+    appeared during the approach after the START's tare (a posture-dependent estimate bias, say) drives
+    the model until then and is taken as zero after it (the model settles back: F_virt → 0)."""
+    rig = PushRig(model, ControllerConfig(impedance_mode="force"))
+    rig.start()
+    for _ in range(50):
+        rig.step()
+    rig.push = np.array([0.0, 0.0, 10.0])
+    outs = [rig.step() for _ in range(220)]  # to 5.4 s after the START
+    approach = [o.status.arms[Arm.RIGHT].F_virt[2] for o in outs if o.status.segment == "approach"]
+    contact = [o.status.arms[Arm.RIGHT].F_virt[2] for o in outs if o.status.segment == "contact"]
+    assert approach[-1] < -0.03  # driven by the push: −(10 − 3 dead band) / 100 when settled
+    assert abs(contact[-1]) < 0.01  # tared at the approach's end: no drive left
+    assert all(abs(np.asarray(o.status.arms[Arm.RIGHT].F_ext)[2] - 10.0) < 1.0 for o in outs[20:])  # the raw estimate
