@@ -115,29 +115,38 @@ class SceneTemplate:
 
 
 _GRASP_XY: Final = (0.29, -0.14)  # [m] in front of the right shoulder, reachable with a level, forward hand
-# [m] The task objects' placement region, offsets (x_lo, x_hi, y_lo, y_hi) from the tuned position:
-# 5.5 cm in x by 12 cm in y (the tasks are laid out from the perceived objects). It lies behind the
-# tuned position: the hands start near the front of their reach with the tasks' fixed hand
-# orientation, and a task laid out from an object 1 cm farther forward than tuned, with 6-7 cm
-# sideways, is out of the IK's reach at the start pose or at its contact height (START refused). The
-# plates of the bimanual placement stay 1 cm less far out (toward the outside the arm reaches less),
-# at most 4 cm in (the left hand's retreat beside the bottle, 17 cm behind its anchor and 6.5 cm in,
-# meets the torso for a plate 4.6 cm in and 5 cm back) and at most 5 cm back.
-# The grasps' region is smaller, 4 cm by 10 cm: an object more than 5 cm behind the tuned spot meets
-# the forearm while the hand moves back over it (a 13 cm bottle is knocked over), and one more than
-# 4 cm toward the robot's midline is pushed aside (the hand lags 1-2 cm there at the grasp height).
-_REGION: Final = (-0.065, -0.01, -0.06, 0.06)
-_GRASP_REGION: Final = (-0.05, -0.01, -0.06, 0.04)
-_PLATE_REGION: Final = {"left": (-0.05, -0.01, -0.04, 0.05), "right": (-0.05, -0.01, -0.05, 0.04)}
+# [m] The task objects' placement regions, offsets (x_lo, x_hi, y_lo, y_hi) from the tuned position
+# (the tasks are laid out from the perceived objects). Measured limits, with the controller and
+# physics in the loop (the tasks laid out from the ground-truth positions):
+# - forward: none of them reaches farther forward than 1 cm short of the tuned spot: the hands
+#   start near the front of their reach with the tasks' fixed hand orientation, and a task laid out
+#   from an object farther forward (with 6-7 cm sideways) is out of the IK's reach at the start pose
+#   or at its contact height (the START is refused);
+# - toward the robot's midline (+y for the right arm): the arm meets the torso (the shoulder-yaw link
+#   when the surface is followed 0.7 cm in or more, the wrist when the grasps' pre-grasp pose behind
+#   the object is 2.3 cm in and 4 cm back, the wrist when the tomato is poked 4 cm in, the
+#   shoulder when the ball is placed 2.3 cm in, the left elbow when the left plate is 2.2 cm in):
+#   a self-contact the force estimate reads as several N at the hand, and a robot must not bump itself;
+# - back: an object more than 5 cm behind its grasp spot meets the forearm while the hand moves back
+#   over it (a 13 cm bottle is knocked over); the left hand's retreat beside the bottle meets the
+#   torso for a plate 5 cm back and 4.6 cm in;
+# - outward: the plates 1 cm less far out than the others (the arm reaches less there).
+_SURFACE_REGION: Final = (-0.065, -0.01, -0.06, 0.0)
+_CUSHION_REGION: Final = (-0.065, -0.01, -0.06, 0.04)
+_POKE_REGION: Final = (-0.065, -0.01, -0.06, 0.03)
+_PLACE_REGION: Final = (-0.065, -0.01, -0.06, 0.015)
+_GRASP_REGION: Final = (-0.05, -0.01, -0.06, 0.015)
+_PLATE_REGION: Final = {"left": (-0.05, -0.01, -0.015, 0.05), "right": (-0.05, -0.01, -0.05, 0.03)}
 
 # One template per catalogue task id (lcm_types.tasks.TaskId), keyed on it.
 SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
     SceneTemplate(TaskId.FOLLOW_SURFACE, "follow an irregular curved surface with the right hand",
                   "a curved dome on the table in front of the right hand",
-                  (TableSlot("curved_surface", (0.34, -0.14), _REGION, 0.2),), target="curved_surface"),
+                  (TableSlot("curved_surface", (0.34, -0.14), _SURFACE_REGION, 0.2),), target="curved_surface"),
     SceneTemplate(TaskId.APPLY_PRESSURE, "press the massage ball held in the right hand onto the cushion",
                   "right hand holds a massage ball above a cushion",
-                  (TableSlot("cushion", (0.30, -0.15), _REGION, 0.3),), held=((Arm.RIGHT, "massage_ball"),), target="cushion"),
+                  (TableSlot("cushion", (0.30, -0.15), _CUSHION_REGION, 0.3),), held=((Arm.RIGHT, "massage_ball"),),
+                  target="cushion"),
     SceneTemplate(TaskId.DUAL_PLACEMENT, "place the sauce bottle (left hand) and the egg (right hand) on the plates",
                   "left hand holds a sauce bottle, right hand holds an egg, two plates on the table",
                   (TableSlot("plate", (0.31, 0.18), _PLATE_REGION["left"], 0.0, "left_plate"),
@@ -145,7 +154,7 @@ SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
                   held=((Arm.LEFT, "sauce_bottle"), (Arm.RIGHT, "egg")), target="egg", max_distractors=1),
     SceneTemplate(TaskId.TOOL_POKE, "poke the tomato with the fork held in the right hand",
                   "right hand holds a fork above a tomato",
-                  (TableSlot("tomato", (0.36, -0.15), _REGION, 0.5),), held=((Arm.RIGHT, "fork"),), target="tomato"),
+                  (TableSlot("tomato", (0.36, -0.15), _POKE_REGION, 0.5),), held=((Arm.RIGHT, "fork"),), target="tomato"),
     SceneTemplate(TaskId.GRASP_RIGID, "grasp the {target} from the table and lift it", "a rigid {target} on the table",
                   (TableSlot("cup", _GRASP_XY, _GRASP_REGION, 3.1, alternatives=("sauce_bottle",)),), target="cup"),
     SceneTemplate(TaskId.GRASP_SOFT, "grasp the {target} from the table and lift it without crushing it",
@@ -157,7 +166,8 @@ SCENES: Final[dict[str, SceneTemplate]] = {t.name: t for t in (
                   (TableSlot("egg", _GRASP_XY, _GRASP_REGION, 0.3),), target="egg"),
     SceneTemplate(TaskId.PLACE_SINGLE, "place the tennis ball held in the right hand on the plate",
                   "right hand holds a tennis ball, a plate on the table",
-                  (TableSlot("plate", (0.30, -0.13), _REGION, 0.0),), held=((Arm.RIGHT, "tennis_ball"),), target="tennis_ball"),
+                  (TableSlot("plate", (0.30, -0.13), _PLACE_REGION, 0.0),), held=((Arm.RIGHT, "tennis_ball"),),
+                  target="tennis_ball"),
 )}
 
 

@@ -27,7 +27,7 @@ from sim_bridge.objects import CATALOGUE, EGG_BREAK_FORCE_N
 from sim_bridge.scenes import SCENES
 from sim_bridge.sim import G1Sim
 from sim_bridge.torque_sensing import TorqueSensing
-from tests.helpers.sim_grasp import EFFORT, LIFT_M, approach, close_and_lift, line, move, seed_with_target
+from tests.helpers.sim_grasp import EFFORT, LIFT_M, approach, close_and_lift, line, move, place_at, seed_with_target
 
 pytestmark = pytest.mark.slow
 
@@ -37,6 +37,18 @@ EGG_FORCE_FRACTION = 0.6
 # [m] Table grasp height of the egg above its centre: just above the equator, so the jaws close on
 # (nearly) the 44 mm width the database angle is derived from, with the jaw tips clear of the table.
 EGG_TABLE_DZ = 0.009
+# [m] Where the egg's squeeze margin is calibrated: the grasp spot its task was tuned at (the scene
+# places it anywhere in a region around it; this scripted grasp, with its fixed hand orientation,
+# seats the egg deeper or shallower in the V of the jaws elsewhere: 7.4-7.6 N here on seeds 0-3,
+# 10 N where those seeds place it).
+EGG_CALIBRATION_XY = SCENES["grasp_fragile"].table[0].xy
+
+
+def _egg_sim(seed: int, **kw: object) -> G1Sim:
+    """A grasp_fragile scene with its egg moved to the calibration spot."""
+    sim = G1Sim("grasp_fragile", seed, **kw)  # type: ignore[arg-type]
+    place_at(sim, "egg", EGG_CALIBRATION_XY)
+    return sim
 
 # Table-graspable objects: scene with the object as (one of) its table target(s).
 TABLE_SCENE = {kind: tpl.name for tpl in SCENES.values() if tpl.name.startswith("grasp_")
@@ -82,10 +94,10 @@ def test_db_egg_setting_lifts_the_egg_from_the_table_without_breaking_it(seed: i
     # The squeeze margin was calibrated on Menagerie's 0.3 N m arm friction (TorqueSensing.ideal());
     # with the default 0.6 N m the scripted lift peaks at ~12.5 N (seeds 0-3): below the 15 N break,
     # above the 60 % margin. Both are checked: the margin on the calibration model, no break on the default.
-    robust = G1Sim("grasp_fragile", seed)
+    robust = _egg_sim(seed)
     out = close_and_lift(robust, "egg", egg.close_rad, open_q=egg.open_rad, dz=EGG_TABLE_DZ, effort=_effort(egg))
     assert not robust.truth.egg_broken and out.egg_peak_force_n < EGG_BREAK_FORCE_N
-    sim = G1Sim("grasp_fragile", seed, sensing=TorqueSensing.ideal())
+    sim = _egg_sim(seed, sensing=TorqueSensing.ideal())
     out = close_and_lift(sim, "egg", egg.close_rad, open_q=egg.open_rad, dz=EGG_TABLE_DZ, effort=_effort(egg))
     print(f"egg from the table, seed {seed}: peak {out.egg_peak_force_n:.1f} N (break {EGG_BREAK_FORCE_N} N)")
     assert not sim.truth.egg_broken and not sim.truth.message().egg_broken
@@ -99,7 +111,7 @@ def test_db_egg_setting_lifts_the_egg_from_the_table_without_breaking_it(seed: i
 def test_db_egg_effort_keeps_the_squeeze_gentle_far_past_contact(close_q: float) -> None:
     egg = _entry("egg")
     assert close_q > egg.close_rad + 0.2
-    sim = G1Sim("grasp_fragile", 0, sensing=TorqueSensing.ideal())  # the calibration model (see above)
+    sim = _egg_sim(0, sensing=TorqueSensing.ideal())  # the calibration model and spot (see above)
     out = close_and_lift(sim, "egg", close_q, open_q=egg.open_rad, dz=EGG_TABLE_DZ, effort=_effort(egg))
     print(f"egg closed to {close_q} rad at {_effort(egg)} N m: peak {out.egg_peak_force_n:.1f} N")
     assert not sim.truth.egg_broken

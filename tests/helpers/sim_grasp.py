@@ -180,3 +180,12 @@ def close_and_lift(sim: G1Sim, target: str, close_q: float, *, open_q: float | N
 def seed_with_target(scene: str, target: str) -> int:
     """The first seed whose variation of ``scene`` has ``target`` as its target object."""
     return next(s for s in range(100) if sample_variation(scene, s).target == target)
+
+
+def place_at(sim: G1Sim, obj: str, xy: tuple[float, float]) -> None:
+    """Move table object ``obj`` (its free joint) to world ``xy``, same height and orientation, at rest."""
+    jnt = sim.model.joint(f"{obj}_free")
+    adr, dof = jnt.qposadr[0], jnt.dofadr[0]
+    sim.data.qpos[adr:adr + 2] = xy
+    sim.data.qvel[dof:dof + 6] = 0.0
+    mujoco.mj_forward(sim.model, sim.data)
