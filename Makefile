@@ -49,15 +49,17 @@ eval: setup
 # write its weights + model card into perception/data/simcnn/ (commit them). Progress bars on stderr.
 # Three stages, exactly how the committed model was made (its model card records each): every scene
 # from scratch, then two fine-tuning stages with more seeds of the scenes whose objects look alike
-# (banana / sponge are both yellow; the egg is small).
-STAGE2_EXTRA := --extra-train grasp_soft:1100:1150 --extra-train grasp_deformable:1100:1150 \
-	--extra-train grasp_fragile:1100:1150 --extra-train tool_poke:1100:1150
-STAGE3_EXTRA := --extra-train grasp_soft:1100:1300 --extra-train grasp_deformable:1100:1300 \
-	--extra-train grasp_fragile:1100:1200 --extra-train tool_poke:1100:1200
+# (banana / sponge are both yellow; the egg is small) and of the scenes without a task.
+TRAIN_SEEDS := --train-seeds 1000:1250
+STAGE2_EXTRA := --extra-train grasp_soft:1300:1350 --extra-train grasp_deformable:1300:1350 \
+	--extra-train grasp_fragile:1300:1350 --extra-train tool_poke:1300:1350 --extra-train ood_distractors:1300:1350
+STAGE3_EXTRA := --extra-train grasp_soft:1300:1500 --extra-train grasp_deformable:1300:1500 \
+	--extra-train grasp_fragile:1300:1400 --extra-train tool_poke:1300:1500 \
+	--extra-train ood_distractors:1300:1400 --extra-train ood_empty_table:1300:1350
 train-perception: setup
-	$(PY) -m perception.simcnn train --out build/simcnn_stage1 $(TRAIN_ARGS)
-	$(PY) -m perception.simcnn train --init build/simcnn_stage1 --out build/simcnn_stage2 --epochs 8 --lr 1e-3 $(STAGE2_EXTRA)
-	$(PY) -m perception.simcnn train --init build/simcnn_stage2 --epochs 6 --lr 8e-4 $(STAGE3_EXTRA)
+	$(PY) -m perception.simcnn train --out build/simcnn_stage1 $(TRAIN_SEEDS) $(TRAIN_ARGS)
+	$(PY) -m perception.simcnn train --init build/simcnn_stage1 --out build/simcnn_stage2 --epochs 8 --lr 1e-3 $(TRAIN_SEEDS) $(STAGE2_EXTRA)
+	$(PY) -m perception.simcnn train --init build/simcnn_stage2 --epochs 6 --lr 8e-4 $(TRAIN_SEEDS) $(STAGE3_EXTRA)
 
 # lcm-spy with the project's types jar on CLASSPATH, so every channel decodes (under xvfb-run
 # when there is no display). `make spy-check` verifies headlessly with lcm-spy's own type database.
