@@ -440,7 +440,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="seeds of the apply_pressure K_z sweep (0: none)")
     parser.add_argument("--placement-sweep", action="store_true",
                         help="only the placement sweep: every task scene at each of --seeds through the whole chain, "
-                             "in process per row, on Ray; prints (with --json) one JSON object")
+                             "in process per row, on Ray; writes --out/placement.{json,md,png} and prints (with "
+                             "--json) one JSON object")
     parser.add_argument("--seeds", type=parse_seed_range, default=parse_seed_range("500:502"), metavar="A:B",
                         help="placement sweep seeds A..B-1, for --placement-sweep and the full run's small sweep "
                              "(default 500:502)")
@@ -498,14 +499,17 @@ def _placement_section(args: argparse.Namespace, scenes: list[str], log: Any) ->
     print(f"Placement sweep: {len(scenes)} scenes x seeds {args.seeds} ({args.backend}, in process, Ray)", file=log)
     rows = run_sweep(scenes, args.seeds.seeds(), args.backend, num_cpus=args.num_cpus, progress=not args.no_progress)
     doc = to_json_doc(rows, backend=rows[0].backend if rows else args.backend, seeds=str(args.seeds))
+    doc["command"] = "make eval: " + " ".join(["python -m launcher.evaluate", *sys.argv[1:]])
     write_placement(args.out, doc)
     summary: dict[str, Any] = doc["summary"]
     return summary
 
 
 def _placement_main(args: argparse.Namespace) -> int:
-    """``--placement-sweep``: the rows on Ray, one JSON object (``--json``) or a summary line per task."""
+    """``--placement-sweep``: the rows on Ray, written to ``--out`` (placement.json / .md / .png) and
+    printed as one JSON object (``--json``) or a summary line per task."""
     from launcher.placement import run_sweep, to_json_doc
+    from launcher.placement import write_report as write_placement
     from sim_bridge.scenes import OOD_SCENES, scene_names
 
     scenes = [s for s in (args.scenes or scene_names()) if s not in OOD_SCENES]
@@ -513,6 +517,8 @@ def _placement_main(args: argparse.Namespace) -> int:
     rows = run_sweep(scenes, seeds, args.backend, address=args.address, num_cpus=args.num_cpus,
                      progress=not args.no_progress)
     doc = to_json_doc(rows, backend=rows[0].backend if rows else args.backend, seeds=f"{seeds[0]}:{seeds[-1] + 1}")
+    doc["command"] = " ".join(["python -m launcher.evaluate", *sys.argv[1:]])
+    write_placement(args.out, doc)
     if args.json:
         print(json.dumps(doc, indent=1))
     else:
