@@ -10,10 +10,12 @@ Ground truth (oracle only): the latest ``scene_description`` per ``(scene, seed)
 is answered with the description of its own ``scene``/``scene_seed`` (the sim sets both), or the
 latest one when the frame names no scene. A frame with no matching description is skipped.
 
-Depth: the latest few ``depth_image_t`` are kept by the colour ``seq`` they are aligned to; a frame
-is localised (:mod:`perception.localise`) with its own depth frame, waited for up to
-``depth_wait_s`` (the camera may send it just after the colour). Without one the label is still
-published, with no object positions and the reason in ``localisation_reason``.
+Depth: the latest few ``depth_image_t`` are kept by the colour ``seq`` they are aligned to and their
+capture time (a restarted camera or sim bridge numbers its frames from 0 again); a frame is
+localised (:mod:`perception.localise`) with its own depth frame, waited for up to
+``depth_wait_s`` (the camera may send it just after the colour) when depth frames are arriving (one
+within the last ``_DEPTH_STREAM_S``; a colour-only camera's labels are not delayed). Without one the
+label is still published, with no object positions and the reason in ``localisation_reason``.
 
 Bad messages (wrong type on a channel, truncated, bad image, bad scene JSON, a malformed depth
 frame) are logged and skipped; the process keeps running.
@@ -47,6 +49,7 @@ __all__ = ["NodeStats", "PerceptionNode"]
 _log = logging.getLogger(__name__)
 _rl = RateLimitedLog(_log)  # bad input is logged at most once a second per kind, with a count
 _DEPTH_KEEP = 8  # depth frames kept (by the colour seq they align to)
+_DEPTH_STREAM_S = 5.0  # [s] a depth frame this recent: the stream is live, a colour frame waits for its depth
 
 
 @dataclass
@@ -90,8 +93,9 @@ class PerceptionNode:
         self._last_accept = -float("inf")
         self._seq = 0
         self.depth_wait_s = float(depth_wait_s)
-        self._depth: dict[int, CameraView] = {}
+        self._depth: dict[tuple[int, int], CameraView] = {}  # (colour seq, capture utime) -> its camera
         self._depth_cond = threading.Condition()
+        self._last_depth_at = -float("inf")  # [s] monotonic time of the last depth frame
         self._subs = [lc.subscribe(channels.HEAD_CAMERA_RGB, self._on_camera),
                       lc.subscribe(channels.HEAD_CAMERA_DEPTH, self._on_depth)]
         if backend.is_oracle:
@@ -130,16 +134,20 @@ class PerceptionNode:
             _rl.warning("rejected depth", "REJECTED %s: %s", channel, exc)
             return
         with self._depth_cond:
-            self._depth[int(msg.color_seq)] = view
+            self._depth[(int(msg.color_seq), int(msg.utime))] = view
+            self._last_depth_at = time.monotonic()
             while len(self._depth) > _DEPTH_KEEP:  # bounded: the oldest go first
                 self._depth.pop(next(iter(self._depth)))
             self._depth_cond.notify_all()
 
     def _camera_for(self, frame: camera_image_t) -> CameraView | None:
-        """The depth frame aligned to ``frame`` (waited for up to ``depth_wait_s``), or None."""
+        """The depth frame aligned to ``frame`` (the same colour seq and capture time; waited for up to
+        ``depth_wait_s``), or None."""
+        key = (int(frame.seq), int(frame.utime))
         with self._depth_cond:
-            self._depth_cond.wait_for(lambda: int(frame.seq) in self._depth, timeout=self.depth_wait_s)
-            return self._depth.get(int(frame.seq))
+            if time.monotonic() - self._last_depth_at < _DEPTH_STREAM_S:
+                self._depth_cond.wait_for(lambda: key in self._depth, timeout=self.depth_wait_s)
+            return self._depth.get(key)
 
     def _on_truth(self, channel: str, data: bytes) -> None:
         try:

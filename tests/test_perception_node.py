@@ -195,3 +195,65 @@ def test_serve_process_over_udpm_publishes_an_oracle_label(lcm_url: str) -> None
     assert msg.label == load_question_tree().leaf_for_task("tool_poke").label
     assert msg.is_oracle and msg.backend == "scene-oracle" and msg.leaf_id == "leaf_tool_poke"
     assert "SCENE ORACLE" in err and "REJECTED HEAD_CAMERA_RGB: fingerprint mismatch" in err
+
+
+def _depth(color_seq: int, utime: int, camera_x: float, size: tuple[int, int] = (32, 24)) -> bytes:
+    """A flat depth frame (1 m everywhere) aligned to colour frame ``color_seq`` captured at ``utime``,
+    its camera at x = ``camera_x`` m looking down (optical z = world −z)."""
+    from lcm_types import depth_image_t
+    from runtime.depth_image import encode_depth
+
+    w, h = size
+    msg = depth_image_t()
+    msg.utime, msg.seq, msg.color_seq = utime, color_seq, color_seq
+    msg.camera_name, msg.frame_id = "head_d435i", "head_camera_optical"
+    msg.width, msg.height = w, h
+    msg.depth_scale, msg.min_depth, msg.max_depth = 0.001, 0.1, 10.0
+    msg.fx = msg.fy = 30.0
+    msg.cx, msg.cy = (w - 1) / 2, (h - 1) / 2
+    msg.distortion_model, msg.distortion = depth_image_t.DISTORTION_NONE, [0.0] * 5
+    msg.camera_position = [camera_x, -0.2, 1.75]
+    msg.camera_quaternion = [0.0, 1.0, 0.0, 0.0]  # 180 deg about x: optical z points down
+    msg.scene, msg.scene_seed = "tool_poke", 0
+    data = encode_depth(np.ones((h, w))).astype("<u2").tobytes()
+    msg.size, msg.data = len(data), data
+    return encode(channels.HEAD_CAMERA_DEPTH, msg)
+
+
+def test_a_frame_is_localised_with_its_own_depth_frame_not_a_stale_one_of_the_same_seq() -> None:
+    """A restarted bridge numbers frames from 0 again: the depth frame of colour frame 0 is the one with
+    its capture time too. The oracle's estimate carries the pixel its camera projects the tomato to."""
+    lc = lcm.LCM("memq://")
+    labels: list[task_label_t] = []
+    lc.subscribe(channels.TASK_LABEL, lambda ch, data: labels.append(decode(ch, data)))
+    node = PerceptionNode(lc, load_question_tree(), SceneOracleBackend())
+    lc.publish(channels.SIM_GROUND_TRUTH, encode(channels.SIM_GROUND_TRUTH, _truth(TOOL_POKE)))
+    lc.publish(channels.HEAD_CAMERA_DEPTH, _depth(0, 1_000, camera_x=0.0))  # the previous bridge's frame 0
+    lc.handle_timeout(50)
+    lc.handle_timeout(50)
+    frame = image_to_frame(_image(), seq=0, utime=2_000, scene="tool_poke", scene_seed=0)
+    lc.publish(channels.HEAD_CAMERA_RGB, encode(channels.HEAD_CAMERA_RGB, frame))
+    lc.handle_timeout(50)
+    lc.publish(channels.HEAD_CAMERA_DEPTH, _depth(0, 2_000, camera_x=0.47))  # this frame's, just after it
+    _pump(lc, lambda: labels)
+    node.close()
+    assert len(labels) == 1 and labels[0].num_objects == 1, labels[0].localisation_reason if labels else "no label"
+    est = labels[0].objects[0]
+    assert est.is_oracle and est.object == "tomato" and est.arm == 1
+    # the camera 1.03 m above the table, straight over the tomato (x 0.47, y -0.20): the image centre
+    assert est.pixel[0] == pytest.approx(15.5, abs=0.5) and est.pixel[1] == pytest.approx(11.5, abs=0.5)
+
+
+def test_without_a_depth_stream_a_label_is_not_delayed_and_says_why_it_has_no_positions() -> None:
+    lc = lcm.LCM("memq://")
+    labels: list[task_label_t] = []
+    lc.subscribe(channels.TASK_LABEL, lambda ch, data: labels.append(decode(ch, data)))
+    node = PerceptionNode(lc, load_question_tree(), SceneOracleBackend(), depth_wait_s=30.0)
+    lc.publish(channels.SIM_GROUND_TRUTH, encode(channels.SIM_GROUND_TRUTH, _truth(TOOL_POKE)))
+    lc.handle_timeout(50)
+    lc.publish(channels.HEAD_CAMERA_RGB, _frame(0))
+    _pump(lc, lambda: labels, timeout_s=10.0)
+    node.close()
+    assert labels, "no label within 10 s: the node waited for a depth frame that no stream sends"
+    # the oracle needs no camera for the positions; the pixel is unknown without one
+    assert labels[0].num_objects == 1 and list(labels[0].objects[0].pixel) == [-1.0, -1.0]
