@@ -13,9 +13,10 @@ latest one when the frame names no scene. A frame with no matching description i
 Depth: the latest few ``depth_image_t`` are kept by the colour ``seq`` they are aligned to and their
 capture time (a restarted camera or sim bridge numbers its frames from 0 again); a frame is
 localised (:mod:`perception.localise`) with its own depth frame, waited for up to
-``depth_wait_s`` (the camera may send it just after the colour) when depth frames are arriving (one
-within the last ``_DEPTH_STREAM_S``; a colour-only camera's labels are not delayed). Without one the
-label is still published, with no object positions and the reason in ``localisation_reason``.
+``depth_wait_s`` (the camera may send it just after the colour) while depth frames arrive (one within
+the last ``_DEPTH_STREAM_S``) or until ``_UNPAIRED_MAX`` colour frames in a row found none (a
+colour-only camera: its later labels are not delayed). Without one the label is still published,
+with no object positions and the reason in ``localisation_reason``.
 
 Bad messages (wrong type on a channel, truncated, bad image, bad scene JSON, a malformed depth
 frame) are logged and skipped; the process keeps running.
@@ -50,6 +51,7 @@ _log = logging.getLogger(__name__)
 _rl = RateLimitedLog(_log)  # bad input is logged at most once a second per kind, with a count
 _DEPTH_KEEP = 8  # depth frames kept (by the colour seq they align to)
 _DEPTH_STREAM_S = 5.0  # [s] a depth frame this recent: the stream is live, a colour frame waits for its depth
+_UNPAIRED_MAX = 3  # colour frames in a row without a depth frame: stop waiting for one (until one arrives)
 
 
 @dataclass
@@ -96,6 +98,7 @@ class PerceptionNode:
         self._depth: dict[tuple[int, int], CameraView] = {}  # (colour seq, capture utime) -> its camera
         self._depth_cond = threading.Condition()
         self._last_depth_at = -float("inf")  # [s] monotonic time of the last depth frame
+        self._unpaired = 0  # colour frames in a row that found no depth frame
         self._subs = [lc.subscribe(channels.HEAD_CAMERA_RGB, self._on_camera),
                       lc.subscribe(channels.HEAD_CAMERA_DEPTH, self._on_depth)]
         if backend.is_oracle:
@@ -145,9 +148,11 @@ class PerceptionNode:
         ``depth_wait_s``), or None."""
         key = (int(frame.seq), int(frame.utime))
         with self._depth_cond:
-            if time.monotonic() - self._last_depth_at < _DEPTH_STREAM_S:
+            if self._unpaired < _UNPAIRED_MAX or time.monotonic() - self._last_depth_at < _DEPTH_STREAM_S:
                 self._depth_cond.wait_for(lambda: key in self._depth, timeout=self.depth_wait_s)
-            return self._depth.get(key)
+            view = self._depth.get(key)
+            self._unpaired = 0 if view is not None else self._unpaired + 1
+            return view
 
     def _on_truth(self, channel: str, data: bytes) -> None:
         try:

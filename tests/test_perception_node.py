@@ -244,16 +244,23 @@ def test_a_frame_is_localised_with_its_own_depth_frame_not_a_stale_one_of_the_sa
     assert est.pixel[0] == pytest.approx(15.5, abs=0.5) and est.pixel[1] == pytest.approx(11.5, abs=0.5)
 
 
-def test_without_a_depth_stream_a_label_is_not_delayed_and_says_why_it_has_no_positions() -> None:
+def test_without_a_depth_stream_labels_stop_waiting_for_one_after_a_few_frames() -> None:
+    """A colour-only camera: the first frames wait ``depth_wait_s`` for a depth frame in vain, then the
+    node stops waiting; every label is published, without a pixel for the positions."""
     lc = lcm.LCM("memq://")
     labels: list[task_label_t] = []
     lc.subscribe(channels.TASK_LABEL, lambda ch, data: labels.append(decode(ch, data)))
-    node = PerceptionNode(lc, load_question_tree(), SceneOracleBackend(), depth_wait_s=30.0)
+    node = PerceptionNode(lc, load_question_tree(), SceneOracleBackend(), depth_wait_s=0.3)
     lc.publish(channels.SIM_GROUND_TRUTH, encode(channels.SIM_GROUND_TRUTH, _truth(TOOL_POKE)))
     lc.handle_timeout(50)
-    lc.publish(channels.HEAD_CAMERA_RGB, _frame(0))
-    _pump(lc, lambda: labels, timeout_s=10.0)
+    for seq in range(3):  # each waits its 0.3 s
+        lc.publish(channels.HEAD_CAMERA_RGB, _frame(seq))
+        _pump(lc, lambda n=seq: len(labels) > n)
+    assert len(labels) == 3 and node._unpaired == 3
+    node.depth_wait_s = 30.0  # a wait now would outlast the pump below
+    lc.publish(channels.HEAD_CAMERA_RGB, _frame(3))
+    _pump(lc, lambda: len(labels) > 3, timeout_s=10.0)
     node.close()
-    assert labels, "no label within 10 s: the node waited for a depth frame that no stream sends"
+    assert len(labels) == 4, "no label within 10 s: the node still waited for a depth frame no stream sends"
     # the oracle needs no camera for the positions; the pixel is unknown without one
     assert labels[0].num_objects == 1 and list(labels[0].objects[0].pixel) == [-1.0, -1.0]
