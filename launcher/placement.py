@@ -14,16 +14,15 @@ localisation error's median and p95, and how many rows got a wrong task or ``"un
 
 from __future__ import annotations
 
-import logging
+import functools
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["PlacementRow", "run_row", "run_sweep", "summarise", "to_json_doc", "wilson_interval", "write_report"]
+__all__ = ["PlacementRow", "first_frame", "run_row", "run_sweep", "summarise", "to_json_doc", "wilson_interval", "write_report"]
 
 
 @dataclass
@@ -64,15 +63,36 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-_BACKENDS: dict[str, Any] = {}
-
-
+@functools.cache
 def _backend(spec: str) -> Any:
+    """One backend per worker process and spec: the model loads once."""
     from perception.backends import make_backend
 
-    if spec not in _BACKENDS:  # one per worker process: the model loads once
-        _BACKENDS[spec] = make_backend(spec, threads=1)
-    return _BACKENDS[spec]
+    return make_backend(spec, threads=1)
+
+
+@functools.cache
+def _retriever() -> Any:
+    """One retriever per worker process (the embedding model loads once)."""
+    from retrieval.loader import RetrieverConfig, load_retriever
+
+    return load_retriever(RetrieverConfig())[0]
+
+
+def first_frame(sim: Any, scene: str, seed: int) -> tuple[Any, Any]:
+    """The sim bridge's first frame of ``sim`` (its state now): the 640 x 480 colour image (PIL) and the
+    camera with its aligned depth (:class:`perception.localise.CameraView`)."""
+    from PIL import Image
+
+    from perception.localise import CameraView
+    from sim_bridge.camera import HeadCamera
+
+    cam = HeadCamera(sim.model, 640, 480)
+    try:
+        return (Image.fromarray(cam.render(sim.data)),
+                CameraView.from_depth_message(cam.depth_message(sim.data, scene, seed, 0)))
+    finally:
+        cam.close()
 
 
 def run_row(scene: str, seed: int, backend_spec: str) -> PlacementRow:
@@ -82,35 +102,24 @@ def run_row(scene: str, seed: int, backend_spec: str) -> PlacementRow:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-    from PIL import Image
-
     from launcher.sim_episode import run_task_episode
     from perception.backends.base import Observation
     from perception.infer import infer_task
-    from perception.localise import CameraView
     from perception.tree import load_question_tree
     from retrieval.gain_set import to_gain_set
-    from retrieval.loader import RetrieverConfig, load_retriever
     from runtime.scene_description import SceneDescription
-    from sim_bridge.camera import HeadCamera
     from sim_bridge.sim import G1Sim
 
     t0 = time.perf_counter()
     backend = _backend(backend_spec)
     row = PlacementRow(scene, int(seed), backend.name)
     sim = G1Sim(scene, seed)
-    cam = HeadCamera(sim.model, 640, 480)
-    try:
-        image = Image.fromarray(cam.render(sim.data))
-        view = CameraView.from_depth_message(cam.depth_message(sim.data, scene, seed, 0))
-    finally:
-        cam.close()
+    image, view = first_frame(sim, scene, seed)
     truth = SceneDescription.from_json(sim.truth.message().scene_description)
     result = infer_task(load_question_tree(), backend, Observation(image, truth if backend.is_oracle else None,
                                                                      camera=view))
     row.label, row.localisation_reason = result.label, result.localisation_reason
-    retriever = _retriever(load_retriever, RetrieverConfig)
-    retrieved = retriever.query(result.label)
+    retrieved = _retriever().query(result.label)
     gs = to_gain_set(retrieved, seq=1, label_seq=1, utime=1000)
     row.task_id_retrieved = "" if retrieved.is_default else (retrieved.task_id or "")
     _errors(row, result.objects, truth)
@@ -121,15 +130,6 @@ def run_row(scene: str, seed: int, backend_spec: str) -> PlacementRow:
         row.success, row.reason = bool(rec.ran and rec.outcome.success), rec.outcome.reason
     row.wall_s = time.perf_counter() - t0
     return row
-
-
-_RETRIEVER: list[Any] = []
-
-
-def _retriever(load: Any, config: Any) -> Any:
-    if not _RETRIEVER:
-        _RETRIEVER.append(load(config())[0])
-    return _RETRIEVER[0]
 
 
 def _errors(row: PlacementRow, estimates: Sequence[Any], truth: Any) -> None:
@@ -152,34 +152,13 @@ def _errors(row: PlacementRow, estimates: Sequence[Any], truth: Any) -> None:
 def run_sweep(scenes: Sequence[str], seeds: Sequence[int], backend_spec: str, *, address: str | None = None,
               num_cpus: int = 2, progress: bool = True) -> list[PlacementRow]:
     """Every (scene, seed) row on Ray (local with ``num_cpus`` workers, or the cluster at ``address``)."""
-    import ray
-    from tqdm import tqdm
+    from launcher.ray_jobs import run_jobs
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
-        else:
-            ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False,
-                     object_store_memory=128 * 1024 * 1024)
-    try:
-        remote = ray.remote(num_cpus=1)(run_row)
-        pending = {remote.remote(s, k, backend_spec): (s, k) for s in scenes for k in seeds}
-        rows: list[PlacementRow] = []
-        with tqdm(total=len(pending), desc="placement sweep", unit="row", file=sys.stderr, disable=not progress) as bar:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                for ref in done:
-                    pending.pop(ref)
-                    r: PlacementRow = ray.get(ref)
-                    rows.append(r)
-                    bar.set_postfix_str(f"{r.task} {r.seed} {'ok' if r.success else 'FAIL'}")
-                    bar.update(1)
-        order = {s: i for i, s in enumerate(scenes)}
-        return sorted(rows, key=lambda r: (order[r.task], r.seed))
-    finally:
-        if started_here:
-            ray.shutdown()
+    rows = run_jobs(run_row, [(s, k, backend_spec) for s in scenes for k in seeds], address=address, num_cpus=num_cpus,
+                    progress=progress, desc="placement sweep", unit="row",
+                    postfix=lambda r: f"{r.task} {r.seed} {'ok' if r.success else 'FAIL'}")
+    order = {s: i for i, s in enumerate(scenes)}
+    return sorted(rows, key=lambda r: (order[r.task], r.seed))
 
 
 def summarise(rows: Sequence[PlacementRow]) -> dict[str, Any]:

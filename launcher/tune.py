@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import logging
 import subprocess
 import sys
 import time
@@ -95,34 +94,13 @@ def run_trial(task: str, seed: int, setting_index: int, setting: Setting) -> Tri
 
 def _ray_trials(task: str, plan: list[tuple[int, Setting, int]], *, address: str | None, num_cpus: int,
                 progress: bool) -> list[TrialResult]:
-    import ray
-    from tqdm import tqdm
+    from launcher.ray_jobs import run_jobs
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        if address:
-            ray.init(address=address, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
-        else:
-            ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False,
-                     object_store_memory=128 * 1024 * 1024)
-    try:
-        remote = ray.remote(num_cpus=1)(run_trial)
-        pending = {remote.remote(task, seed, index, setting): (index, seed) for index, setting, seed in plan}
-        results: list[TrialResult] = []
-        with tqdm(total=len(pending), desc=f"tune {task}", unit="trial", file=sys.stderr, disable=not progress) as bar:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
-                for ref in done:
-                    pending.pop(ref)
-                    r: TrialResult = ray.get(ref)
-                    results.append(r)
-                    bar.set_postfix_str(f"last: setting {r.setting_index} seed {r.seed} "
-                                        f"{'ok' if r.success else 'FAIL'} score {r.score:.3f}")
-                    bar.update(1)
-        return sorted(results, key=lambda r: (r.setting_index, r.seed))
-    finally:
-        if started_here:
-            ray.shutdown()
+    results = run_jobs(run_trial, [(task, seed, index, setting) for index, setting, seed in plan], address=address,
+                       num_cpus=num_cpus, progress=progress, desc=f"tune {task}", unit="trial",
+                       postfix=lambda r: f"last: setting {r.setting_index} seed {r.seed} "
+                                         f"{'ok' if r.success else 'FAIL'} score {r.score:.3f}")
+    return sorted(results, key=lambda r: (r.setting_index, r.seed))
 
 
 def build_candidate(task: str, results: Sequence[TrialResult], plan_settings: Sequence[Setting], seeds: Sequence[int],

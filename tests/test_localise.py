@@ -20,6 +20,7 @@ from PIL import Image
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from launcher.placement import first_frame
 from perception.backends.base import POINTING_SIGMA_M, Backend, BackendAnswer, Observation
 from perception.backends.oracle import SceneOracleBackend
 from perception.errors import PointingError
@@ -30,7 +31,6 @@ from perception.simcnn.labels import oracle_leaf
 from perception.simcnn.weights import load_weights
 from perception.tree import Leaf, Locate, Question, load_question_tree
 from runtime.scene_description import SceneDescription
-from sim_bridge.camera import HeadCamera
 from sim_bridge.scenes import TABLE_TOP_Z
 from sim_bridge.sim import G1Sim
 
@@ -40,13 +40,7 @@ BATCH = Path(__file__).resolve().parent / "data" / "simcnn_batch"
 def _frame(scene: str, seed: int) -> tuple[G1Sim, Image.Image, CameraView]:
     """The sim bridge's first frame of (scene, seed): colour and the camera with its aligned depth."""
     sim = G1Sim(scene, seed)
-    cam = HeadCamera(sim.model, 640, 480)
-    try:
-        image = Image.fromarray(cam.render(sim.data))
-        view = CameraView.from_depth_message(cam.depth_message(sim.data, scene, seed, 0))
-    finally:
-        cam.close()
-    return sim, image, view
+    return (sim, *first_frame(sim, scene, seed))
 
 
 def _footprint(sim: G1Sim, name: str) -> np.ndarray:
