@@ -183,7 +183,7 @@ class TaskRunner:
         began = tare = False
         if ended:
             done = ref.segment_index - 1 - self.n_connect  # the task segment that just ended (< 0: none)
-            tare = self.task is not None and 0 <= done < len(self.task.segments) and self.task.segments[done].tare
+            tare = 0 <= done < len(self.task.segments) and self.task.segments[done].tare
             self.segment_index = ref.segment_index
             began = self.connecting and ref.segment_index >= self.n_connect
             self.connecting = ref.segment_index < self.n_connect
